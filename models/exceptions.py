@@ -1,0 +1,47 @@
+"""Every exception the project raises on purpose, under one root.
+
+User errors (a bad robot name, a malformed target, a non-positive cap...) are
+`InvalidInput` subclasses: the command line turns them into one line on stderr
+and exit code 2. Their message always names the field and what is allowed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+
+class RrcError(Exception):
+    """Root of every error raised on purpose by this project."""
+
+
+class InvalidInput(RrcError, ValueError):
+    """A value given by the user is not allowed.
+
+    Args:
+        field: The name of the offending field, as the user wrote it
+            (e.g. ``--target`` or ``velocity_caps``).
+        message: What is wrong and what is allowed, one line.
+    """
+
+    def __init__(self, field: str, message: str):
+        self.field = field
+        super().__init__(f"{field}: {message}")
+
+
+class UnknownName(InvalidInput):
+    """A name (robot, controller, policy...) that is not one of the known ones."""
+
+    def __init__(self, field: str, name: str, allowed: Iterable[str]):
+        self.allowed = tuple(allowed)
+        super().__init__(field, f"unknown {name!r}; allowed: {', '.join(self.allowed)}")
+
+
+class NonFiniteInput(InvalidInput):
+    """An input array holds NaN or inf."""
+
+    def __init__(self, field: str):
+        super().__init__(field, "must be finite numbers (got NaN or inf)")
+
+
+class ModelError(RrcError):
+    """A robot description could not be found or built (an installation problem)."""
