@@ -1,0 +1,1 @@
+"""The resolved-rate law, its guards, the closed loop, metrics and the ``rrc`` command line."""

@@ -1,0 +1,245 @@
+"""The closed loop: read q from MuJoCo, call the controller, apply the command, step.
+
+Runs at the controller's fixed rate (``params.dt``, default 500 Hz). Per-step
+signals go into preallocated arrays (a ``ReachTrace``); the run ends when the
+target is reached and settled, when the arm has stalled short of it (an
+unreachable target converged to its closest point), or at the timeout.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from scenes.simulation import Simulation
+
+from controllers.controller import Controller
+from controllers.guards import GUARD_NAMES
+from controllers.resolved_rate import Solution
+from controllers.task import TASK_ROWS, Target
+from models.exceptions import InvalidInput, NonFiniteInput
+
+
+@dataclass(frozen=True)
+class ReachSettings:
+    """When a reach ends.
+
+    Attributes:
+        duration: Timeout [s].
+        position_tolerance: Reached when the position error is below it [m].
+        orientation_tolerance: ... and the orientation error below it [rad].
+        settle_time: ... continuously for this long [s].
+        stall_speed: The arm counts as stalled when every commanded and measured
+            joint speed stays below this [rad/s] ...
+        stall_time: ... for this long [s] while not within tolerance.
+    """
+
+    duration: float = 5.0
+    position_tolerance: float = 1e-3
+    orientation_tolerance: float = 0.01
+    settle_time: float = 0.1
+    stall_speed: float = 1e-3
+    stall_time: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("duration", "position_tolerance", "orientation_tolerance",
+                     "settle_time", "stall_speed", "stall_time"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise InvalidInput(name, f"must be a finite number > 0 (got {value!r})")
+
+
+class ReachTrace(NamedTuple):
+    """Per-step arrays of one reach, all of length ``steps`` (first axis).
+
+    Attributes:
+        t: Time at the start of each control step [s].
+        q: Joint positions read from MuJoCo [rad].
+        qdot: Commanded joint velocities [rad/s].
+        qdot_demanded: Command before the guards [rad/s].
+        qdot_measured: MuJoCo's joint velocities after the step [rad/s].
+        qdot_null: Null-space part of the command [rad/s].
+        leak: |J q_dot_null| (task units per second).
+        sigma: Singular values of the masked Jacobian.
+        manipulability: Product of the singular values.
+        condition: Condition number (saturated).
+        damping: Damping applied by the inverse policy.
+        scales: Guard scales, columns in ``GUARD_NAMES`` order.
+        binding: Index into ``GUARD_NAMES`` of the binding guard, -1 for none.
+        position_error: TCP position error [m].
+        orientation_error: TCP orientation error [rad].
+        tcp_position: TCP position (Pinocchio at the measured q) [m].
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qdot: np.ndarray
+    qdot_demanded: np.ndarray
+    qdot_measured: np.ndarray
+    qdot_null: np.ndarray
+    leak: np.ndarray
+    sigma: np.ndarray
+    manipulability: np.ndarray
+    condition: np.ndarray
+    damping: np.ndarray
+    scales: np.ndarray
+    binding: np.ndarray
+    position_error: np.ndarray
+    orientation_error: np.ndarray
+    tcp_position: np.ndarray
+
+    @staticmethod
+    def allocate(steps: int, n: int, k: int) -> ReachTrace:
+        """Zeroed arrays for ``steps`` steps, ``n`` joints, ``k`` singular values."""
+        return ReachTrace(
+            t=np.zeros(steps), q=np.zeros((steps, n)), qdot=np.zeros((steps, n)),
+            qdot_demanded=np.zeros((steps, n)), qdot_measured=np.zeros((steps, n)),
+            qdot_null=np.zeros((steps, n)), leak=np.zeros(steps), sigma=np.zeros((steps, k)),
+            manipulability=np.zeros(steps), condition=np.zeros(steps), damping=np.zeros(steps),
+            scales=np.ones((steps, len(GUARD_NAMES))), binding=np.full(steps, -1, np.int8),
+            position_error=np.zeros(steps), orientation_error=np.zeros(steps),
+            tcp_position=np.zeros((steps, 3)),
+        )
+
+    def truncated(self, steps: int) -> ReachTrace:
+        """The first ``steps`` rows of every array."""
+        return ReachTrace(*(array[:steps] for array in self))
+
+
+@dataclass(frozen=True)
+class ReachRun:
+    """The outcome of one reach.
+
+    Attributes:
+        controller: The controller's name.
+        robot: The robot's name.
+        mask: Task mask name.
+        target: The goal.
+        start: Initial joint positions [rad].
+        settings: End conditions used.
+        trace: Per-step arrays.
+        reached: True when the target was reached and settled.
+        end_reason: ``"reached"``, ``"stalled"`` or ``"timeout"``.
+        time_to_reach_s: Time the settled window began [s], or None.
+        dt: Control period [s].
+        velocity_caps: Caps the ratios are measured against [rad/s].
+        acceleration_caps: [rad/s^2].
+        wall_time_s: Wall-clock time of the loop [s] (not deterministic).
+    """
+
+    controller: str
+    robot: str
+    mask: str
+    target: Target
+    start: np.ndarray
+    settings: ReachSettings
+    trace: ReachTrace
+    reached: bool
+    end_reason: str
+    time_to_reach_s: float | None
+    dt: float
+    velocity_caps: np.ndarray
+    acceleration_caps: np.ndarray
+    wall_time_s: float
+
+    @property
+    def steps(self) -> int:
+        """Number of control steps run."""
+        return int(self.trace.t.shape[0])
+
+
+def run_reach(controller: Controller, target: Target, start: np.ndarray | None = None,
+              settings: ReachSettings | None = None, simulation: Simulation | None = None
+              ) -> ReachRun:
+    """Run one reach in MuJoCo, the controller in the loop.
+
+    Args:
+        controller: Any controller with ``solve(q, target, qdot_prev)``.
+        target: TCP goal, world frame.
+        start: Initial joint positions [rad]; default: the robot's home.
+        settings: End conditions; default ``ReachSettings()``.
+        simulation: A simulation to reuse (it is reset); default: a new one.
+
+    Returns:
+        The run, with its trace.
+    """
+    robot = controller.robot
+    settings = settings or ReachSettings()
+    dt = controller.params.dt
+    start = np.asarray(robot.home if start is None else start, dtype=float).reshape(-1)
+    if start.shape != (robot.nq,):
+        raise InvalidInput("start", f"needs {robot.nq} joint positions [rad] for {robot.name} "
+                                    f"(got {start.size})")
+    if not np.all(np.isfinite(start)):
+        raise NonFiniteInput("start")
+    if simulation is None:
+        simulation = Simulation(robot, control_dt=dt)
+    simulation.reset(start)
+    simulation.set_target(target.position)
+
+    max_steps = max(1, round(settings.duration / dt))
+    settle_steps = max(1, round(settings.settle_time / dt))
+    stall_steps = max(1, round(settings.stall_time / dt))
+    k = min(len(TASK_ROWS[controller.mask]), robot.nq)
+    trace = ReachTrace.allocate(max_steps, robot.nq, k)
+    qdot_prev = np.zeros(robot.nq)
+    within = stalled = 0
+    end_reason, steps = "timeout", max_steps
+
+    wall_start = time.perf_counter()
+    for i in range(max_steps):
+        q = simulation.q
+        solution = controller.solve(q, target, qdot_prev)
+        simulation.set_velocity_command(solution.qdot)
+        simulation.step()
+        qdot_measured = simulation.qvel
+        _record(trace, i, i * dt, q, solution, qdot_measured)
+        qdot_prev = solution.qdot
+
+        # End conditions: settled inside tolerance, or stalled outside it.
+        inside = (solution.position_error <= settings.position_tolerance
+                  and solution.orientation_error <= settings.orientation_tolerance)
+        within = within + 1 if inside else 0
+        slow = (np.max(np.abs(solution.qdot)) < settings.stall_speed
+                and np.max(np.abs(qdot_measured)) < settings.stall_speed)
+        stalled = stalled + 1 if (slow and not inside) else 0
+        if within >= settle_steps:
+            end_reason, steps = "reached", i + 1
+            break
+        if stalled >= stall_steps:
+            end_reason, steps = "stalled", i + 1
+            break
+    wall_time = time.perf_counter() - wall_start
+
+    reached = end_reason == "reached"
+    return ReachRun(
+        controller=controller.name, robot=robot.name, mask=controller.mask, target=target,
+        start=start, settings=settings, trace=trace.truncated(steps), reached=reached,
+        end_reason=end_reason,
+        time_to_reach_s=(steps - settle_steps) * dt if reached else None,
+        dt=dt, velocity_caps=controller.limits.velocity,
+        acceleration_caps=controller.limits.acceleration, wall_time_s=wall_time,
+    )
+
+
+def _record(trace: ReachTrace, i: int, t: float, q: np.ndarray, solution: Solution,
+            qdot_measured: np.ndarray) -> None:
+    trace.t[i] = t
+    trace.q[i] = q
+    trace.qdot[i] = solution.qdot
+    trace.qdot_demanded[i] = solution.qdot_demanded
+    trace.qdot_measured[i] = qdot_measured
+    trace.qdot_null[i] = solution.qdot_null
+    trace.leak[i] = solution.leak
+    trace.sigma[i] = solution.sigma
+    trace.manipulability[i] = solution.manipulability
+    trace.condition[i] = solution.condition
+    trace.damping[i] = solution.damping
+    trace.scales[i] = solution.scales
+    trace.binding[i] = GUARD_NAMES.index(solution.binding) if solution.binding != "none" else -1
+    trace.position_error[i] = solution.position_error
+    trace.orientation_error[i] = solution.orientation_error
+    trace.tcp_position[i] = solution.tcp_position

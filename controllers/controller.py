@@ -1,0 +1,104 @@
+"""Named controllers: the guarded law and the textbook baselines, bound to a robot.
+
+- ``guarded`` (default): adaptive damping, singularity guard, position-limit
+  braking, velocity and acceleration caps, null-space posture.
+- ``pinv``: the seed's truncated pseudo-inverse, no guards (shows the spikes).
+- ``dls``: constant-damping least squares, no guards.
+
+Every controller has ``solve(q, target, qdot_prev) -> Solution``; the closed
+loop (``controllers/closed_loop.py``) needs nothing else.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from controllers.params import ControllerParams
+from controllers.resolved_rate import Limits, Solution, resolved_rate_step
+from controllers.task import Target
+from models import Kinematics, Robot
+from models.exceptions import InvalidInput, UnknownName
+
+#: The base parameters of each named controller (before user overrides).
+PRESETS: dict[str, dict[str, object]] = {
+    "guarded": {"policy": "adaptive", "guarded": True},
+    "pinv": {"policy": "pinv", "guarded": False},
+    "dls": {"policy": "dls", "guarded": False},
+}
+
+CONTROLLER_NAMES = tuple(PRESETS)
+
+
+class Controller(Protocol):
+    """What the closed loop drives."""
+
+    name: str
+    robot: Robot
+    limits: Limits
+    params: ControllerParams
+    mask: str
+
+    def solve(self, q: np.ndarray, target: Target, qdot_prev: np.ndarray) -> Solution:
+        """Return the command for joint positions ``q`` [rad] toward ``target``."""
+        ...
+
+
+class ResolvedRateController:
+    """The resolved-rate law bound to one robot, one task mask and one parameter set.
+
+    Args:
+        name: Controller name (for reports).
+        robot: The robot.
+        params: Law parameters; caps and posture default to the robot's.
+        mask: Task mask name (``planar_xy``, ``position``, ``pose``).
+    """
+
+    def __init__(self, name: str, robot: Robot, params: ControllerParams, mask: str):
+        self.name = name
+        self.robot = robot
+        self.params = params
+        self.mask = mask
+        self.kinematics = Kinematics(robot)
+        n = robot.nq
+        for field_name in ("velocity_caps", "acceleration_caps", "posture"):
+            value = getattr(params, field_name)
+            if value is not None and value.shape != (n,):
+                raise InvalidInput(field_name, f"needs {n} numbers for {robot.name} "
+                                               f"(got {value.shape[0]})")
+        self.limits = Limits(
+            lower=np.asarray(robot.lower, dtype=float),
+            upper=np.asarray(robot.upper, dtype=float),
+            velocity=params.velocity_caps if params.velocity_caps is not None
+            else np.asarray(robot.velocity_caps, dtype=float),
+            acceleration=params.acceleration_caps if params.acceleration_caps is not None
+            else np.asarray(robot.acceleration_caps, dtype=float),
+            posture=params.posture if params.posture is not None
+            else np.asarray(robot.home, dtype=float),
+        )
+
+    def solve(self, q: np.ndarray, target: Target, qdot_prev: np.ndarray) -> Solution:
+        """One step of the law (see ``resolved_rate_step``)."""
+        return resolved_rate_step(self.kinematics, q, target, qdot_prev, self.mask,
+                                  self.limits, self.params)
+
+
+def make_controller(name: str, robot: Robot, mask: str, **overrides: object
+                    ) -> ResolvedRateController:
+    """Build a named controller for ``robot``.
+
+    Args:
+        name: One of ``CONTROLLER_NAMES``.
+        robot: The robot.
+        mask: Task mask name.
+        **overrides: ``ControllerParams`` fields to change (e.g. ``velocity_caps``).
+
+    Raises:
+        UnknownName: ``name`` or an override is not known.
+        InvalidInput: An override is out of range.
+    """
+    if name not in PRESETS:
+        raise UnknownName("controller", name, CONTROLLER_NAMES)
+    params = ControllerParams().with_overrides(**{**PRESETS[name], **overrides})
+    return ResolvedRateController(name, robot, params, mask)

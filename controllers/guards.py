@@ -1,0 +1,123 @@
+"""The guards: each takes a command and returns it limited, with its scale factor.
+
+A scale factor is 1 when the guard left the command alone and falls toward 0
+the harder it acted. They run in this order inside the law
+(``controllers/resolved_rate.py``):
+
+1. ``singularity_guard``: caps the task speed along thin directions of the
+   manipulability ellipsoid so the joint rates they induce stay bounded;
+   approaching a singularity decelerates, moving away is always allowed.
+2. ``position_limit_brake``: per joint, the speed toward a position limit is held
+   to what the acceleration cap can still stop before the limit.
+3. ``velocity_cap``: one scale on the whole vector so |q_dot_i| <= cap_i and the
+   direction of q_dot (so the TCP path) is kept.
+4. ``acceleration_limit``: moves from the previous command toward the new one by
+   at most a_max dt per joint; the result lies on the segment between two
+   commands inside the caps, so it is inside the caps too.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Guard names, in the order they act; also the column order of recorded scales.
+GUARD_NAMES = ("singularity", "position_limit", "velocity_cap", "acceleration")
+
+
+def singularity_guard(coefficients: np.ndarray, sigma: np.ndarray, gains: np.ndarray,
+                      sigma_rate: np.ndarray, sigma_guard: float, singular_speed: float
+                      ) -> tuple[np.ndarray, float]:
+    """Cap the task speed along each thin singular direction.
+
+    Direction i carries task speed ``c_i = u_i^T x_dot`` and induces joint speed
+    ``g_i |c_i|`` along ``v_i``. When ``sigma_i < sigma_guard`` that joint speed is
+    held to ``singular_speed`` if the motion moves away from the singularity
+    (``sigma_rate_i >= 0``) and to ``singular_speed * sigma_i / sigma_guard`` if it
+    approaches, so the approach slows to a stop as the ellipsoid flattens.
+
+    Args:
+        coefficients: (k,) task speeds along the columns of U ([m/s] or [rad/s]).
+        sigma: (k,) singular values, descending.
+        gains: (k,) inverse gains of the policy, ``q_dot = V diag(gains) c``.
+        sigma_rate: (k,) d sigma_i / dt under the unguarded command.
+        sigma_guard: Threshold below which a direction counts as thin.
+        singular_speed: Joint-space speed allowed along a thin direction [rad/s].
+
+    Returns:
+        The limited coefficients and the guard's scale (smallest ratio applied).
+    """
+    thin = sigma < sigma_guard
+    if not thin.any():
+        return coefficients, 1.0
+    allowed = np.where(sigma_rate < 0.0, singular_speed * sigma / sigma_guard, singular_speed)
+    induced = gains * np.abs(coefficients)
+    limited = thin & (induced > allowed)
+    if not limited.any():
+        return coefficients, 1.0
+    ratio = np.ones_like(sigma)
+    ratio[limited] = allowed[limited] / induced[limited]
+    return coefficients * ratio, float(ratio.min())
+
+
+def position_limit_brake(qdot: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                         acceleration_caps: np.ndarray) -> tuple[np.ndarray, float]:
+    """Hold each joint's speed toward a limit to ``sqrt(2 a_max d)``.
+
+    Args:
+        qdot: (n,) joint velocity command [rad/s].
+        q: (n,) joint positions [rad].
+        lower: (n,) lower position limits [rad].
+        upper: (n,) upper position limits [rad].
+        acceleration_caps: (n,) [rad/s^2], the deceleration assumed available.
+
+    Returns:
+        The braked command and the scale (smallest per-joint ratio applied).
+    """
+    up = np.sqrt(2.0 * acceleration_caps * np.maximum(upper - q, 0.0))
+    down = np.sqrt(2.0 * acceleration_caps * np.maximum(q - lower, 0.0))
+    braked = np.clip(qdot, -down, up)
+    changed = braked != qdot
+    if not changed.any():
+        return qdot, 1.0
+    return braked, float(np.min(braked[changed] / qdot[changed]))
+
+
+def velocity_cap(qdot: np.ndarray, caps: np.ndarray) -> tuple[np.ndarray, float]:
+    """Scale the whole command so that |q_dot_i| <= cap_i, keeping its direction.
+
+    Args:
+        qdot: (n,) joint velocity command [rad/s].
+        caps: (n,) joint velocity caps [rad/s], > 0.
+
+    Returns:
+        The scaled command and the scale factor in (0, 1].
+    """
+    worst = float(np.max(np.abs(qdot) / caps))
+    if worst <= 1.0:
+        return qdot, 1.0
+    scale = 1.0 / worst
+    return qdot * scale, scale
+
+
+def acceleration_limit(qdot: np.ndarray, qdot_prev: np.ndarray, acceleration_caps: np.ndarray,
+                       dt: float) -> tuple[np.ndarray, float]:
+    """Move from the previous command toward ``qdot`` by at most a_max dt per joint.
+
+    The step ``qdot - qdot_prev`` is scaled as one vector, so the command moves
+    along the straight segment between the two.
+
+    Args:
+        qdot: (n,) new command [rad/s].
+        qdot_prev: (n,) previous command [rad/s].
+        acceleration_caps: (n,) [rad/s^2], > 0.
+        dt: Control period [s].
+
+    Returns:
+        The limited command and the fraction of the step taken, in [0, 1].
+    """
+    step = qdot - qdot_prev
+    worst = float(np.max(np.abs(step) / (acceleration_caps * dt)))
+    if worst <= 1.0:
+        return qdot, 1.0
+    fraction = 1.0 / worst
+    return qdot_prev + step * fraction, fraction

@@ -1,0 +1,35 @@
+"""Null-space motion: secondary goals moved through N = V_null V_null^T.
+
+With J = U S V^T, the rows of V^T whose singular value is below the rank
+threshold (and the rows beyond the number of task rows) span the null space, so
+``N = I - J+ J`` is ``V_null V_null^T``. A joint velocity ``N z`` produces no
+task motion: the leak ``|J N z|`` is zero up to rounding and the truncated
+singular values.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def posture_velocity(q: np.ndarray, posture: np.ndarray, gain: float) -> np.ndarray:
+    """Joint velocity toward a posture [rad/s]: ``-gain (q - posture)``, gain in [1/s]."""
+    return gain * (posture - q)
+
+
+def limit_avoidance_velocity(q: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                             margin: float, gain: float) -> np.ndarray:
+    """Joint velocity pushing away from position limits [rad/s].
+
+    Zero farther than ``margin`` [rad] from both limits; inside the margin it
+    rises linearly, ``gain * (margin - distance)``, ``gain`` in [1/s].
+    """
+    push_up = np.maximum(margin - (q - lower), 0.0)
+    push_down = np.maximum(margin - (upper - q), 0.0)
+    return gain * (push_up - push_down)
+
+
+def project_null(Vt: np.ndarray, rank: int, z: np.ndarray) -> np.ndarray:
+    """Project a joint velocity ``z`` [rad/s] onto the null space spanned by ``Vt[rank:]``."""
+    basis = Vt[rank:]
+    return basis.T @ (basis @ z)

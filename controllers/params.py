@@ -1,0 +1,119 @@
+"""Parameters of the resolved-rate law, validated once, with units.
+
+Singular values of the masked Jacobian carry the task rows' units: [m/rad] for
+position rows and [1] (rad/rad) for orientation rows. Thresholds on singular
+values (``pinv_eps``, ``sigma_damping``, ``sigma_guard``) and damping factors
+(``damping``, ``damping_max``) are in those units.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+
+from models.exceptions import InvalidInput, UnknownName
+
+#: Inverse policies, by name. See ``controllers/inverse_policies.py``.
+POLICY_NAMES = ("pinv", "dls", "adaptive", "filtered")
+
+
+def _positive(name: str, value: float) -> None:
+    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+        raise InvalidInput(name, f"must be a finite number > 0 (got {value!r})")
+
+
+def _non_negative(name: str, value: float) -> None:
+    if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+        raise InvalidInput(name, f"must be a finite number >= 0 (got {value!r})")
+
+
+def _positive_vector(name: str, value: np.ndarray | None, n: int | None) -> np.ndarray | None:
+    if value is None:
+        return None
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim != 1 or (n is not None and arr.shape[0] != n):
+        raise InvalidInput(name, f"must be {n} numbers, one per joint (got shape {arr.shape})")
+    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise InvalidInput(name, f"every entry must be a finite number > 0 (got {arr.tolist()})")
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Every number the control law uses.
+
+    Attributes:
+        dt: Control period [s].
+        gain: Proportional task gain [1/s]: desired twist = gain * task error.
+        max_linear_speed: Task-space linear speed limit [m/s].
+        max_angular_speed: Task-space angular speed limit [rad/s].
+        policy: Inverse policy name, one of ``POLICY_NAMES``.
+        pinv_eps: ``pinv`` truncation: singular values below it get a zero inverse.
+        damping: ``dls`` constant damping factor lambda.
+        damping_max: ``adaptive``/``filtered`` damping reached at sigma = 0.
+        sigma_damping: ``adaptive``/``filtered`` threshold below which damping rises.
+        guarded: Apply the guards (singularity, position limits, velocity caps,
+            acceleration caps) and the null-space objective. ``False`` gives the
+            textbook law ``q_dot = J+ x_dot``.
+        sigma_guard: Singularity guard threshold: directions whose singular value
+            is below it are speed-limited.
+        singular_speed: Joint-space speed allowed along a thin direction when
+            moving away from the singularity [rad/s]; approaching, the allowance
+            ramps linearly to zero as sigma -> 0. ``None``: the smallest velocity cap.
+        null_gain: Posture gain toward ``posture`` through the null space [1/s].
+        limit_margin: Joint-limit avoidance acts within this distance of a limit [rad].
+        limit_gain: Joint-limit avoidance gain [1/s].
+        velocity_caps: Joint velocity caps [rad/s]; ``None``: the robot's defaults.
+        acceleration_caps: Joint acceleration caps [rad/s^2]; ``None``: the robot's.
+        posture: Null-space posture reference [rad]; ``None``: the robot's home.
+    """
+
+    dt: float = 0.002
+    gain: float = 5.0
+    max_linear_speed: float = 0.5
+    max_angular_speed: float = 1.5
+    policy: str = "adaptive"
+    pinv_eps: float = 1e-6
+    damping: float = 0.05
+    damping_max: float = 0.05
+    sigma_damping: float = 0.03
+    guarded: bool = True
+    sigma_guard: float = 0.05
+    singular_speed: float | None = None
+    null_gain: float = 1.0
+    limit_margin: float = 0.15
+    limit_gain: float = 2.0
+    velocity_caps: np.ndarray | None = field(default=None, compare=False)
+    acceleration_caps: np.ndarray | None = field(default=None, compare=False)
+    posture: np.ndarray | None = field(default=None, compare=False)
+
+    def __post_init__(self) -> None:
+        for name in ("dt", "gain", "max_linear_speed", "max_angular_speed", "pinv_eps",
+                     "sigma_damping", "sigma_guard"):
+            _positive(name, getattr(self, name))
+        for name in ("damping", "damping_max", "null_gain", "limit_margin", "limit_gain"):
+            _non_negative(name, getattr(self, name))
+        if self.singular_speed is not None:
+            _positive("singular_speed", self.singular_speed)
+        if self.policy not in POLICY_NAMES:
+            raise UnknownName("policy", self.policy, POLICY_NAMES)
+        if self.policy == "dls" and self.damping <= 0:
+            raise InvalidInput("damping", "must be > 0 for the dls policy")
+        for name in ("velocity_caps", "acceleration_caps"):
+            object.__setattr__(self, name, _positive_vector(name, getattr(self, name), None))
+        if self.posture is not None:
+            posture = np.asarray(self.posture, dtype=float)
+            if posture.ndim != 1 or not np.all(np.isfinite(posture)):
+                raise InvalidInput("posture", "must be finite numbers, one per joint")
+            object.__setattr__(self, "posture", posture)
+
+    def with_overrides(self, **overrides: object) -> ControllerParams:
+        """Return a copy with some fields replaced; unknown names raise ``UnknownName``."""
+        names = tuple(f.name for f in fields(self))
+        for key in overrides:
+            if key not in names:
+                raise UnknownName("controller parameter", key, names)
+        return replace(self, **overrides)

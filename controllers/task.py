@@ -1,0 +1,111 @@
+"""Task space: which twist rows are controlled, the task error and the desired twist.
+
+Twists are ordered ``[v_x, v_y, v_z, w_x, w_y, w_z]`` in the world frame
+(Pinocchio's LOCAL_WORLD_ALIGNED convention at the TCP).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from models.exceptions import InvalidInput, NonFiniteInput
+
+#: Task masks by name: the twist rows each one controls.
+TASK_ROWS: dict[str, tuple[int, ...]] = {
+    "planar_xy": (0, 1),
+    "position": (0, 1, 2),
+    "pose": (0, 1, 2, 3, 4, 5),
+}
+
+
+@dataclass(frozen=True)
+class Target:
+    """A TCP goal in the world frame.
+
+    Attributes:
+        position: Target TCP position [m], shape (3,).
+        rotation: Target TCP orientation (3x3 rotation matrix), or ``None`` when
+            only the position is controlled.
+    """
+
+    position: np.ndarray
+    rotation: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        position = np.asarray(self.position, dtype=float).reshape(-1)
+        if position.shape != (3,):
+            raise InvalidInput("target", f"needs 3 numbers x y z [m] (got {position.size})")
+        if not np.all(np.isfinite(position)):
+            raise NonFiniteInput("target")
+        object.__setattr__(self, "position", position)
+        if self.rotation is not None:
+            rotation = np.asarray(self.rotation, dtype=float)
+            if rotation.shape != (3, 3) or not np.all(np.isfinite(rotation)):
+                raise InvalidInput("rpy", "must give a finite 3x3 rotation")
+            object.__setattr__(self, "rotation", rotation)
+
+    @staticmethod
+    def from_rpy(position: np.ndarray, rpy: np.ndarray | None) -> Target:
+        """Build a target from a position [m] and optional roll, pitch, yaw [rad]."""
+        if rpy is None:
+            return Target(position)
+        rpy = np.asarray(rpy, dtype=float).reshape(-1)
+        if rpy.shape != (3,):
+            raise InvalidInput("rpy", f"needs 3 numbers roll pitch yaw [rad] (got {rpy.size})")
+        if not np.all(np.isfinite(rpy)):
+            raise NonFiniteInput("rpy")
+        return Target(position, pin.rpy.rpyToMatrix(rpy))
+
+
+def task_mask(planar: bool, orientation: bool) -> str:
+    """Name the task mask for a robot kind and a target kind."""
+    if planar:
+        if orientation:
+            raise InvalidInput("rpy", "a planar arm controls x and y only; leave --rpy out")
+        return "planar_xy"
+    return "pose" if orientation else "position"
+
+
+def task_error(position: np.ndarray, rotation: np.ndarray, target: Target) -> np.ndarray:
+    """Full 6-D task error in the world frame.
+
+    Args:
+        position: Current TCP position [m].
+        rotation: Current TCP rotation matrix.
+        target: The goal.
+
+    Returns:
+        ``[target - position [m], log3(R_target R^T) [rad]]``; the angular part is
+        zero when the target has no orientation.
+    """
+    error = np.zeros(6)
+    error[:3] = target.position - position
+    if target.rotation is not None:
+        error[3:] = pin.log3(target.rotation @ rotation.T)
+    return error
+
+
+def desired_twist(error: np.ndarray, gain: float, max_linear: float, max_angular: float
+                  ) -> np.ndarray:
+    """Proportional twist toward the target, speed-limited per part.
+
+    Args:
+        error: 6-D task error ([m], [rad]).
+        gain: Proportional gain [1/s].
+        max_linear: Linear speed limit [m/s]: the linear part is scaled down to it.
+        max_angular: Angular speed limit [rad/s]: the angular part is scaled down to it.
+
+    Returns:
+        The desired twist ``[v [m/s], w [rad/s]]``, direction of each part kept.
+    """
+    twist = gain * error
+    linear = float(np.linalg.norm(twist[:3]))
+    if linear > max_linear:
+        twist[:3] *= max_linear / linear
+    angular = float(np.linalg.norm(twist[3:]))
+    if angular > max_angular:
+        twist[3:] *= max_angular / angular
+    return twist

@@ -1,0 +1,191 @@
+"""The resolved-rate law on closed-form planar arms: guarantees and policies."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from controllers import guards
+from controllers.inverse_policies import POLICIES
+from controllers.params import POLICY_NAMES, ControllerParams
+from controllers.resolved_rate import Limits, resolved_rate_step
+from controllers.task import Target
+from models.exceptions import InvalidInput, NonFiniteInput, UnknownName
+from tests.planar_kinematics import PlanarKinematics
+
+TWO = PlanarKinematics((1.0, 1.0))
+THREE = PlanarKinematics((1.0, 0.8, 0.5))
+
+
+def limits(n: int, cap: float = 2.0, accel: float = 10.0) -> Limits:
+    return Limits(lower=np.full(n, -3.0), upper=np.full(n, 3.0), velocity=np.full(n, cap),
+                  acceleration=np.full(n, accel), posture=np.zeros(n))
+
+
+angles = st.floats(-3.0, 3.0, allow_nan=False)
+# Exact singular configurations are drawn on purpose, often.
+singular_angle = st.sampled_from([0.0, np.pi, -np.pi, 1e-12, -1e-9, 3.0])
+coordinate = st.floats(-5.0, 5.0, allow_nan=False)
+speed = st.floats(-50.0, 50.0, allow_nan=False)
+
+
+@settings(max_examples=400, deadline=None, derandomize=True)
+@given(q1=angles, q2=st.one_of(angles, singular_angle), x=coordinate, y=coordinate,
+       prev=st.tuples(speed, speed), policy=st.sampled_from(POLICY_NAMES),
+       cap=st.floats(0.01, 10.0))
+def test_guarded_never_exceeds_caps_planar2(q1, q2, x, y, prev, policy, cap):
+    params = ControllerParams(policy=policy)
+    solution = resolved_rate_step(TWO, np.array([q1, q2]), Target([x, y, 0.0]),
+                                  np.array(prev), "planar_xy", limits(2, cap), params)
+    assert np.all(np.isfinite(solution.qdot))
+    assert np.all(np.abs(solution.qdot) <= cap)
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(q=st.tuples(angles, st.one_of(angles, singular_angle), st.one_of(angles, singular_angle)),
+       x=coordinate, y=coordinate, yaw=st.floats(-4, 4), policy=st.sampled_from(POLICY_NAMES))
+def test_guarded_never_exceeds_caps_planar3_pose(q, x, y, yaw, policy):
+    params = ControllerParams(policy=policy)
+    rotation = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0],
+                         [0, 0, 1]])
+    caps = np.array([0.5, 1.0, 3.0])
+    lim = limits(3)._replace(velocity=caps)
+    solution = resolved_rate_step(THREE, np.array(q), Target([x, y, 0.0], rotation),
+                                  np.zeros(3), "pose", lim, params)
+    assert np.all(np.abs(solution.qdot) <= caps)
+    assert np.all(np.isfinite(solution.qdot_demanded))
+
+
+def test_unguarded_pinv_spikes_but_stays_finite():
+    # Next to the stretched singularity a radial demand needs huge joint rates.
+    params = ControllerParams(policy="pinv", guarded=False)
+    q = np.array([0.0, 1e-4])
+    solution = resolved_rate_step(TWO, q, Target([3.0, 0.0, 0.0]), np.zeros(2), "planar_xy",
+                                  limits(2), params)
+    assert np.all(np.isfinite(solution.qdot))
+    assert np.max(np.abs(solution.qdot)) > 1e3  # the spike the guards exist to prevent
+    guarded = resolved_rate_step(TWO, q, Target([3.0, 0.0, 0.0]), np.zeros(2), "planar_xy",
+                                 limits(2), ControllerParams())
+    assert np.max(np.abs(guarded.qdot)) <= 2.0
+
+
+def test_exact_singularity_pinv_truncates_without_nan():
+    params = ControllerParams(policy="pinv", guarded=False)
+    solution = resolved_rate_step(TWO, np.zeros(2), Target([3.0, 0.5, 0.0]), np.zeros(2),
+                                  "planar_xy", limits(2), params)
+    assert np.all(np.isfinite(solution.qdot))
+    # Only the range direction u1 = (0, 1) is served: the tip moves along y only.
+    tip_velocity = TWO.update(np.zeros(2))[2][:2] @ solution.qdot
+    assert abs(tip_velocity[0]) < 1e-12 and tip_velocity[1] > 0
+
+
+def test_singularity_guard_decelerates_approach_and_allows_escape():
+    sigma = np.array([2.0, 0.01])
+    gains = 1.0 / sigma
+    coefficients = np.array([0.1, 0.1])  # induces 10 rad/s along v2
+    approach, scale_in = guards.singularity_guard(coefficients, sigma, gains,
+                                                  np.array([0.0, -1.0]), 0.05, 2.0)
+    away, scale_out = guards.singularity_guard(coefficients, sigma, gains,
+                                               np.array([0.0, 1.0]), 0.05, 2.0)
+    assert gains[1] * abs(approach[1]) == pytest.approx(2.0 * 0.01 / 0.05)
+    assert gains[1] * abs(away[1]) == pytest.approx(2.0)
+    assert scale_in < scale_out < 1.0
+    assert approach[0] == away[0] == 0.1  # the fat direction is untouched
+
+
+def test_guard_scale_is_one_far_from_singularities():
+    solution = resolved_rate_step(TWO, np.array([0.3, 1.2]), Target([1.2, 0.9, 0.0]),
+                                  np.zeros(2), "planar_xy", limits(2, cap=100, accel=1e6),
+                                  ControllerParams())
+    assert solution.scales == (1.0, 1.0, 1.0, 1.0)
+    assert solution.binding == "none"
+
+
+def test_velocity_cap_keeps_direction():
+    qdot = np.array([3.0, -1.0, 0.5])
+    scaled, scale = guards.velocity_cap(qdot, np.array([1.0, 1.0, 1.0]))
+    assert scale == pytest.approx(1 / 3)
+    assert np.allclose(np.cross(scaled, qdot), 0)
+    assert np.max(np.abs(scaled)) == pytest.approx(1.0)
+
+
+def test_acceleration_limit_bounds_change():
+    new, fraction = guards.acceleration_limit(np.array([1.0, 0.0]), np.zeros(2),
+                                              np.array([10.0, 10.0]), 0.002)
+    assert np.max(np.abs(new)) == pytest.approx(0.02)
+    assert fraction == pytest.approx(0.02)
+
+
+def test_position_limit_brake_stops_at_limit_and_lets_go_back():
+    q = np.array([2.999999, 0.0])
+    braked, scale = guards.position_limit_brake(np.array([1.0, 1.0]), q, np.full(2, -3),
+                                                np.full(2, 3), np.full(2, 10))
+    assert braked[0] < 0.01 and braked[1] == 1.0 and scale < 0.01
+    back, scale_back = guards.position_limit_brake(np.array([-1.0, 1.0]), q, np.full(2, -3),
+                                                   np.full(2, 3), np.full(2, 10))
+    assert back[0] == -1.0 and scale_back == 1.0
+
+
+def test_null_space_motion_does_not_move_the_task():
+    # The 3-link arm doing an xy task has a 1-D null space: posture moves through it.
+    params = ControllerParams(null_gain=3.0)
+    lim = limits(3, cap=100, accel=1e6)._replace(posture=np.array([1.0, -1.0, 1.0]))
+    solution = resolved_rate_step(THREE, np.array([0.2, 0.4, 0.3]), Target([1.0, 1.0, 0.0]),
+                                  np.zeros(3), "planar_xy", lim, params)
+    assert np.linalg.norm(solution.qdot_null) > 0.1
+    assert solution.leak < 1e-12
+
+
+@pytest.mark.parametrize("policy", POLICY_NAMES)
+def test_policies_agree_far_from_singularities(policy):
+    sigma = np.array([2.0, 1.0, 0.5])
+    gains, damping = POLICIES[policy](sigma, ControllerParams())
+    if policy == "dls":
+        assert damping > 0 and np.allclose(gains, sigma / (sigma**2 + damping**2))
+    else:
+        assert damping == 0 and np.allclose(gains, 1 / sigma)
+
+
+def test_adaptive_damping_rises_smoothly():
+    params = ControllerParams()
+    lams = [POLICIES["adaptive"](np.array([1.0, s]), params)[1]
+            for s in np.linspace(0.0, 0.05, 51)]
+    assert lams[0] == pytest.approx(params.damping_max)
+    assert lams[-1] == 0.0
+    assert np.all(np.diff(lams) <= 0)
+
+
+def test_filtered_damps_only_small_directions():
+    gains, _ = POLICIES["filtered"](np.array([1.0, 0.001]), ControllerParams())
+    assert gains[0] == 1.0 and gains[1] < 1.0
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_q_raises(bad):
+    with pytest.raises(NonFiniteInput, match="q"):
+        resolved_rate_step(TWO, np.array([0.0, bad]), Target([1.0, 1.0, 0.0]), np.zeros(2),
+                           "planar_xy", limits(2), ControllerParams())
+
+
+def test_non_finite_target_raises():
+    with pytest.raises(NonFiniteInput, match="target"):
+        Target([np.nan, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("field,value", [("gain", 0.0), ("gain", -1.0), ("dt", np.nan),
+                                         ("sigma_guard", 0.0)])
+def test_params_validation_names_the_field(field, value):
+    with pytest.raises(InvalidInput, match=field):
+        ControllerParams(**{field: value})
+
+
+def test_non_positive_cap_rejected():
+    with pytest.raises(InvalidInput, match="velocity_caps"):
+        ControllerParams(velocity_caps=np.array([1.0, 0.0]))
+
+
+def test_unknown_policy_lists_names():
+    with pytest.raises(UnknownName, match="adaptive"):
+        ControllerParams(policy="magic")
