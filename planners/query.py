@@ -1,0 +1,58 @@
+"""Checks shared by every planner on a start/goal query."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from models.exceptions import InvalidInput, NonFiniteInput
+from planners.path import NoPathReason
+from planners.world2d import World2D
+
+
+def as_point(value: ArrayLike, field: str) -> np.ndarray:
+    """Return ``value`` as a finite ``(2,)`` float array [m].
+
+    Args:
+        value: A point ``(x, y)`` [m].
+        field: The argument name used in error messages (``start`` or ``goal``).
+
+    Returns:
+        The point as a new array.
+
+    Raises:
+        InvalidInput: ``value`` is not two numbers, or holds NaN/inf.
+    """
+    try:
+        point = np.array(value, dtype=float)
+    except (TypeError, ValueError) as error:
+        raise InvalidInput(field, "must be a point (x, y) of two numbers") from error
+    if point.shape != (2,):
+        raise InvalidInput(field, f"must be a point (x, y) (got shape {point.shape})")
+    if not np.all(np.isfinite(point)):
+        raise NonFiniteInput(field)
+    return point
+
+
+def query_failure(world: World2D, start: np.ndarray, goal: np.ndarray) -> NoPathReason | None:
+    """Why the query cannot be answered at all, or ``None`` if both ends are free.
+
+    The start is checked before the goal, and the box before the obstacles.
+
+    Args:
+        world: The world.
+        start: Start point [m].
+        goal: Goal point [m].
+
+    Returns:
+        The first failing check as a :class:`NoPathReason`, or ``None``.
+    """
+    if not world.contains(start):
+        return NoPathReason.START_OUTSIDE_BOUNDS
+    if world.in_collision(start):
+        return NoPathReason.START_IN_COLLISION
+    if not world.contains(goal):
+        return NoPathReason.GOAL_OUTSIDE_BOUNDS
+    if world.in_collision(goal):
+        return NoPathReason.GOAL_IN_COLLISION
+    return None
