@@ -14,13 +14,13 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from scenes.simulation import Simulation
 
 from controllers.controller import Controller
 from controllers.guards import GUARD_NAMES
 from controllers.resolved_rate import Solution
 from controllers.task import TASK_ROWS, Target
 from models.exceptions import InvalidInput, NonFiniteInput
+from scenes.simulation import Simulation
 
 
 @dataclass(frozen=True)
@@ -32,21 +32,23 @@ class ReachSettings:
         position_tolerance: Reached when the position error is below it [m].
         orientation_tolerance: ... and the orientation error below it [rad].
         settle_time: ... continuously for this long [s].
-        stall_speed: The arm counts as stalled when every commanded and measured
-            joint speed stays below this [rad/s] ...
-        stall_time: ... for this long [s] while not within tolerance.
+        stall_time: The arm counts as stalled when, outside the tolerance, the
+            errors have improved by less than ``stall_progress`` over this long [s]
+            (an unreachable target has converged to its closest point).
+        stall_progress: Position progress below which the arm is stalled [m]; the
+            orientation counterpart is ``10 * stall_progress`` [rad].
     """
 
     duration: float = 5.0
     position_tolerance: float = 1e-3
     orientation_tolerance: float = 0.01
     settle_time: float = 0.1
-    stall_speed: float = 1e-3
     stall_time: float = 0.5
+    stall_progress: float = 1e-5
 
     def __post_init__(self) -> None:
         for name in ("duration", "position_tolerance", "orientation_tolerance",
-                     "settle_time", "stall_speed", "stall_time"):
+                     "settle_time", "stall_time", "stall_progress"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise InvalidInput(name, f"must be a finite number > 0 (got {value!r})")
@@ -186,7 +188,7 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
     k = min(len(TASK_ROWS[controller.mask]), robot.nq)
     trace = ReachTrace.allocate(max_steps, robot.nq, k)
     qdot_prev = np.zeros(robot.nq)
-    within = stalled = 0
+    within = 0
     end_reason, steps = "timeout", max_steps
 
     wall_start = time.perf_counter()
@@ -203,13 +205,10 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
         inside = (solution.position_error <= settings.position_tolerance
                   and solution.orientation_error <= settings.orientation_tolerance)
         within = within + 1 if inside else 0
-        slow = (np.max(np.abs(solution.qdot)) < settings.stall_speed
-                and np.max(np.abs(qdot_measured)) < settings.stall_speed)
-        stalled = stalled + 1 if (slow and not inside) else 0
         if within >= settle_steps:
             end_reason, steps = "reached", i + 1
             break
-        if stalled >= stall_steps:
+        if not inside and i >= stall_steps and _stalled(trace, i, stall_steps, settings):
             end_reason, steps = "stalled", i + 1
             break
     wall_time = time.perf_counter() - wall_start
@@ -223,6 +222,13 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
         dt=dt, velocity_caps=controller.limits.velocity,
         acceleration_caps=controller.limits.acceleration, wall_time_s=wall_time,
     )
+
+
+def _stalled(trace: ReachTrace, i: int, window: int, settings: ReachSettings) -> bool:
+    """True when neither error has improved enough over the last ``window`` steps."""
+    progress = trace.position_error[i - window] - trace.position_error[i]
+    turned = trace.orientation_error[i - window] - trace.orientation_error[i]
+    return progress < settings.stall_progress and turned < 10 * settings.stall_progress
 
 
 def _record(trace: ReachTrace, i: int, t: float, q: np.ndarray, solution: Solution,

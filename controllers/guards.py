@@ -4,7 +4,7 @@ A scale factor is 1 when the guard left the command alone and falls toward 0
 the harder it acted. They run in this order inside the law
 (``controllers/resolved_rate.py``):
 
-1. ``singularity_guard``: caps the task speed along thin directions of the
+1. ``singularity_caps``: caps the task speed along thin directions of the
    manipulability ellipsoid so the joint rates they induce stay bounded;
    approaching a singularity decelerates, moving away is always allowed.
 2. ``position_limit_brake``: per joint, the speed toward a position limit is held
@@ -24,19 +24,18 @@ import numpy as np
 GUARD_NAMES = ("singularity", "position_limit", "velocity_cap", "acceleration")
 
 
-def singularity_guard(coefficients: np.ndarray, sigma: np.ndarray, gains: np.ndarray,
-                      sigma_rate: np.ndarray, sigma_guard: float, singular_speed: float
-                      ) -> tuple[np.ndarray, float]:
-    """Cap the task speed along each thin singular direction.
+def singularity_caps(sigma: np.ndarray, gains: np.ndarray, sigma_rate: np.ndarray,
+                     sigma_guard: float, singular_speed: float) -> np.ndarray:
+    """Task-speed caps along each singular direction: the singularity guard.
 
-    Direction i carries task speed ``c_i = u_i^T x_dot`` and induces joint speed
+    Direction i, with task speed ``c_i = u_i^T x_dot``, induces joint speed
     ``g_i |c_i|`` along ``v_i``. When ``sigma_i < sigma_guard`` that joint speed is
     held to ``singular_speed`` if the motion moves away from the singularity
     (``sigma_rate_i >= 0``) and to ``singular_speed * sigma_i / sigma_guard`` if it
-    approaches, so the approach slows to a stop as the ellipsoid flattens.
+    approaches, so the approach slows to a stop as the ellipsoid flattens while
+    backing out is never blocked.
 
     Args:
-        coefficients: (k,) task speeds along the columns of U ([m/s] or [rad/s]).
         sigma: (k,) singular values, descending.
         gains: (k,) inverse gains of the policy, ``q_dot = V diag(gains) c``.
         sigma_rate: (k,) d sigma_i / dt under the unguarded command.
@@ -44,19 +43,33 @@ def singularity_guard(coefficients: np.ndarray, sigma: np.ndarray, gains: np.nda
         singular_speed: Joint-space speed allowed along a thin direction [rad/s].
 
     Returns:
-        The limited coefficients and the guard's scale (smallest ratio applied).
+        (k,) caps on ``|c_i|`` ([m/s] or [rad/s]); ``inf`` for directions left alone.
     """
-    thin = sigma < sigma_guard
-    if not thin.any():
-        return coefficients, 1.0
     allowed = np.where(sigma_rate < 0.0, singular_speed * sigma / sigma_guard, singular_speed)
-    induced = gains * np.abs(coefficients)
-    limited = thin & (induced > allowed)
-    if not limited.any():
-        return coefficients, 1.0
-    ratio = np.ones_like(sigma)
-    ratio[limited] = allowed[limited] / induced[limited]
-    return coefficients * ratio, float(ratio.min())
+    caps = np.full_like(sigma, np.inf)
+    thin = (sigma < sigma_guard) & (gains > 0.0)
+    caps[thin] = allowed[thin] / gains[thin]
+    return caps
+
+
+def cap_coefficients(coefficients: np.ndarray, caps: np.ndarray, demanded: np.ndarray
+                     ) -> tuple[np.ndarray, float]:
+    """Clip task speeds to their caps; the scale compares the caps with the demand.
+
+    Args:
+        coefficients: (k,) task speeds to clip.
+        caps: (k,) caps on their magnitudes (``singularity_caps``).
+        demanded: (k,) the speed-limited demand, for the reported scale.
+
+    Returns:
+        The clipped speeds and the guard's scale: the smallest ``cap_i / |demanded_i|``,
+        1 when no cap is below the demand.
+    """
+    clipped = np.clip(coefficients, -caps, caps)
+    magnitude = np.abs(demanded)
+    below = caps < magnitude
+    scale = float(np.min(caps[below] / magnitude[below])) if below.any() else 1.0
+    return clipped, scale
 
 
 def position_limit_brake(qdot: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndarray,

@@ -4,9 +4,10 @@ One step, from the joint positions ``q`` and a TCP target to a joint velocity
 command:
 
 1. Kinematics (Pinocchio): TCP pose and the 6 x n Jacobian, world-aligned.
-2. Task: error -> desired twist (gain [1/s], speed limits); keep the masked rows.
+2. Task: error -> desired twist (gain [1/s]); keep the masked rows.
 3. SVD of the masked Jacobian, ``J = U diag(sigma) V^T``, every step.
-4. Inverse policy: gains ``g_i`` so that ``q_dot = V diag(g) U^T x_dot``.
+4. Inverse policy: gains ``g_i`` so that ``q_dot = V diag(g) U^T x_dot``; the
+   task-space speed limits apply to the twist this command produces.
 5. Null space: posture and joint-limit avoidance moved through ``V_null V_null^T``.
 6. Guards (when ``params.guarded``): singularity, position limits, velocity caps,
    acceleration caps, in that order (``controllers/guards.py``).
@@ -27,7 +28,7 @@ from controllers.inverse_policies import POLICIES
 from controllers.null_space import limit_avoidance_velocity, posture_velocity, project_null
 from controllers.params import ControllerParams
 from controllers.svd import JacobianSvd, condition_number, jacobian_svd, manipulability, rank
-from controllers.task import TASK_ROWS, Target, desired_twist, task_error
+from controllers.task import TASK_ROWS, Target, speed_limit_scale, task_error
 from models.exceptions import InvalidInput, NonFiniteInput
 
 
@@ -69,7 +70,7 @@ class Solution(NamedTuple):
         qdot_demanded: The command before any guard [rad/s] (task + null space).
         qdot_null: Null-space part of the command [rad/s].
         leak: Task-space motion of the null-space part, ``|J q_dot_null|``.
-        twist: Desired masked twist ([m/s], [rad/s]).
+        twist: Desired masked twist, gain * error ([m/s], [rad/s]), before limits.
         tcp_position: TCP position [m], world frame.
         position_error: TCP position error norm [m].
         orientation_error: TCP orientation error angle [rad] (0 when not controlled).
@@ -129,8 +130,7 @@ def resolved_rate_step(kinematics: KinematicsLike, q: np.ndarray, target: Target
     # 1-2. Kinematics and the task: error -> desired twist, masked rows only.
     position, rotation, jacobian_full = kinematics.update(q)
     error = task_error(position, rotation, target)
-    twist = desired_twist(error, params.gain, params.max_linear_speed,
-                          params.max_angular_speed)[rows]
+    twist = params.gain * error[rows]
     jacobian = jacobian_full[rows]
 
     # 3. SVD every step, on the masked Jacobian.
@@ -140,10 +140,12 @@ def resolved_rate_step(kinematics: KinematicsLike, q: np.ndarray, target: Target
     U_k = svd.U[:, :k]
     V_k = svd.Vt[:k].T
 
-    # 4. Inverse policy: joint velocity for the task, before any guard.
+    # 4. Inverse policy; the speed limits scale what the command will produce.
     gains, damping = POLICIES[params.policy](sigma, params)
-    coefficients = U_k.T @ twist  # task speed along each singular direction
-    qdot_task = V_k @ (gains * coefficients)
+    transmission = sigma * gains  # produced / demanded task speed, per direction
+    coefficients = U_k.T @ twist  # task speed demanded along each singular direction
+    demanded = coefficients * _speed_scale(U_k, transmission * coefficients, mask, params)
+    qdot_task = V_k @ (gains * demanded)
 
     if not params.guarded:  # textbook law: q_dot = J+ x_dot, nothing else.
         zero = np.zeros_like(q)
@@ -164,9 +166,11 @@ def resolved_rate_step(kinematics: KinematicsLike, q: np.ndarray, target: Target
         jacobian_rate = kinematics.jacobian_time_variation(q, qdot_demanded)[rows]
         sigma_rate = np.einsum("ij,ij->j", U_k, jacobian_rate @ V_k)
         speed = params.singular_speed or float(limits.velocity.min())
-        coefficients, singularity_scale = guards.singularity_guard(
-            coefficients, sigma, gains, sigma_rate, params.sigma_guard, speed)
-        qdot_task = V_k @ (gains * coefficients)
+        caps = guards.singularity_caps(sigma, gains, sigma_rate, params.sigma_guard, speed)
+        limited, singularity_scale = guards.cap_coefficients(coefficients, caps, demanded)
+        # The speed limits apply again to what the capped command produces.
+        limited = limited * _speed_scale(U_k, transmission * limited, mask, params)
+        qdot_task = V_k @ (gains * limited)
     qdot = qdot_task + qdot_null
 
     # 6b-d. Position-limit braking, one direction-keeping velocity scale, acceleration.
@@ -182,6 +186,13 @@ def resolved_rate_step(kinematics: KinematicsLike, q: np.ndarray, target: Target
     scales = (singularity_scale, position_scale, velocity_scale, acceleration_scale)
     return _solution(qdot, qdot_demanded, qdot_null, leak, twist, position, error, svd,
                      damping, scales)
+
+
+def _speed_scale(U_k: np.ndarray, produced: np.ndarray, mask: str, params: ControllerParams
+                 ) -> float:
+    """Speed-limit scale of the twist ``U_k @ produced`` (see ``speed_limit_scale``)."""
+    return speed_limit_scale(U_k @ produced, mask, params.max_linear_speed,
+                             params.max_angular_speed)
 
 
 def _solution(qdot: np.ndarray, qdot_demanded: np.ndarray, qdot_null: np.ndarray, leak: float,

@@ -6,6 +6,7 @@ Twists are ordered ``[v_x, v_y, v_z, w_x, w_y, w_z]`` in the world frame
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -88,24 +89,32 @@ def task_error(position: np.ndarray, rotation: np.ndarray, target: Target) -> np
     return error
 
 
-def desired_twist(error: np.ndarray, gain: float, max_linear: float, max_angular: float
-                  ) -> np.ndarray:
-    """Proportional twist toward the target, speed-limited per part.
+def speed_limit_scale(twist: np.ndarray, mask: str, max_linear: float, max_angular: float
+                      ) -> float:
+    """Scale that brings a masked twist within the task-space speed limits.
+
+    Applied to the twist the command will actually produce (``J q_dot``), not to
+    the demand: a component the arm cannot produce near a singularity then
+    does not slow the components it can.
 
     Args:
-        error: 6-D task error ([m], [rad]).
-        gain: Proportional gain [1/s].
-        max_linear: Linear speed limit [m/s]: the linear part is scaled down to it.
-        max_angular: Angular speed limit [rad/s]: the angular part is scaled down to it.
+        twist: Masked twist, rows as in ``TASK_ROWS[mask]`` ([m/s], [rad/s]).
+        mask: Task mask name.
+        max_linear: Linear speed limit [m/s].
+        max_angular: Angular speed limit [rad/s].
 
     Returns:
-        The desired twist ``[v [m/s], w [rad/s]]``, direction of each part kept.
+        ``min(1, max_linear / |v|, max_angular / |w|)``: one scale, direction kept.
     """
-    twist = gain * error
-    linear = float(np.linalg.norm(twist[:3]))
-    if linear > max_linear:
-        twist[:3] *= max_linear / linear
-    angular = float(np.linalg.norm(twist[3:]))
-    if angular > max_angular:
-        twist[3:] *= max_angular / angular
-    return twist
+    n_linear = min(len(TASK_ROWS[mask]), 3)
+    linear = twist[:n_linear]
+    scale = 1.0
+    speed = math.sqrt(linear @ linear)
+    if speed > max_linear:
+        scale = max_linear / speed
+    if twist.shape[0] > 3:
+        angular = twist[3:]
+        speed = math.sqrt(angular @ angular)
+        if speed * scale > max_angular:
+            scale = max_angular / speed
+    return scale

@@ -84,15 +84,18 @@ def test_exact_singularity_pinv_truncates_without_nan():
 def test_singularity_guard_decelerates_approach_and_allows_escape():
     sigma = np.array([2.0, 0.01])
     gains = 1.0 / sigma
-    coefficients = np.array([0.1, 0.1])  # induces 10 rad/s along v2
-    approach, scale_in = guards.singularity_guard(coefficients, sigma, gains,
-                                                  np.array([0.0, -1.0]), 0.05, 2.0)
-    away, scale_out = guards.singularity_guard(coefficients, sigma, gains,
-                                               np.array([0.0, 1.0]), 0.05, 2.0)
-    assert gains[1] * abs(approach[1]) == pytest.approx(2.0 * 0.01 / 0.05)
-    assert gains[1] * abs(away[1]) == pytest.approx(2.0)
-    assert scale_in < scale_out < 1.0
-    assert approach[0] == away[0] == 0.1  # the fat direction is untouched
+    approach = guards.singularity_caps(sigma, gains, np.array([0.0, -1.0]), 0.05, 2.0)
+    away = guards.singularity_caps(sigma, gains, np.array([0.0, 1.0]), 0.05, 2.0)
+    # Joint speed allowed along v2: ramped when approaching, full when backing out.
+    assert gains[1] * approach[1] == pytest.approx(2.0 * 0.01 / 0.05)
+    assert gains[1] * away[1] == pytest.approx(2.0)
+    assert approach[0] == away[0] == np.inf  # the fat direction is untouched
+    demand = np.array([0.1, 0.1])  # induces 10 rad/s along v2
+    clipped, scale = guards.cap_coefficients(demand, approach, demand)
+    assert clipped[0] == 0.1 and clipped[1] == pytest.approx(approach[1])
+    assert scale == pytest.approx(approach[1] / 0.1)
+    _, scale_away = guards.cap_coefficients(demand, away, demand)
+    assert scale < scale_away < 1.0
 
 
 def test_guard_scale_is_one_far_from_singularities():
