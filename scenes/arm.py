@@ -1,0 +1,73 @@
+"""A robot's MuJoCo spec made ready to simulate under a joint-velocity command.
+
+On top of `Robot.mujoco_spec` (the description alone) this adds what the
+description does not carry: gravity compensation, rotor armature, a ``tcp``
+site, and one integrated-velocity servo per arm joint.
+
+The servo (MuJoCo ``intvelocity``): the control is a joint velocity [rad/s],
+the activation integrates it into a position reference [rad] clamped to the
+joint range, and the force is ``kp (reference - q) - kv qdot`` [N m]. Gains are
+set per joint from the joint-space inertia at home so every joint has the same
+critically damped bandwidth `SERVO_BANDWIDTH`.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from models.robot import Robot
+
+ARMATURE = 0.1  # rotor inertia added to every arm joint [kg m^2]
+SERVO_BANDWIDTH = 100.0  # natural frequency of every joint servo [rad/s]
+SERVO_DAMPING_RATIO = 1.0  # critical damping [-]
+TCP_SITE = "tcp"
+
+
+def arm_spec(robot: Robot) -> mujoco.MjSpec:
+    """The robot alone, gravity compensated, with a ``tcp`` site and velocity servos.
+
+    Actuators are named after their joints, in `robot.joint_names` order.
+
+    Args:
+        robot: The robot to prepare.
+    """
+    spec = robot.mujoco_spec()
+    for body in spec.bodies:
+        if body is not spec.worldbody:
+            body.gravcomp = 1.0
+    for joint in spec.joints:
+        joint.armature = ARMATURE
+    spec.body(robot.tcp_frame).add_site(
+        name=TCP_SITE, size=[0.01, 0.01, 0.01], rgba=[1.0, 0.5, 0.0, 0.6], group=1
+    )
+    kp, kv = servo_gains(spec, robot.home)
+    for i, name in enumerate(robot.joint_names):
+        actuator = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        actuator.set_to_intvelocity(kp=kp[i], kv=kv[i])
+        actuator.actlimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        actuator.actrange = [robot.lower[i], robot.upper[i]]
+    return spec
+
+
+def servo_gains(spec: mujoco.MjSpec, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-joint stiffness kp [N m/rad] and damping kv [N m s/rad] for the servos.
+
+    ``kp = M_ii w^2`` and ``kv = 2 zeta M_ii w`` with ``M_ii`` the diagonal of the
+    joint-space inertia (armature included) at `q` [rad], ``w`` = `SERVO_BANDWIDTH`
+    and ``zeta`` = `SERVO_DAMPING_RATIO`.
+
+    Args:
+        spec: The robot spec (armature set, no actuators yet); compiled on a copy.
+        q: The configuration the inertia is taken at [rad].
+    """
+    model = spec.copy().compile()
+    data = mujoco.MjData(model)
+    data.qpos[:] = q
+    mujoco.mj_forward(model, data)
+    inertia = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, data, inertia)
+    diagonal = np.diag(inertia)
+    kp = diagonal * SERVO_BANDWIDTH**2
+    kv = 2.0 * SERVO_DAMPING_RATIO * diagonal * SERVO_BANDWIDTH
+    return kp, kv

@@ -1,0 +1,107 @@
+"""The simulated world: floor, light, camera, optional table, a target marker and the arm.
+
+The arm is attached at the world origin with the prefix ``robot/``: its joints
+and actuators are ``robot/<joint>``, its TCP site ``robot/tcp``. The table is a
+static body ``table`` (so contacts name it); the mocap body and site ``target``
+are a visual marker only (a site never collides).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from models.exceptions import InvalidInput
+from models.robot import Robot
+from scenes.arm import arm_spec
+
+PREFIX = "robot/"
+TARGET = "target"
+TABLE = "table"
+CAMERA = "overview"
+TIMESTEP = 0.002  # [s]
+
+TABLE_CENTER = (0.6, 0.0, 0.05)  # [m]; the top is at z = 0.1 m, clear of the arms at home
+TABLE_HALF_SIZE = (0.25, 0.4, 0.05)  # [m]
+PLANAR_FLOOR_Z = -0.1  # a planar arm lies in z = 0; its floor sits below its links [m]
+
+
+def build_scene(robot: Robot, *, table: bool | None = None) -> mujoco.MjSpec:
+    """The world for `robot` as a fresh MjSpec, with a ``home`` keyframe.
+
+    Args:
+        robot: The arm to place at the world origin.
+        table: Add a table in front of the arm; None means yes for spatial arms
+            and no for planar ones.
+
+    Raises:
+        InvalidInput: A table was asked for a planar arm (it lies in z = 0).
+    """
+    if table is None:
+        table = not robot.planar
+    if table and robot.planar:
+        raise InvalidInput("table", f"{robot.name} lies in the plane z = 0 and takes no table")
+
+    scene = mujoco.MjSpec()
+    scene.modelname = f"{robot.name}_scene"
+    scene.compiler.degree = False
+    scene.option.timestep = TIMESTEP
+    scene.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+
+    world = scene.worldbody
+    floor_z = PLANAR_FLOOR_Z if robot.planar else 0.0
+    world.add_geom(
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[3.0, 3.0, 0.05],
+        pos=[0.0, 0.0, floor_z],
+        rgba=[0.85, 0.85, 0.85, 1.0],
+    )
+    world.add_light(
+        name="sun",
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+        pos=[0.0, 0.0, 3.0],
+        dir=[0.3, 0.2, -1.0],
+    )
+    _add_camera(world, robot)
+    if table:
+        world.add_body(name=TABLE, pos=list(TABLE_CENTER)).add_geom(
+            name=TABLE,
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=list(TABLE_HALF_SIZE),
+            rgba=[0.55, 0.4, 0.25, 1.0],
+        )
+    _add_target(world, robot.demo_target)
+
+    scene.attach(arm_spec(robot), prefix=PREFIX, frame=world.add_frame())
+    scene.add_key(name="home", qpos=robot.home, act=robot.home, ctrl=np.zeros(robot.nq))
+    return scene
+
+
+def compile_scene(robot: Robot, *, table: bool | None = None) -> mujoco.MjModel:
+    """The compiled `build_scene` world (same arguments)."""
+    return build_scene(robot, table=table).compile()
+
+
+def _add_target(world: mujoco.MjsBody, position: np.ndarray) -> None:
+    """A mocap body ``target`` with a non-colliding sphere site, at `position` [m]."""
+    body = world.add_body(name=TARGET, mocap=True, pos=list(position))
+    body.add_site(
+        name=TARGET,
+        type=mujoco.mjtGeom.mjGEOM_SPHERE,
+        size=[0.02, 0.02, 0.02],
+        rgba=[0.1, 0.8, 0.1, 0.5],
+    )
+
+
+def _add_camera(world: mujoco.MjsBody, robot: Robot) -> None:
+    """A fixed camera ``overview`` looking at the arm's workspace from the front right."""
+    look_at = np.array([0.0, 0.0, 0.0] if robot.planar else [0.3, 0.0, 0.3])  # [m]
+    eye = look_at + (np.array([1.0, -2.0, 3.0]) if robot.planar else np.array([1.3, -1.3, 0.8]))
+    forward = (look_at - eye) / np.linalg.norm(look_at - eye)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.column_stack([right, up, -forward]).ravel())
+    world.add_camera(name=CAMERA, pos=list(eye), quat=list(quat), fovy=45.0)
