@@ -1,0 +1,131 @@
+"""Every scene compiles, steps without a MuJoCo warning, holds home, and reloads from XML."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from models import ROBOT_NAMES, Robot, get_robot
+from models.exceptions import InvalidInput
+from scenes import build_scene, compile_scene
+from scenes.arm import ARMATURE, SERVO_BANDWIDTH
+from scenes.scene import PREFIX, TIMESTEP
+
+
+@pytest.fixture(scope="module", params=ROBOT_NAMES)
+def robot(request) -> Robot:
+    return get_robot(request.param)
+
+
+@pytest.fixture(scope="module")
+def model(robot) -> mujoco.MjModel:
+    return compile_scene(robot)
+
+
+def warnings(data: mujoco.MjData) -> dict[str, int]:
+    return {
+        mujoco.mjtWarning(i).name: int(w.number) for i, w in enumerate(data.warning) if w.number
+    }
+
+
+def test_steps_one_second_from_home_without_warnings_and_holds(robot, model):
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    mujoco.mj_step(model, data, nstep=round(1.0 / model.opt.timestep))
+    assert data.time == pytest.approx(1.0)
+    assert warnings(data) == {}
+    assert np.all(np.isfinite(data.qpos))
+    assert np.abs(data.qpos - robot.home).max() < 1e-3
+    assert data.ncon == 0
+
+
+def test_options(model):
+    assert model.opt.timestep == TIMESTEP == 0.002
+    assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+
+
+def test_names_and_order(robot, model):
+    for i, name in enumerate(robot.joint_names):
+        assert model.joint(PREFIX + name).id == i
+        assert model.actuator(PREFIX + name).id == i
+    assert model.nq == model.nv == model.nu == model.na == robot.nq
+    assert model.site(PREFIX + "tcp").bodyid == model.body(PREFIX + robot.tcp_frame).id
+    assert model.body("target").mocapid == 0
+    assert model.site("target").bodyid == model.body("target").id
+    assert model.body("target").geomnum == 0  # the marker is a site: it never collides
+    assert model.camera("overview").id >= 0
+    assert model.light_type[0] == mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
+
+
+def test_home_keyframe(robot, model):
+    key = model.key("home")
+    np.testing.assert_array_equal(key.qpos, robot.home)
+    np.testing.assert_array_equal(key.act, robot.home)
+    np.testing.assert_array_equal(key.ctrl, np.zeros(robot.nq))
+
+
+def test_robot_bodies_gravity_compensated_and_joints_with_armature(model):
+    robot_bodies = [i for i in range(model.nbody) if model.body(i).name.startswith(PREFIX)]
+    assert robot_bodies and all(model.body_gravcomp[i] == 1.0 for i in robot_bodies)
+    np.testing.assert_array_equal(model.dof_armature, ARMATURE)
+
+
+def test_servos_are_critically_damped_integrated_velocity_actuators(robot, model):
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    mujoco.mj_forward(model, data)
+    inertia = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, data, inertia)
+    kp = model.actuator_gainprm[:, 0]
+    kv = -model.actuator_biasprm[:, 2]
+    np.testing.assert_allclose(kp, np.diag(inertia) * SERVO_BANDWIDTH**2, rtol=1e-9)
+    np.testing.assert_allclose(kv, 2.0 * np.sqrt(kp * np.diag(inertia)), rtol=1e-9)
+    np.testing.assert_array_equal(model.actuator_biasprm[:, 1], -kp)
+    assert np.all(model.actuator_dyntype == mujoco.mjtDyn.mjDYN_INTEGRATOR)
+    assert np.all(model.actuator_actlimited)
+    np.testing.assert_array_equal(
+        model.actuator_actrange, np.column_stack([robot.lower, robot.upper])
+    )
+    np.testing.assert_array_equal(model.actuator_actrange, model.jnt_range)
+
+
+def test_table_where_it_fits(robot, model):
+    has_table = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "table") >= 0
+    assert has_table == (not robot.planar)
+    if robot.planar:
+        with pytest.raises(InvalidInput, match="table"):
+            build_scene(robot, table=True)
+        assert model.geom("floor").pos[2] < -0.05  # below the links in z = 0
+    else:
+        bare = compile_scene(robot, table=False)
+        assert mujoco.mj_name2id(bare, mujoco.mjtObj.mjOBJ_GEOM, "table") == -1
+
+
+def test_panda_meshes_load_and_fingers_are_welded():
+    model = compile_scene(get_robot("panda"))
+    assert model.nmesh == 9 and model.neq == 0
+    assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, PREFIX + "panda_finger_joint1") == -1
+    finger = model.body(PREFIX + "panda_leftfinger")
+    assert finger.jntnum == 0 and finger.mass > 0
+
+
+def test_xml_reloads(robot):
+    spec = build_scene(robot)
+    reloaded = mujoco.MjModel.from_xml_string(spec.to_xml())
+    original = spec.compile()
+    assert (reloaded.nq, reloaded.nu, reloaded.nbody, reloaded.ngeom, reloaded.nkey) == (
+        original.nq,
+        original.nu,
+        original.nbody,
+        original.ngeom,
+        original.nkey,
+    )
+    # to_xml writes 6 significant digits: the reload is close, not bit-exact.
+    np.testing.assert_allclose(reloaded.actuator_gainprm, original.actuator_gainprm, rtol=1e-5)
+    np.testing.assert_allclose(reloaded.jnt_range, original.jnt_range, rtol=1e-5)
+    np.testing.assert_allclose(reloaded.key_qpos, original.key_qpos, rtol=1e-5)
+
+
+def test_build_scene_is_fresh(robot):
+    first = build_scene(robot)
+    first.delete(first.key("home"))
+    assert build_scene(robot).key("home") is not None
