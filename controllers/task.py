@@ -45,7 +45,7 @@ class Target:
         if self.rotation is not None:
             rotation = np.asarray(self.rotation, dtype=float)
             if rotation.shape != (3, 3) or not np.all(np.isfinite(rotation)):
-                raise InvalidInput("rpy", "must give a finite 3x3 rotation")
+                raise InvalidInput("--rpy", "must give a finite 3x3 rotation")
             object.__setattr__(self, "rotation", rotation)
 
     @staticmethod
@@ -55,9 +55,9 @@ class Target:
             return Target(position)
         rpy = np.asarray(rpy, dtype=float).reshape(-1)
         if rpy.shape != (3,):
-            raise InvalidInput("rpy", f"needs 3 numbers roll pitch yaw [rad] (got {rpy.size})")
+            raise InvalidInput("--rpy", f"needs 3 numbers roll pitch yaw [rad] (got {rpy.size})")
         if not np.all(np.isfinite(rpy)):
-            raise NonFiniteInput("rpy")
+            raise NonFiniteInput("--rpy")
         return Target(position, pin.rpy.rpyToMatrix(rpy))
 
 
@@ -65,7 +65,7 @@ def task_mask(planar: bool, orientation: bool) -> str:
     """Name the task mask for a robot kind and a target kind."""
     if planar:
         if orientation:
-            raise InvalidInput("rpy", "a planar arm controls x and y only; leave --rpy out")
+            raise InvalidInput("--rpy", "a planar arm controls x and y only; leave --rpy out")
         return "planar_xy"
     return "pose" if orientation else "position"
 

@@ -1,0 +1,83 @@
+"""``rrc``: exit codes, one-line errors, the JSON result."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from controllers.cli import main
+
+FIELDS = {
+    "robot", "controller", "success", "steps", "sim_time_s", "wall_time_s",
+    "final_position_error_m", "final_orientation_error_rad", "time_to_reach_s",
+    "peak_commanded_speed_ratio", "peak_measured_speed_ratio", "peak_accel_ratio", "min_sigma",
+    "max_condition", "guard_engaged_steps", "halted_steps",
+}
+
+
+def test_reach_writes_json_with_documented_fields(tmp_path):
+    out = tmp_path / "deep" / "result.json"
+    code = main(["reach", "--robot", "planar2", "--target", "1.2", "0.9", "--json", str(out),
+                 "--quiet"])
+    assert code == 0
+    result = json.loads(out.read_text())
+    assert FIELDS <= set(result)
+    assert result["robot"] == "planar2" and result["controller"] == "guarded"
+    assert result["success"] is True
+    assert result["final_orientation_error_rad"] is None
+    assert result["final_position_error_m"] <= 1e-3
+    assert list(tmp_path.joinpath("deep").iterdir()) == [out]  # no temporary left behind
+
+
+def test_full_pose_reports_orientation_error(tmp_path):
+    out = tmp_path / "r.json"
+    code = main(["reach", "--robot", "ur5", "--target", "0.4", "0.3", "0.3", "--rpy", "3.14159",
+                 "0", "0", "--json", str(out), "--quiet"])
+    result = json.loads(out.read_text())
+    assert code == 0 and result["final_orientation_error_rad"] <= 0.01
+
+
+def test_unreachable_exits_1(tmp_path):
+    out = tmp_path / "r.json"
+    code = main(["reach", "--robot", "planar2", "--target", "3", "0", "--json", str(out),
+                 "--quiet"])
+    result = json.loads(out.read_text())
+    assert code == 1 and result["success"] is False and result["time_to_reach_s"] is None
+
+
+@pytest.mark.parametrize("argv,fragment", [
+    (["reach", "--robot", "kuka"], "allowed: planar2, panda, ur5"),
+    (["reach", "--robot", "panda", "--target", "1", "2"], "--target: needs 3 numbers"),
+    (["reach", "--robot", "panda", "--target", "nan", "0", "0.3"], "--target"),
+    (["reach", "--robot", "panda", "--target", "0.3", "x", "0.3"], "--target: must be numbers"),
+    (["reach", "--robot", "planar2", "--caps", "1", "0"], "velocity_caps"),
+    (["reach", "--robot", "planar2", "--caps", "1", "-2"], "velocity_caps"),
+    (["reach", "--robot", "planar2", "--caps", "1", "1", "1"], "velocity_caps: needs 2"),
+    (["reach", "--robot", "planar2", "--controller", "magic"], "allowed: guarded, pinv, dls"),
+    (["reach", "--robot", "planar2", "--policy", "magic"], "allowed: pinv, dls, adaptive"),
+    (["reach", "--robot", "planar2", "--start", "0"], "start: needs 2"),
+    (["reach", "--robot", "planar2", "--rpy", "0", "0", "1"], "--rpy"),
+    (["reach", "--robot", "planar2", "--duration", "-1"], "duration"),
+    (["reach", "--robot", "panda", "--rpy", "0", "0"], "--rpy: needs 3"),
+    (["reach", "--robot", "planar2", "--start-name", "nowhere"], "allowed: home"),
+    (["inspect", "--robot", "ur5", "--q", "0"], "--q: needs 6"),
+    (["reach"], "--robot"),
+])
+def test_bad_input_is_one_line_and_exit_2(argv, fragment):
+    process = subprocess.run([sys.executable, "-m", "controllers.cli", *argv],
+                             capture_output=True, text=True, timeout=120, check=False)
+    assert process.returncode == 2, process.stderr
+    lines = process.stderr.strip().splitlines()
+    assert len(lines) == 1, process.stderr
+    assert fragment in lines[0]
+    assert "Traceback" not in process.stderr
+
+
+def test_bad_input_writes_no_report(tmp_path):
+    out = tmp_path / "r.json"
+    assert main(["reach", "--robot", "panda", "--target", "nan", "0", "0", "--json",
+                 str(out)]) == 2
+    assert not out.exists()

@@ -1,0 +1,109 @@
+"""The closed loop in MuJoCo: reaches, the closest point, bounds in command and plant."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from controllers.closed_loop import ReachSettings, run_reach
+from controllers.controller import make_controller
+from controllers.metrics import summarize
+from controllers.task import Target
+from models import get_robot
+
+MEASURED_TOLERANCE = 0.05  # MuJoCo's qvel may exceed the commanded cap by 5% (servo lag)
+
+
+@pytest.mark.parametrize("robot_name", ["planar2", "panda", "ur5"])
+def test_demo_reach_succeeds_within_bounds(robot_name):
+    robot = get_robot(robot_name)
+    mask = "planar_xy" if robot.planar else "position"
+    run = run_reach(make_controller("guarded", robot, mask), Target(robot.demo_target))
+    summary = summarize(run)
+    assert summary["success"] and summary["end_reason"] == "reached"
+    assert summary["final_position_error_m"] <= 1e-3
+    assert summary["peak_commanded_speed_ratio"] <= 1.0
+    assert summary["peak_measured_speed_ratio"] <= 1.0 + MEASURED_TOLERANCE
+    assert summary["peak_accel_ratio"] <= 1.0 + 1e-9
+    assert summary["max_null_leak"] < 1e-9
+
+
+@pytest.mark.parametrize("robot_name,start,rpy", [
+    ("ur5", "wrist_singular", (np.pi, 0.0, 0.0)),
+    ("ur5", "elbow_stretched", (np.pi, 0.0, 0.0)),
+    ("ur5", "shoulder_singular", (np.pi, 0.0, 0.0)),
+    ("panda", "stretched_elbow", (np.pi, 0.0, 0.0)),
+    ("planar2", "stretched", None),
+])
+def test_reach_from_exact_singularity(robot_name, start, rpy):
+    robot = get_robot(robot_name)
+    target = Target.from_rpy(robot.demo_target, None if rpy is None else np.array(rpy))
+    mask = "planar_xy" if robot.planar else ("pose" if rpy is not None else "position")
+    run = run_reach(make_controller("guarded", robot, mask), target,
+                    robot.named_configurations[start])
+    summary = summarize(run)
+    assert summary["min_sigma"] < 1e-9  # it did start singular
+    assert summary["success"]
+    assert summary["peak_commanded_speed_ratio"] <= 1.0
+    assert summary["peak_measured_speed_ratio"] <= 1.0 + MEASURED_TOLERANCE
+    assert summary["halted_steps"] == 0  # never trapped
+
+
+def test_unreachable_target_converges_to_closest_point_without_oscillating():
+    robot = get_robot("planar2")
+    target = Target([3.0, 0.5, 0.0])
+    run = run_reach(make_controller("guarded", robot, "planar_xy"), target,
+                    settings=ReachSettings(duration=10.0))
+    closest = 2.0 * target.position / np.linalg.norm(target.position)
+    gap = np.linalg.norm(run.trace.tcp_position - closest, axis=1)
+    assert not run.reached and run.end_reason == "stalled"
+    assert gap[-1] < 1e-4
+    assert summarize(run)["final_position_error_m"] == pytest.approx(
+        np.linalg.norm(target.position) - 2.0, abs=1e-4)
+    # No oscillation: once close, the distance to the target never grows back.
+    error = run.trace.position_error
+    settled = np.argmax(gap < 1e-2)
+    assert np.all(np.diff(error[settled:]) <= 1e-6)
+    assert summarize(run)["peak_commanded_speed_ratio"] <= 1.0
+
+
+def test_pinv_through_singularity_spikes_guarded_does_not():
+    robot = get_robot("planar2")
+    target = Target([1.0, 1.0, 0.0])
+    start = robot.named_configurations["stretched"]
+    pinv = summarize(run_reach(make_controller("pinv", robot, "planar_xy"), target, start))
+    guarded = summarize(run_reach(make_controller("guarded", robot, "planar_xy"), target, start))
+    assert pinv["peak_commanded_speed_ratio"] > 10.0
+    assert guarded["peak_commanded_speed_ratio"] <= 1.0
+    assert guarded["guard_engaged_steps"] > 0
+
+
+def test_same_reach_twice_gives_the_same_numbers():
+    robot = get_robot("panda")
+    controller = make_controller("guarded", robot, "pose")
+    target = Target.from_rpy(robot.demo_target, np.array([np.pi, 0.0, 0.3]))
+    first = run_reach(controller, target)
+    second = run_reach(controller, target)
+    for a, b in zip(first.trace, second.trace, strict=True):
+        assert np.array_equal(a, b)
+    one, two = summarize(first), summarize(second)
+    one.pop("wall_time_s"), two.pop("wall_time_s")
+    assert one == two
+
+
+@settings(max_examples=25, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 2**31 - 1), robot_name=st.sampled_from(["panda", "ur5"]),
+       pose=st.booleans())
+def test_guarded_loop_never_exceeds_caps_from_random_starts(seed, robot_name, pose):
+    robot = get_robot(robot_name)
+    rng = np.random.default_rng(seed)
+    start = rng.uniform(np.maximum(robot.lower, -np.pi), np.minimum(robot.upper, np.pi))
+    target = Target.from_rpy(rng.uniform([-0.8, -0.8, 0.0], [0.8, 0.8, 1.0]),
+                             rng.uniform(-np.pi, np.pi, 3) if pose else None)
+    controller = make_controller("guarded", robot, "pose" if pose else "position")
+    run = run_reach(controller, target, start, ReachSettings(duration=0.6))
+    ratios = np.abs(run.trace.qdot) / run.velocity_caps
+    assert np.all(np.isfinite(run.trace.qdot))
+    assert ratios.max() <= 1.0
