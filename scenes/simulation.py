@@ -51,20 +51,21 @@ class Simulation:
         self.n_substeps = round(ratio)
         self.control_dt = self.n_substeps * timestep
 
-        model = self.model
+        model, data = self.model, self.data
         joints = [model.joint(PREFIX + name).id for name in robot.joint_names]
-        self._qpos_index = model.jnt_qposadr[joints].copy()
-        self._dof_index = model.jnt_dofadr[joints].copy()
         actuators = [model.actuator(PREFIX + name).id for name in robot.joint_names]
-        self._ctrl_index = np.array(actuators)
-        self._act_index = model.actuator_actadr[actuators].copy()
+        self._qpos_index = _selector(model.jnt_qposadr[joints])
+        self._dof_index = _selector(model.jnt_dofadr[joints])
+        self._ctrl_index = _selector(np.array(actuators))
+        self._act_index = _selector(model.actuator_actadr[actuators])
+        # Views on MjData's fixed buffers: skip the attribute lookup in the hot path.
+        self._qpos, self._qvel, self._ctrl = data.qpos, data.qvel, data.ctrl
         self._site_id = model.site(PREFIX + TCP_SITE).id
         self._mocap_id = model.body_mocapid[model.body(TARGET).id]
         self._robot_geom = np.array(
             [model.body(b).name.startswith(PREFIX) for b in model.geom_bodyid]
         )
-        self._jacp = np.zeros((3, model.nv))
-        self._jacr = np.zeros((3, model.nv))
+        self._jacobian = np.zeros((6, model.nv))
         self.reset(robot.home)
 
     def reset(self, q: ArrayLike) -> None:
@@ -82,16 +83,16 @@ class Simulation:
     @property
     def q(self) -> np.ndarray:
         """Arm joint positions (n,) [rad], in ``robot.joint_names`` order (a copy)."""
-        return self.data.qpos[self._qpos_index]
+        return self._qpos[self._qpos_index].copy()
 
     @property
     def qvel(self) -> np.ndarray:
         """Measured arm joint velocities (n,) [rad/s], same order (a copy)."""
-        return self.data.qvel[self._dof_index]
+        return self._qvel[self._dof_index].copy()
 
     def set_velocity_command(self, qdot: ArrayLike) -> None:
         """Command joint velocities (n,) [rad/s], held until the next command."""
-        self.data.ctrl[self._ctrl_index] = qdot
+        self._ctrl[self._ctrl_index] = qdot
 
     def step(self) -> None:
         """Advance `control_dt` seconds (`n_substeps` MuJoCo steps).
@@ -132,8 +133,9 @@ class Simulation:
 
     def tcp_jacobian(self) -> np.ndarray:
         """TCP Jacobian (6, n) from ``mj_jacSite``: rows ``[jacp; jacr]``, joint order."""
-        mujoco.mj_jacSite(self.model, self.data, self._jacp, self._jacr, self._site_id)
-        return np.vstack((self._jacp[:, self._dof_index], self._jacr[:, self._dof_index]))
+        jacobian = self._jacobian
+        mujoco.mj_jacSite(self.model, self.data, jacobian[:3], jacobian[3:], self._site_id)
+        return jacobian[:, self._dof_index].copy()
 
     def arm_contacts(self) -> list[tuple[str, str]]:
         """Body-name pairs of the current contacts that involve a robot geom."""
@@ -142,6 +144,14 @@ class Simulation:
         involved = self._robot_geom[geoms].any(axis=1)
         bodies = model.geom_bodyid[geoms[involved]]
         return [(model.body(b1).name, model.body(b2).name) for b1, b2 in bodies]
+
+
+def _selector(indices: np.ndarray) -> slice | np.ndarray:
+    """A slice when `indices` are consecutive (cheaper to apply), else the index array."""
+    indices = np.asarray(indices, dtype=int)
+    if len(indices) and np.array_equal(indices, np.arange(indices[0], indices[0] + len(indices))):
+        return slice(int(indices[0]), int(indices[0]) + len(indices))
+    return indices
 
 
 def _vector(values: ArrayLike, size: int, name: str) -> np.ndarray:

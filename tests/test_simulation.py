@@ -7,6 +7,7 @@ from models import ROBOT_NAMES, Kinematics, Robot, get_robot
 from models.exceptions import InvalidInput, NonFiniteInput
 from scenes import Simulation
 from scenes.arm import SERVO_BANDWIDTH, SERVO_DAMPING_RATIO
+from scenes.simulation import _selector
 
 COMMAND = 0.5  # [rad/s]
 DURATION = 0.3  # [s]
@@ -132,3 +133,10 @@ def test_arm_contacts_name_the_table(name, joint, angle):
     contacts = simulation.arm_contacts()
     assert contacts and all(pair[0] == "table" for pair in contacts)
     assert all(pair[1].startswith("robot/") for pair in contacts)
+
+
+def test_selector_is_a_slice_only_for_consecutive_indices():
+    assert _selector(np.array([3, 4, 5])) == slice(3, 6)
+    np.testing.assert_array_equal(_selector(np.array([0, 2, 3])), [0, 2, 3])
+    values = np.arange(10.0)
+    assert np.array_equal(values[_selector(np.array([3, 4, 5]))], values[[3, 4, 5]])
