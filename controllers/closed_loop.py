@@ -124,7 +124,8 @@ class ReachRun:
         settings: End conditions used.
         trace: Per-step arrays.
         reached: True when the target was reached and settled.
-        end_reason: ``"reached"``, ``"stalled"`` or ``"timeout"``.
+        end_reason: ``"reached"``, ``"stalled"``, ``"timeout"`` or ``"interrupted"``
+            (Ctrl-C: the trace holds the steps run until then).
         time_to_reach_s: Time the settled window began [s], or None.
         dt: Control period [s].
         velocity_caps: Caps the ratios are measured against [rad/s].
@@ -184,34 +185,17 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
 
     max_steps = max(1, round(settings.duration / dt))
     settle_steps = max(1, round(settings.settle_time / dt))
-    stall_steps = max(1, round(settings.stall_time / dt))
     k = min(len(TASK_ROWS[controller.mask]), robot.nq)
     trace = ReachTrace.allocate(max_steps, robot.nq, k)
-    qdot_prev = np.zeros(robot.nq)
-    within = 0
-    end_reason, steps = "timeout", max_steps
+    done = [0]  # steps completed, kept up to date so an interrupt knows where it stopped
 
     wall_start = time.perf_counter()
-    for i in range(max_steps):
-        q = simulation.q
-        solution = controller.solve(q, target, qdot_prev)
-        simulation.set_velocity_command(solution.qdot)
-        simulation.step()
-        qdot_measured = simulation.qvel
-        _record(trace, i, i * dt, q, solution, qdot_measured)
-        qdot_prev = solution.qdot
-
-        # End conditions: settled inside tolerance, or stalled outside it.
-        inside = (solution.position_error <= settings.position_tolerance
-                  and solution.orientation_error <= settings.orientation_tolerance)
-        within = within + 1 if inside else 0
-        if within >= settle_steps:
-            end_reason, steps = "reached", i + 1
-            break
-        if not inside and i >= stall_steps and _stalled(trace, i, stall_steps, settings):
-            end_reason, steps = "stalled", i + 1
-            break
+    try:
+        end_reason = _loop(controller, simulation, target, trace, settings, done)
+    except KeyboardInterrupt:  # keep what was run: the caller still writes its reports
+        end_reason = "interrupted"
     wall_time = time.perf_counter() - wall_start
+    steps = max(done[0], 1)
 
     reached = end_reason == "reached"
     return ReachRun(
@@ -222,6 +206,36 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
         dt=dt, velocity_caps=controller.limits.velocity,
         acceleration_caps=controller.limits.acceleration, wall_time_s=wall_time,
     )
+
+
+def _loop(controller: Controller, simulation: Simulation, target: Target, trace: ReachTrace,
+          settings: ReachSettings, done: list[int]) -> str:
+    """Step until an end condition; return its name. ``done[0]`` counts finished steps."""
+    dt = controller.params.dt
+    max_steps = trace.t.shape[0]
+    settle_steps = max(1, round(settings.settle_time / dt))
+    stall_steps = max(1, round(settings.stall_time / dt))
+    qdot_prev = np.zeros(controller.robot.nq)
+    within = 0
+    for i in range(max_steps):
+        # Read the plant, solve, command, step, record.
+        q = simulation.q
+        solution = controller.solve(q, target, qdot_prev)
+        simulation.set_velocity_command(solution.qdot)
+        simulation.step()
+        _record(trace, i, i * dt, q, solution, simulation.qvel)
+        qdot_prev = solution.qdot
+        done[0] = i + 1
+
+        # End conditions: settled inside tolerance, or stalled outside it.
+        inside = (solution.position_error <= settings.position_tolerance
+                  and solution.orientation_error <= settings.orientation_tolerance)
+        within = within + 1 if inside else 0
+        if within >= settle_steps:
+            return "reached"
+        if not inside and i >= stall_steps and _stalled(trace, i, stall_steps, settings):
+            return "stalled"
+    return "timeout"
 
 
 def _stalled(trace: ReachTrace, i: int, window: int, settings: ReachSettings) -> bool:
