@@ -67,15 +67,14 @@ class ResolvedRateController:
             if value is not None and value.shape != (n,):
                 raise InvalidInput(field_name, f"needs {n} numbers for {robot.name} "
                                                f"(got {value.shape[0]})")
-        self.limits = Limits(
-            lower=np.asarray(robot.lower, dtype=float),
-            upper=np.asarray(robot.upper, dtype=float),
-            velocity=params.velocity_caps if params.velocity_caps is not None
-            else np.asarray(robot.velocity_caps, dtype=float),
-            acceleration=params.acceleration_caps if params.acceleration_caps is not None
-            else np.asarray(robot.acceleration_caps, dtype=float),
-            posture=params.posture if params.posture is not None
-            else np.asarray(robot.home, dtype=float),
+        self.limits = Limits.create(
+            lower=robot.lower,
+            upper=robot.upper,
+            velocity=robot.velocity_caps if params.velocity_caps is None
+            else params.velocity_caps,
+            acceleration=robot.acceleration_caps if params.acceleration_caps is None
+            else params.acceleration_caps,
+            posture=robot.home if params.posture is None else params.posture,
         )
 
     def solve(self, q: np.ndarray, target: Target, qdot_prev: np.ndarray) -> Solution:

@@ -7,10 +7,11 @@ the harder it acted. They run in this order inside the law
 1. ``singularity_caps``: caps the task speed along thin directions of the
    manipulability ellipsoid so the joint rates they induce stay bounded;
    approaching a singularity decelerates, moving away is always allowed.
-2. ``position_limit_brake``: per joint, the speed toward a position limit is held
-   to what the acceleration cap can still stop before the limit.
-3. ``velocity_cap``: one scale on the whole vector so |q_dot_i| <= cap_i and the
+2. ``velocity_cap``: one scale on the whole vector so |q_dot_i| <= cap_i and the
    direction of q_dot (so the TCP path) is kept.
+3. ``position_limit_brake``: per joint, the speed toward a position limit is held
+   to what the acceleration cap can still stop before the limit (it only lowers
+   speeds, so the caps still hold).
 4. ``acceleration_limit``: moves from the previous command toward the new one by
    at most a_max dt per joint; the result lies on the segment between two
    commands inside the caps, so it is inside the caps too.
@@ -22,6 +23,8 @@ import numpy as np
 
 #: Guard names, in the order they act; also the column order of recorded scales.
 GUARD_NAMES = ("singularity", "position_limit", "velocity_cap", "acceleration")
+# (The recorded column order; the acting order is singularity, velocity cap, position
+# limit, acceleration.)
 
 
 def singularity_caps(sigma: np.ndarray, gains: np.ndarray, sigma_rate: np.ndarray,
@@ -105,7 +108,7 @@ def velocity_cap(qdot: np.ndarray, caps: np.ndarray) -> tuple[np.ndarray, float]
     Returns:
         The scaled command and the scale factor in (0, 1].
     """
-    worst = float(np.max(np.abs(qdot) / caps))
+    worst = float((np.abs(qdot) / caps).max())
     if worst <= 1.0:
         return qdot, 1.0
     scale = 1.0 / worst
@@ -129,7 +132,7 @@ def acceleration_limit(qdot: np.ndarray, qdot_prev: np.ndarray, acceleration_cap
         The limited command and the fraction of the step taken, in [0, 1].
     """
     step = qdot - qdot_prev
-    worst = float(np.max(np.abs(step) / (acceleration_caps * dt)))
+    worst = float((np.abs(step) / (acceleration_caps * dt)).max())
     if worst <= 1.0:
         return qdot, 1.0
     fraction = 1.0 / worst

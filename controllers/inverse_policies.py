@@ -40,6 +40,8 @@ def _damped(sigma: np.ndarray, lam: np.ndarray | float, eps: float) -> np.ndarra
 
 def pinv_gains(sigma: np.ndarray, params: ControllerParams) -> tuple[np.ndarray, float]:
     """Truncated pseudo-inverse: 1/sigma above ``pinv_eps``, 0 below; no damping."""
+    if float(sigma[-1]) >= params.pinv_eps:
+        return 1.0 / sigma, 0.0
     gains = np.zeros_like(sigma)
     kept = sigma >= params.pinv_eps
     gains[kept] = 1.0 / sigma[kept]
@@ -54,12 +56,17 @@ def dls_gains(sigma: np.ndarray, params: ControllerParams) -> tuple[np.ndarray, 
 
 def adaptive_gains(sigma: np.ndarray, params: ControllerParams) -> tuple[np.ndarray, float]:
     """Damped least squares, damping rising as sigma_min drops below ``sigma_damping``."""
-    lam = params.damping_max * float(_ramp(sigma[-1], params.sigma_damping))
+    smallest = float(sigma[-1])
+    if smallest >= params.sigma_damping:  # no damping: the plain inverse
+        return 1.0 / sigma, 0.0
+    lam = params.damping_max * float(_ramp(smallest, params.sigma_damping))
     return _damped(sigma, lam, params.pinv_eps), lam
 
 
 def filtered_gains(sigma: np.ndarray, params: ControllerParams) -> tuple[np.ndarray, float]:
     """Per-direction damping: only directions with small sigma_i are damped."""
+    if float(sigma[-1]) >= params.sigma_damping:  # no direction damped
+        return 1.0 / sigma, 0.0
     lam = params.damping_max * _ramp(sigma, params.sigma_damping)
     return _damped(sigma, lam, params.pinv_eps), float(lam.max())
 

@@ -52,7 +52,9 @@ def condition_number(sigma: np.ndarray) -> float:
 
 
 def rank(sigma: np.ndarray, eps: float) -> int:
-    """Number of singular values at or above ``eps``."""
+    """Number of singular values at or above ``eps`` (``sigma`` descending)."""
+    if sigma[-1] >= eps:
+        return sigma.shape[0]
     return int(np.count_nonzero(sigma >= eps))
 
 

@@ -21,6 +21,12 @@ TASK_ROWS: dict[str, tuple[int, ...]] = {
     "pose": (0, 1, 2, 3, 4, 5),
 }
 
+#: The same rows as slices (each mask is a contiguous run of rows): views, not copies.
+TASK_SLICES: dict[str, slice] = {
+    name: slice(rows[0], rows[-1] + 1) for name, rows in TASK_ROWS.items()
+}
+assert all(rows == tuple(range(rows[0], rows[-1] + 1)) for rows in TASK_ROWS.values())
+
 
 @dataclass(frozen=True)
 class Target:
@@ -70,6 +76,9 @@ def task_mask(planar: bool, orientation: bool) -> str:
     return "pose" if orientation else "position"
 
 
+_ZERO3 = np.zeros(3)
+
+
 def task_error(position: np.ndarray, rotation: np.ndarray, target: Target) -> np.ndarray:
     """Full 6-D task error in the world frame.
 
@@ -82,11 +91,9 @@ def task_error(position: np.ndarray, rotation: np.ndarray, target: Target) -> np
         ``[target - position [m], log3(R_target R^T) [rad]]``; the angular part is
         zero when the target has no orientation.
     """
-    error = np.zeros(6)
-    error[:3] = target.position - position
-    if target.rotation is not None:
-        error[3:] = pin.log3(target.rotation @ rotation.T)
-    return error
+    if target.rotation is None:
+        return np.concatenate((target.position - position, _ZERO3))
+    return np.concatenate((target.position - position, pin.log3(target.rotation @ rotation.T)))
 
 
 def speed_limit_scale(twist: np.ndarray, mask: str, max_linear: float, max_angular: float

@@ -20,8 +20,9 @@ THREE = PlanarKinematics((1.0, 0.8, 0.5))
 
 
 def limits(n: int, cap: float = 2.0, accel: float = 10.0) -> Limits:
-    return Limits(lower=np.full(n, -3.0), upper=np.full(n, 3.0), velocity=np.full(n, cap),
-                  acceleration=np.full(n, accel), posture=np.zeros(n))
+    return Limits.create(lower=np.full(n, -3.0), upper=np.full(n, 3.0),
+                         velocity=np.full(n, cap), acceleration=np.full(n, accel),
+                         posture=np.zeros(n))
 
 
 angles = st.floats(-3.0, 3.0, allow_nan=False)
@@ -51,7 +52,7 @@ def test_guarded_never_exceeds_caps_planar3_pose(q, x, y, yaw, policy):
     rotation = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0],
                          [0, 0, 1]])
     caps = np.array([0.5, 1.0, 3.0])
-    lim = limits(3)._replace(velocity=caps)
+    lim = Limits.create(np.full(3, -3.0), np.full(3, 3.0), caps, np.full(3, 10.0), np.zeros(3))
     solution = resolved_rate_step(THREE, np.array(q), Target([x, y, 0.0], rotation),
                                   np.zeros(3), "pose", lim, params)
     assert np.all(np.abs(solution.qdot) <= caps)
