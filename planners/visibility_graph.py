@@ -54,16 +54,22 @@ def _angle(direction: np.ndarray) -> float:
 def _free_sectors(vertex: np.ndarray, rings: list[tuple[np.ndarray, ...]]) -> list[Sector]:
     """The free sectors around ``vertex``, given its ``(prev, next)`` on each blocked ring.
 
-    The blocked set lies on the left of its directed edges, so each ring visit blocks
-    the wedge from ``next - vertex`` counter-clockwise to ``prev - vertex``; the free
-    sectors are the gaps between those wedges. One visit means one free sector.
+    Each ring visit ``prev -> vertex -> next`` contributes an incoming ray (toward
+    ``prev``) and an outgoing ray (toward ``next``), with the blocked set on its left.
+    Sorted by angle, the rays alternate, and the free sectors are the gaps that
+    start at an incoming ray and end at the following (outgoing) ray. This holds
+    both where blocked parts touch at the vertex and where free regions do.
     """
     if len(rings) < 2:
         return [(0.0, _TWO_PI)]
-    wedges = sorted((_angle(nxt - vertex), _angle(prev - vertex)) for prev, nxt in rings)
+    rays = sorted(
+        [(_angle(prev - vertex), True) for prev, _ in rings]
+        + [(_angle(nxt - vertex), False) for _, nxt in rings]
+    )
     return [
-        (end, (wedges[(k + 1) % len(wedges)][0] - end) % _TWO_PI)
-        for k, (_, end) in enumerate(wedges)
+        (angle, (rays[(k + 1) % len(rays)][0] - angle) % _TWO_PI)
+        for k, (angle, incoming) in enumerate(rays)
+        if incoming
     ]
 
 

@@ -161,3 +161,30 @@ def test_nodes_are_obstacle_vertices():
     vertices = {tuple(v) for v in obstacle_vertices(world)}
     # The box corner (0, 0) is covered by the second obstacle; its other corners stay.
     assert vertices == {(4, 4), (6, 4), (6, 6), (4, 6), (1, 0), (1, 1), (0, 1)}
+
+
+def test_free_regions_touching_at_a_vertex_are_separate_islands():
+    # The apex touches the ceiling: left and right of the triangle meet only there.
+    tri = Obstacle.from_vertices([(2, 0), (4, 0), (3, 10)])
+    world = World2D(BOUNDS, (tri,))
+    result = plan_visibility(world, (1, 5), (5, 5))
+    assert result.reason == NoPathReason.DIFFERENT_ISLANDS
+    # The apex itself is reachable from both sides.
+    assert plan_visibility(world, (1, 5), (3, 10)).success
+    assert plan_visibility(world, (3, 10), (5, 5)).success
+
+
+def test_path_along_a_box_side_does_not_slip_past_a_vertex_touching_it():
+    # The second triangle touches the left side at (0, 0.5); the straight run up the
+    # side is free of interiors but squeezes through that point.
+    world = World2D(
+        BOUNDS,
+        (
+            Obstacle.from_vertices([(0, 0), (0.5, 0.5), (1.5, 0)]),
+            Obstacle.from_vertices([(0, 0.5), (0.5, 1), (2, 1)]),
+        ),
+    )
+    assert world.segments_free([(0, 0)], [(0, 1)])[0]
+    result = plan_visibility(world, (0, 0), (0, 1))
+    assert result.success
+    assert result.length > 1 + 1e-3
