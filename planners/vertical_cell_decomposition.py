@@ -19,9 +19,11 @@ point contact between obstacles blocks passage.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass
+from fractions import Fraction
 
 import networkx as nx
 import numpy as np
@@ -52,6 +54,20 @@ class _Edge:
             return self.y2
         return self.y1 + (self.y2 - self.y1) * (x - self.x1) / (self.x2 - self.x1)
 
+    def exact_y_at(self, x: Fraction) -> Fraction:
+        """Height [m] of the edge at ``x`` [m] in exact rational arithmetic."""
+        x1, y1, x2, y2 = (Fraction(v) for v in (self.x1, self.y1, self.x2, self.y2))
+        return y1 + (y2 - y1) * (x - x1) / (x2 - x1)
+
+
+def _compare_heights(a: _Edge, b: _Edge, x: float, x_exact: Fraction, tolerance: float) -> int:
+    """Sign of ``a.y - b.y`` at ``x`` [m]: in floats when clearly apart, else exactly."""
+    ya, yb = a.y_at(x), b.y_at(x)
+    if abs(ya - yb) > tolerance:
+        return -1 if ya < yb else 1
+    exact_a, exact_b = a.exact_y_at(x_exact), b.exact_y_at(x_exact)
+    return (exact_a > exact_b) - (exact_a < exact_b)
+
 
 @dataclass(frozen=True)
 class _Trapezoid:
@@ -66,15 +82,15 @@ class _Trapezoid:
         """The vertical side ``(low, high)`` [m] of the cell at ``x`` (``xl`` or ``xr``)."""
         return self.bottom.y_at(x), self.top.y_at(x)
 
-    def polygon(self) -> Polygon:
+    def corners(self) -> list[tuple[float, float]]:
+        """The distinct corners [m], counter-clockwise (three for a triangle)."""
         corners = [
             (self.xl, self.bottom.y_at(self.xl)),
             (self.xr, self.bottom.y_at(self.xr)),
             (self.xr, self.top.y_at(self.xr)),
             (self.xl, self.top.y_at(self.xl)),
         ]
-        distinct = [c for k, c in enumerate(corners) if c != corners[k - 1]]
-        return Polygon(distinct)
+        return [c for k, c in enumerate(corners) if c != corners[k - 1]]
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,7 +116,7 @@ def _boundary_edges(world: World2D) -> list[_Edge]:
     edges = [_Edge(xmin, ymin, xmax, ymin, True), _Edge(xmin, ymax, xmax, ymax, False)]
     for polygon in world.merged_obstacles:
         for ring in (polygon.exterior, *polygon.interiors):
-            coords = np.asarray(ring.coords)
+            coords = [(float(x), float(y)) for x, y in ring.coords]
             for (xa, ya), (xb, yb) in zip(coords[:-1], coords[1:], strict=True):
                 # The obstacle lies on the left of each directed edge (orientation of
                 # World2D.merged_obstacles): above it when heading +x, below when -x.
@@ -112,7 +128,11 @@ def _boundary_edges(world: World2D) -> list[_Edge]:
 
 
 def _trapezoids(world: World2D) -> list[_Trapezoid]:
+    """The 2-cells, as merged runs of slab trapezoids with the same bounding edges."""
     edges = _boundary_edges(world)
+    # Float heights are trusted when further apart than this [m]; interpolation is
+    # off by a few ulps of the largest coordinate, far less.
+    tolerance = 1e-12 * (1.0 + max(abs(v) for v in world.bounds))
     xs = np.unique([e.x1 for e in edges] + [e.x2 for e in edges])
     crossing: list[list[_Edge]] = [[] for _ in range(len(xs) - 1)]
     for edge in edges:
@@ -125,11 +145,18 @@ def _trapezoids(world: World2D) -> list[_Trapezoid]:
     for slab, slab_edges in enumerate(crossing):
         x_left, x_right = float(xs[slab]), float(xs[slab + 1])
         x_mid = 0.5 * (x_left + x_right)
-        ordered = sorted(slab_edges, key=lambda e: e.y_at(x_mid))
+        compare = functools.partial(
+            _compare_heights,
+            x=x_mid,
+            x_exact=(Fraction(x_left) + Fraction(x_right)) / 2,
+            tolerance=tolerance,
+        )
+        # Edges do not cross inside a slab, so this order is the same everywhere in it.
+        ordered = sorted(slab_edges, key=functools.cmp_to_key(compare))
         still_open: dict[tuple[int, int], int] = {}
         for lower, upper in zip(ordered[:-1], ordered[1:], strict=True):
             free = lower.free_above and not upper.free_above
-            if not (free and upper.y_at(x_mid) > lower.y_at(x_mid)):
+            if not (free and compare(upper, lower) > 0):  # free and not a coincident pair
                 continue
             key = (id(lower), id(upper))
             if key in open_cells:  # same bounding edges: no vertex between, one cell
@@ -140,7 +167,9 @@ def _trapezoids(world: World2D) -> list[_Trapezoid]:
                 cells.append(_Trapezoid(x_left, x_right, lower, upper))
             still_open[key] = k
         open_cells = still_open
-    return cells
+    # A cell thinner than the float resolution collapses; only exact-arithmetic
+    # slivers (well below GRID_SIZE) can, and they carry no free area.
+    return [c for c in cells if len(c.corners()) >= 3 and Polygon(c.corners()).area > 0]
 
 
 def decompose(world: World2D) -> CellDecomposition:
@@ -179,7 +208,9 @@ def decompose(world: World2D) -> CellDecomposition:
             else:
                 b += 1
     return CellDecomposition(
-        cells=[t.polygon() for t in trapezoids], one_cells=one_cells, adjacency=adjacency
+        cells=[Polygon(t.corners()) for t in trapezoids],
+        one_cells=one_cells,
+        adjacency=adjacency,
     )
 
 

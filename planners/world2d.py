@@ -6,6 +6,10 @@ its interior, and may run along the box sides. The outside of the box counts as
 one more obstacle, so an obstacle lying along a box side seals it (no zero-width
 corridor between the two). Overlapping or touching obstacles are merged with
 ``unary_union`` before planning, so the planners only ever see disjoint polygons.
+
+The merge runs on a fixed grid of :data:`GRID_SIZE` (1 nm): the bounds and every
+merged vertex are rounded to it (moving by at most 0.71 nm), so the union holds no
+rounding slivers, e.g. a gap of 1e-16 m between two obstacles that should touch.
 """
 
 from __future__ import annotations
@@ -25,6 +29,16 @@ from models.exceptions import InvalidInput, NonFiniteInput
 
 Bounds = tuple[float, float, float, float]
 """An axis-aligned box ``(xmin, ymin, xmax, ymax)`` [m]."""
+
+GRID_SIZE = 1e-9
+"""Grid [m] the bounds and merged obstacles are rounded to."""
+
+MAX_COORDINATE = 1e6
+"""Largest allowed absolute coordinate of the bounds [m] (keeps the grid meaningful)."""
+
+
+def _snap(geometry):
+    return shapely.set_precision(geometry, GRID_SIZE)
 
 
 def _finite_float(value: object, field: str) -> float:
@@ -134,7 +148,8 @@ class World2D:
 
     Attributes:
         bounds: The box ``(xmin, ymin, xmax, ymax)`` [m], with ``xmin < xmax`` and
-            ``ymin < ymax``.
+            ``ymin < ymax``, each within ``MAX_COORDINATE``; stored rounded to
+            ``GRID_SIZE``.
         obstacles: The obstacles; each must lie inside the box (touching its sides is
             allowed). They may overlap each other.
 
@@ -155,14 +170,23 @@ class World2D:
         if len(values) != 4:
             raise InvalidInput("bounds", f"must be (xmin, ymin, xmax, ymax) (got {values!r})")
         xmin, ymin, xmax, ymax = (_finite_float(v, "bounds") for v in values)
-        if not (xmin < xmax and ymin < ymax):
+        if max(abs(xmin), abs(ymin), abs(xmax), abs(ymax)) > MAX_COORDINATE:
             raise InvalidInput(
-                "bounds", f"needs xmin < xmax and ymin < ymax (got {(xmin, ymin, xmax, ymax)})"
+                "bounds", f"coordinates must lie within +-{MAX_COORDINATE:g} m (got {values!r})"
             )
-        object.__setattr__(self, "bounds", (xmin, ymin, xmax, ymax))
+        snapped = _snap(shapely_box(xmin, ymin, xmax, ymax)).bounds
+        if not (
+            xmin < xmax and ymin < ymax and snapped[0] < snapped[2] and snapped[1] < snapped[3]
+        ):
+            raise InvalidInput(
+                "bounds",
+                f"needs xmin < xmax and ymin < ymax, {GRID_SIZE:g} m apart at least "
+                f"(got {(xmin, ymin, xmax, ymax)})",
+            )
+        object.__setattr__(self, "bounds", tuple(float(v) for v in snapped))
 
         obstacles = tuple(self.obstacles)
-        box = shapely_box(xmin, ymin, xmax, ymax)
+        box = shapely_box(xmin, ymin, xmax, ymax)  # as given, before rounding
         for i, obstacle in enumerate(obstacles):
             field = f"obstacles[{i}]"
             if not isinstance(obstacle, Obstacle):
@@ -172,7 +196,7 @@ class World2D:
                 raise InvalidInput(
                     field,
                     f"obstacle{label} with bounds {obstacle.polygon.bounds} is not inside "
-                    f"the world bounds {self.bounds} (touching the sides is allowed)",
+                    f"the world bounds {values} (touching the sides is allowed)",
                 )
         object.__setattr__(self, "obstacles", obstacles)
 
@@ -204,7 +228,8 @@ class World2D:
         """
         if not self.obstacles:
             return ()
-        union = shapely.unary_union([o.polygon for o in self.obstacles])
+        snapped = [_snap(o.polygon) for o in self.obstacles]
+        union = shapely.unary_union(snapped, grid_size=GRID_SIZE)
         parts = shapely.get_parts(union)
         return tuple(
             orient(part, sign=1.0) for part in parts if isinstance(part, Polygon) and part.area > 0
@@ -229,7 +254,8 @@ class World2D:
         margin = max(xmax - xmin, ymax - ymin)
         outer = shapely_box(xmin - margin, ymin - margin, xmax + margin, ymax + margin)
         frame = outer.difference(self.box)
-        union = shapely.unary_union([frame, *(o.polygon for o in self.obstacles)])
+        snapped = [_snap(o.polygon) for o in self.obstacles]
+        union = shapely.unary_union([frame, *snapped], grid_size=GRID_SIZE)
         parts = [orient(p, sign=1.0) for p in shapely.get_parts(union) if isinstance(p, Polygon)]
         blocked = MultiPolygon(parts)
         shapely.prepare(blocked)
@@ -238,7 +264,7 @@ class World2D:
     @cached_property
     def free_space(self) -> Polygon | MultiPolygon:
         """The closed free space: the box minus the obstacles [m]."""
-        return self.box.difference(self.obstacle_union)
+        return shapely.difference(self.box, self.obstacle_union, grid_size=GRID_SIZE)
 
     def contains(self, point: ArrayLike) -> bool:
         """Whether ``point`` [m] lies in the closed bounding box."""

@@ -179,3 +179,26 @@ def test_invalid_query_is_a_result_with_a_reason(start, goal, reason):
 def test_start_equal_to_goal_is_a_trivial_path():
     result = plan_vcd(boxes((4, 4, 6, 6)), (1, 1), (1, 1))
     assert result.success and result.length == 0.0 and result.waypoints.shape == (1, 2)
+
+
+def test_free_regions_touching_at_a_vertex_are_separate_islands():
+    tri = Obstacle.from_vertices([(2, 0), (4, 0), (3, 10)])
+    world = World2D(BOUNDS, (tri,))
+    assert_tiles_free_space(world, decompose(world))
+    assert plan_vcd(world, (1, 5), (5, 5)).reason == NoPathReason.DIFFERENT_ISLANDS
+    assert plan_vcd(world, (1, 5), (3, 10)).success
+    assert plan_vcd(world, (3, 10), (5, 5)).success
+
+
+def test_nearly_collinear_union_edges_tile_exactly():
+    # Found by hypothesis: without the 1 nm merge grid the union of these holds a
+    # needle-thin hole whose two long edges are equal in floats.
+    world = World2D(
+        BOUNDS,
+        (
+            Obstacle.from_vertices([(0, 0), (0, 0.5), (9, 10)]),
+            Obstacle.from_vertices([(0, 0), (1.5, 4), (8.5, 8.5)]),
+            Obstacle.from_vertices([(1.5, 4), (2, 4.5), (8.5, 8.5)]),
+        ),
+    )
+    assert_tiles_free_space(world, decompose(world))
