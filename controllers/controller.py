@@ -4,6 +4,8 @@
   braking, velocity and acceleration caps, null-space posture.
 - ``pinv``: the seed's truncated pseudo-inverse, no guards (shows the spikes).
 - ``dls``: constant-damping least squares, no guards.
+- ``mink``, ``servo``: peer controllers (mink's QP, MoveIt Servo's law) on the
+  same loop and measurements (``controllers/peers/``).
 
 Every controller has ``solve(q, target, qdot_prev) -> Solution``; the closed
 loop (``controllers/closed_loop.py``) needs nothing else.
@@ -16,6 +18,7 @@ from typing import Protocol
 import numpy as np
 
 from controllers.params import ControllerParams
+from controllers.peers import PEER_NAMES, make_peer
 from controllers.resolved_rate import Limits, Solution, resolved_rate_step
 from controllers.task import Target
 from models import Kinematics, Robot
@@ -28,7 +31,7 @@ PRESETS: dict[str, dict[str, object]] = {
     "dls": {"policy": "dls", "guarded": False},
 }
 
-CONTROLLER_NAMES = tuple(PRESETS)
+CONTROLLER_NAMES = tuple(PRESETS) + PEER_NAMES
 
 
 class Controller(Protocol):
@@ -84,19 +87,22 @@ class ResolvedRateController:
 
 
 def make_controller(name: str, robot: Robot, mask: str, **overrides: object
-                    ) -> ResolvedRateController:
+                    ) -> Controller:
     """Build a named controller for ``robot``.
 
     Args:
         name: One of ``CONTROLLER_NAMES``.
         robot: The robot.
         mask: Task mask name.
-        **overrides: ``ControllerParams`` fields to change (e.g. ``velocity_caps``).
+        **overrides: ``ControllerParams`` fields to change (e.g. ``velocity_caps``);
+            for a peer also its own parameters (see ``controllers.peers.make_peer``).
 
     Raises:
         UnknownName: ``name`` or an override is not known.
         InvalidInput: An override is out of range.
     """
+    if name in PEER_NAMES:
+        return make_peer(name, robot, mask, **overrides)
     if name not in PRESETS:
         raise UnknownName("controller", name, CONTROLLER_NAMES)
     params = ControllerParams().with_overrides(**{**PRESETS[name], **overrides})
