@@ -87,11 +87,15 @@ def _sector_of(direction: np.ndarray, sectors: list[Sector]) -> int:
     return best
 
 
+def _vertices(neighbours: dict, world: World2D) -> np.ndarray:
+    box_corners = {tuple(c) for c in shapely.get_coordinates(world.box)}
+    vertices = [v for v in neighbours if v not in box_corners]
+    return np.asarray(vertices, dtype=float).reshape(-1, 2)
+
+
 def obstacle_vertices(world: World2D) -> np.ndarray:
     """The distinct vertices of the merged obstacles, shells and holes, ``(n, 2)`` [m]."""
-    box_corners = shapely.get_coordinates(world.box)[:-1]
-    vertices = [v for v in _ring_neighbours(world) if not np.any(np.all(box_corners == v, axis=1))]
-    return np.asarray(vertices, dtype=float).reshape(-1, 2)
+    return _vertices(_ring_neighbours(world), world)
 
 
 def plan_visibility(world: World2D, start: ArrayLike, goal: ArrayLike) -> PlanResult:
@@ -121,7 +125,7 @@ def plan_visibility(world: World2D, start: ArrayLike, goal: ArrayLike) -> PlanRe
 
     # Points: obstacle vertices, then start and goal (unless they sit on a vertex).
     neighbours = _ring_neighbours(world)
-    points = obstacle_vertices(world)
+    points = _vertices(neighbours, world)
     queries = {tuple(q_start), tuple(q_goal)}
     known = {tuple(p) for p in points}
     extra = [q for q in (q_start, q_goal) if tuple(q) not in known]

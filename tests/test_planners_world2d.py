@@ -163,3 +163,18 @@ def test_plan_result_records():
     lost = PlanResult.no_path(NoPathReason.DIFFERENT_ISLANDS, planning_time_s=0.1)
     assert not lost.success and lost.length == math.inf and lost.waypoints.shape == (0, 2)
     assert path_length([(1, 1)]) == 0.0
+
+
+def test_bounds_and_obstacles_are_rounded_to_the_grid():
+    third = 1 / 3
+    world = World2D.from_boxes((0, 0, third, 1), [(0.1, 0.1, third, 0.2)])
+    assert world.bounds == (0.0, 0.0, 0.333333333, 1.0)
+    (merged,) = world.merged_obstacles
+    assert merged.bounds[2] == world.bounds[2]  # still flush with the box side
+    assert world.free_space.area == pytest.approx(world.box.area - merged.area, abs=1e-15)
+
+
+def test_huge_bounds_are_rejected():
+    with pytest.raises(InvalidInput, match="within") as info:
+        World2D(bounds=(0, 0, 1e7, 1))
+    assert info.value.field == "bounds"
