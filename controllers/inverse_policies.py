@@ -11,69 +11,61 @@ Every policy maps the singular values ``sigma`` to inverse gains ``g`` so that
 - ``filtered``: the same ramp applied per direction, so only the directions
   whose own singular value is small are damped.
 
-Each returns ``(g, damping)``, damping being the largest lambda applied.
+Compiled with numba (it runs inside the control step); callable from Python too.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
+from numba import njit
 
-from controllers.params import ControllerParams
+from controllers.params import POLICY_NAMES
 
-InversePolicy = Callable[[np.ndarray, ControllerParams], tuple[np.ndarray, float]]
+#: Policy names and the codes the compiled law uses (their index in ``POLICY_NAMES``).
+POLICY_CODES = {name: code for code, name in enumerate(POLICY_NAMES)}
+PINV, DLS, ADAPTIVE, FILTERED = (POLICY_CODES[n] for n in ("pinv", "dls", "adaptive",
+                                                            "filtered"))
 
 
-def _ramp(sigma: np.ndarray | float, threshold: float) -> np.ndarray | float:
+@njit(cache=True)
+def damping_ramp(sigma: float, threshold: float) -> float:
     """0 at and above ``threshold``, rising smoothly (C1) to 1 at sigma = 0."""
-    x = np.clip(np.asarray(sigma) / threshold, 0.0, 1.0)
+    x = min(max(sigma / threshold, 0.0), 1.0)
     return (1.0 - x * x) ** 2
 
 
-def _damped(sigma: np.ndarray, lam: np.ndarray | float, eps: float) -> np.ndarray:
-    """``sigma / (sigma^2 + lambda^2)``, with undamped values below ``eps`` truncated to 0."""
-    denom = sigma * sigma + np.asarray(lam) ** 2
-    usable = (denom > 0) & ((np.asarray(lam) > 0) | (sigma >= eps))
-    return np.divide(sigma, denom, out=np.zeros_like(sigma), where=usable)
-
-
-def pinv_gains(sigma: np.ndarray, params: ControllerParams) -> tuple[np.ndarray, float]:
-    """Truncated pseudo-inverse: 1/sigma above ``pinv_eps``, 0 below; no damping."""
-    if float(sigma[-1]) >= params.pinv_eps:
-        return 1.0 / sigma, 0.0
+@njit(cache=True)
+def damped_gains(sigma: np.ndarray, lam: np.ndarray, eps: float) -> np.ndarray:
+    """``sigma_i / (sigma_i^2 + lambda_i^2)``; undamped values below ``eps`` get 0."""
     gains = np.zeros_like(sigma)
-    kept = sigma >= params.pinv_eps
-    gains[kept] = 1.0 / sigma[kept]
-    return gains, 0.0
+    for i in range(sigma.shape[0]):
+        if lam[i] > 0.0 or sigma[i] >= eps:
+            gains[i] = sigma[i] / (sigma[i] * sigma[i] + lam[i] * lam[i])
+    return gains
 
 
-def dls_gains(sigma: np.ndarray, params: ControllerParams) -> tuple[np.ndarray, float]:
-    """Damped least squares with the constant damping ``damping``."""
-    lam = params.damping
-    return _damped(sigma, lam, params.pinv_eps), lam
+@njit(cache=True)
+def inverse_gains(sigma: np.ndarray, policy: int, eps: float, damping: float,
+                  damping_max: float, sigma_damping: float) -> tuple[np.ndarray, float]:
+    """Inverse gains of one policy.
 
+    Args:
+        sigma: (k,) singular values, descending.
+        policy: A code from ``POLICY_CODES``.
+        eps: ``pinv`` truncation threshold.
+        damping: ``dls`` constant lambda.
+        damping_max: ``adaptive``/``filtered`` lambda at sigma = 0.
+        sigma_damping: ``adaptive``/``filtered`` threshold where damping starts.
 
-def adaptive_gains(sigma: np.ndarray, params: ControllerParams) -> tuple[np.ndarray, float]:
-    """Damped least squares, damping rising as sigma_min drops below ``sigma_damping``."""
-    smallest = float(sigma[-1])
-    if smallest >= params.sigma_damping:  # no damping: the plain inverse
-        return 1.0 / sigma, 0.0
-    lam = params.damping_max * float(_ramp(smallest, params.sigma_damping))
-    return _damped(sigma, lam, params.pinv_eps), lam
-
-
-def filtered_gains(sigma: np.ndarray, params: ControllerParams) -> tuple[np.ndarray, float]:
-    """Per-direction damping: only directions with small sigma_i are damped."""
-    if float(sigma[-1]) >= params.sigma_damping:  # no direction damped
-        return 1.0 / sigma, 0.0
-    lam = params.damping_max * _ramp(sigma, params.sigma_damping)
-    return _damped(sigma, lam, params.pinv_eps), float(lam.max())
-
-
-POLICIES: dict[str, InversePolicy] = {
-    "pinv": pinv_gains,
-    "dls": dls_gains,
-    "adaptive": adaptive_gains,
-    "filtered": filtered_gains,
-}
+    Returns:
+        (k,) gains, and the largest lambda applied.
+    """
+    lam = np.zeros_like(sigma)
+    if policy == DLS:
+        lam[:] = damping
+    elif policy == ADAPTIVE:
+        lam[:] = damping_max * damping_ramp(sigma[-1], sigma_damping)
+    elif policy == FILTERED:
+        for i in range(sigma.shape[0]):
+            lam[i] = damping_max * damping_ramp(sigma[i], sigma_damping)
+    return damped_gains(sigma, lam, eps), lam.max()

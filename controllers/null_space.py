@@ -4,19 +4,22 @@ With J = U S V^T, the rows of V^T whose singular value is below the rank
 threshold (and the rows beyond the number of task rows) span the null space, so
 ``N = I - J+ J`` is ``V_null V_null^T``. A joint velocity ``N z`` produces no
 task motion: the leak ``|J N z|`` is zero up to rounding and the truncated
-singular values.
+singular values. Compiled with numba; callable from Python too.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 
+@njit(cache=True)
 def posture_velocity(q: np.ndarray, posture: np.ndarray, gain: float) -> np.ndarray:
     """Joint velocity toward a posture [rad/s]: ``-gain (q - posture)``, gain in [1/s]."""
     return gain * (posture - q)
 
 
+@njit(cache=True)
 def limit_avoidance_velocity(q: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                              margin: float, gain: float) -> np.ndarray:
     """Joint velocity pushing away from position limits [rad/s].
@@ -29,7 +32,15 @@ def limit_avoidance_velocity(q: np.ndarray, lower: np.ndarray, upper: np.ndarray
     return gain * (push_up - push_down)
 
 
+@njit(cache=True)
 def project_null(Vt: np.ndarray, rank: int, z: np.ndarray) -> np.ndarray:
     """Project a joint velocity ``z`` [rad/s] onto the null space spanned by ``Vt[rank:]``."""
-    basis = Vt[rank:]
-    return basis.T @ (basis @ z)
+    n = z.shape[0]
+    out = np.zeros(n)
+    for r in range(rank, Vt.shape[0]):
+        weight = 0.0
+        for j in range(n):
+            weight += Vt[r, j] * z[j]
+        for j in range(n):
+            out[j] += weight * Vt[r, j]
+    return out

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -17,6 +18,14 @@ from models.exceptions import InvalidInput, UnknownName
 
 #: Inverse policies, by name. See ``controllers/inverse_policies.py``.
 POLICY_NAMES = ("pinv", "dls", "adaptive", "filtered")
+
+#: Layout of ``ControllerParams.vector``, the numbers as the compiled law reads them.
+VECTOR_FIELDS = ("dt", "gain", "max_linear_speed", "max_angular_speed", "policy", "pinv_eps",
+                 "damping", "damping_max", "sigma_damping", "guarded", "sigma_guard",
+                 "singular_speed", "null_gain", "limit_margin", "limit_gain")
+(P_DT, P_GAIN, P_MAX_LINEAR, P_MAX_ANGULAR, P_POLICY, P_PINV_EPS, P_DAMPING, P_DAMPING_MAX,
+ P_SIGMA_DAMPING, P_GUARDED, P_SIGMA_GUARD, P_SINGULAR_SPEED, P_NULL_GAIN, P_LIMIT_MARGIN,
+ P_LIMIT_GAIN) = range(len(VECTOR_FIELDS))
 
 
 def _positive(name: str, value: float) -> None:
@@ -109,6 +118,21 @@ class ControllerParams:
             if posture.ndim != 1 or not np.all(np.isfinite(posture)):
                 raise InvalidInput("posture", "must be finite numbers, one per joint")
             object.__setattr__(self, "posture", posture)
+
+    @cached_property
+    def vector(self) -> np.ndarray:
+        """The scalar fields as one float array, in ``VECTOR_FIELDS`` order.
+
+        The policy is its index in ``POLICY_NAMES``, ``guarded`` is 0 or 1 and an
+        unset ``singular_speed`` is 0 (the law then uses the smallest velocity cap).
+        """
+        values = {name: getattr(self, name) for name in VECTOR_FIELDS}
+        values["policy"] = POLICY_NAMES.index(self.policy)
+        values["guarded"] = float(self.guarded)
+        values["singular_speed"] = self.singular_speed or 0.0
+        vector = np.array([float(values[name]) for name in VECTOR_FIELDS])
+        vector.setflags(write=False)
+        return vector
 
     def with_overrides(self, **overrides: object) -> ControllerParams:
         """Return a copy with some fields replaced; unknown names raise ``UnknownName``."""

@@ -5,36 +5,57 @@ command:
 
 1. Kinematics (Pinocchio): TCP pose and the 6 x n Jacobian, world-aligned.
 2. Task: error -> desired twist (gain [1/s]); keep the masked rows.
-3. SVD of the masked Jacobian, ``J = U diag(sigma) V^T``, every step.
+3. SVD of the masked Jacobian, ``J = U diag(sigma) V^T``, every step (LAPACK).
 4. Inverse policy: gains ``g_i`` so that ``q_dot = V diag(g) U^T x_dot``; the
    task-space speed limits apply to the twist this command produces.
 5. Null space: posture and joint-limit avoidance moved through ``V_null V_null^T``.
-6. Guards (when ``params.guarded``): singularity, velocity caps, position limits,
+6. Guards (when guarded): singularity, velocity caps, position limits,
    acceleration caps, in that order (``controllers/guards.py``).
 
 Every intermediate the user may want to inspect comes back in a ``Solution``.
 The guarantee: with ``params.guarded``, for any finite ``q`` and target, every
 ``|solution.qdot[i]| <= velocity_caps[i]``.
 
-The step runs at 500 Hz and up, so it avoids work it does not need (no
-orientation error for a position task, no limit terms far from the limits, no
-dJ/dt far from singularities); every shortcut is exact, not an approximation.
+Steps 1-3 run in Python (Pinocchio, LAPACK); steps 4-6 run in one
+numba-compiled kernel, ``_law``, because numpy's per-call cost on 7-vectors
+would otherwise be most of the step. Parameters reach it as one vector
+(``ControllerParams.vector``) and the joint bounds as one table
+(``Limits.table``), which keeps the call cheap. Near a singularity the guard
+needs dJ/dt along the demanded motion: the kernel then asks for it and is
+called a second time.
 """
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple, Protocol
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
 from controllers import guards
-from controllers.inverse_policies import POLICIES
-from controllers.null_space import limit_avoidance_velocity, project_null
-from controllers.params import ControllerParams
-from controllers.svd import CONDITION_FLOOR, JacobianSvd, jacobian_svd, rank
-from controllers.task import TASK_SLICES, Target, speed_limit_scale
+from controllers.inverse_policies import inverse_gains
+from controllers.null_space import limit_avoidance_velocity, posture_velocity, project_null
+from controllers.params import (
+    P_DAMPING,
+    P_DAMPING_MAX,
+    P_DT,
+    P_GAIN,
+    P_GUARDED,
+    P_LIMIT_GAIN,
+    P_LIMIT_MARGIN,
+    P_MAX_ANGULAR,
+    P_MAX_LINEAR,
+    P_NULL_GAIN,
+    P_PINV_EPS,
+    P_POLICY,
+    P_SIGMA_DAMPING,
+    P_SIGMA_GUARD,
+    P_SINGULAR_SPEED,
+    ControllerParams,
+)
+from controllers.svd import CONDITION_FLOOR, jacobian_svd
+from controllers.task import TASK_SLICES, Target, twist_speed_scale
 from models.exceptions import InvalidInput, NonFiniteInput
 
 
@@ -61,6 +82,7 @@ class Limits(NamedTuple):
         posture: Null-space posture reference [rad].
         brake_distance: ``cap^2 / (2 a_max)`` [rad]: closer to a limit than this,
             braking may bind.
+        table: The six rows above stacked (6, n), as the compiled law reads them.
     """
 
     lower: np.ndarray
@@ -69,6 +91,7 @@ class Limits(NamedTuple):
     acceleration: np.ndarray
     posture: np.ndarray
     brake_distance: np.ndarray
+    table: np.ndarray
 
     @staticmethod
     def create(lower: np.ndarray, upper: np.ndarray, velocity: np.ndarray,
@@ -76,7 +99,8 @@ class Limits(NamedTuple):
         """Bundle the bounds and derive the braking distances."""
         arrays = [np.array(a, dtype=float) for a in (lower, upper, velocity, acceleration,
                                                      posture)]
-        return Limits(*arrays, arrays[2] ** 2 / (2.0 * arrays[3]))
+        arrays.append(arrays[2] ** 2 / (2.0 * arrays[3]))
+        return Limits(*arrays, np.ascontiguousarray(np.vstack(arrays)))
 
 
 class Solution(NamedTuple):
@@ -135,126 +159,177 @@ def resolved_rate_step(kinematics: KinematicsLike, q: np.ndarray, target: Target
 
     Returns:
         The command and every intermediate, as a ``Solution``.
+
+    Raises:
+        NonFiniteInput: ``q`` or ``qdot_prev`` holds NaN or inf.
+        InvalidInput: Unknown mask, or a pose task without a target orientation.
     """
-    _check_finite(q, "q")
-    _check_finite(qdot_prev, "qdot_prev")
     rows = TASK_SLICES.get(mask)
     if rows is None:
         raise InvalidInput("mask", f"unknown {mask!r}; allowed: {', '.join(TASK_SLICES)}")
 
-    # 1-2. Kinematics and the task: error -> desired twist, masked rows only.
+    if not _all_finite(q, qdot_prev):
+        _raise_non_finite(q, qdot_prev)
+
+    # 1-2. Kinematics and the task error (the kernel keeps the masked rows).
     position, rotation, jacobian_full = kinematics.update(q)
     position_error = target.position - position
     if rows.stop > 3:  # the orientation is controlled
         if target.rotation is None:
             raise InvalidInput("target", f"the {mask!r} task needs an orientation (rpy)")
         rotation_error = pin.log3(target.rotation @ rotation.T)
-        error = np.concatenate((position_error, rotation_error))
     else:
-        rotation_error = None
-        error = position_error[rows]
-    twist = params.gain * error
+        rotation_error = _NO_ROTATION
     jacobian = jacobian_full[rows]
 
     # 3. SVD every step, on the masked Jacobian.
-    svd = jacobian_svd(jacobian)
-    sigma = svd.sigma
+    U, sigma, Vt = jacobian_svd(jacobian)
+
+    # 4-6. The compiled law; near a singularity it asks for dJ/dt along its demand.
+    vector, table = params.vector, limits.table
+    out = _law(U, sigma, Vt, jacobian, position_error, rotation_error, q, qdot_prev, vector,
+               table, jacobian, False)
+    n = q.shape[0]
+    if out[-1]:  # the kernel needs dJ/dt along its demand (near a singularity)
+        jacobian_rate = kinematics.jacobian_time_variation(q, out[n:2 * n])[rows]
+        out = _law(U, sigma, Vt, jacobian, position_error, rotation_error, q, qdot_prev,
+                   vector, table, jacobian_rate, True)
+    # ``out`` is [qdot | qdot_demanded | qdot_null | twist | info] (one array: cheaper).
+    qdot, qdot_demanded, qdot_null = out[:n], out[n:2 * n], out[2 * n:3 * n]
+    twist = out[3 * n:-_INFO_SIZE]
+    leak, damping, s_sing, s_pos, s_vel, s_acc, manip, condition, e_pos, e_rot, _ = (
+        out[-_INFO_SIZE:].tolist())
+
+    scales = (s_sing, s_pos, s_vel, s_acc)
+    smallest = min(scales)
+    binding = guards.GUARD_NAMES[scales.index(smallest)] if smallest < 1.0 else "none"
+    return Solution(qdot, qdot_demanded, qdot_null, leak, twist, position, e_pos, e_rot,
+                    sigma, U, Vt, manip, condition, damping, scales, binding)
+
+
+_NO_ROTATION = np.zeros(3)
+# Layout of the kernel's ``info`` output.
+(_I_LEAK, _I_DAMPING, _I_SINGULARITY, _I_POSITION, _I_VELOCITY, _I_ACCELERATION,
+ _I_MANIPULABILITY, _I_CONDITION, _I_POSITION_ERROR, _I_ORIENTATION_ERROR,
+ _I_NEEDS_RATE) = range(11)
+_INFO_SIZE = 11
+# Rows of ``Limits.table``.
+_LOWER, _UPPER, _VELOCITY, _ACCELERATION, _POSTURE, _BRAKE = range(6)
+
+
+@njit(cache=True)
+def _all_finite(q, qdot_prev):
+    return np.isfinite(q).all() and np.isfinite(qdot_prev).all()
+
+
+def _raise_non_finite(q: np.ndarray, qdot_prev: np.ndarray) -> None:
+    if not np.all(np.isfinite(q)):
+        raise NonFiniteInput("q")
+    if not np.all(np.isfinite(qdot_prev)):
+        raise NonFiniteInput("qdot_prev")
+
+
+@njit(cache=True)
+def _law(U, sigma, Vt, jacobian, position_error, rotation_error, q, qdot_prev, p, table,
+         jacobian_rate, have_rate):
+    """Steps 4-6 of the law (see the module docstring); ``p`` is ``params.vector``.
+
+    Returns one array: the command, the demand, the null-space part (n each),
+    the desired twist (m) and the scalars ``info`` (``_I_*`` layout, ``_INFO_SIZE``).
+    """
     k = sigma.shape[0]
-    U_k = svd.U[:, :k]
-    Vt_k = svd.Vt[:k]
+    m = U.shape[0]
+    n_linear = min(m, 3)
+    U_k = U[:, :k]
+    Vt_k = Vt[:k]
+    lower, upper, velocity = table[_LOWER], table[_UPPER], table[_VELOCITY]
+    acceleration = table[_ACCELERATION]
+    info = np.zeros(_INFO_SIZE)
+    twist = np.zeros(m)
+    for i in range(m):
+        twist[i] = p[P_GAIN] * (position_error[i] if i < 3 else rotation_error[i - 3])
+    info[_I_POSITION_ERROR] = np.sqrt(np.sum(position_error ** 2))
+    info[_I_ORIENTATION_ERROR] = np.sqrt(np.sum(rotation_error ** 2))
+    info[_I_SINGULARITY] = info[_I_POSITION] = info[_I_VELOCITY] = 1.0
+    info[_I_ACCELERATION] = 1.0
+    product = 1.0
+    for i in range(k):
+        product *= sigma[i]
+    info[_I_MANIPULABILITY] = product
+    info[_I_CONDITION] = sigma[0] / max(sigma[k - 1], CONDITION_FLOOR)
 
-    # 4. Inverse policy; the speed limits scale what the command will produce.
-    gains, damping = POLICIES[params.policy](sigma, params)
-    transmission = sigma * gains  # produced / demanded task speed, per direction
-    coefficients = twist @ U_k  # task speed demanded along each singular direction
-    demanded = coefficients * _speed_scale(U_k, transmission * coefficients, mask, params)
-    qdot_task = (gains * demanded) @ Vt_k
-
-    if not params.guarded:  # textbook law: q_dot = J+ x_dot, nothing else.
-        zero = np.zeros_like(q)
-        return _solution(qdot_task, qdot_task, zero, 0.0, twist, position, position_error,
-                         rotation_error, sigma, svd, damping, _NO_SCALES)
+    # 4. Inverse policy. Task speed demanded along each singular direction; the speed
+    #    limits scale the twist this command would produce (U diag(sigma g) c).
+    gains, damping = inverse_gains(sigma, int(p[P_POLICY]), p[P_PINV_EPS], p[P_DAMPING],
+                                   p[P_DAMPING_MAX], p[P_SIGMA_DAMPING])
+    info[_I_DAMPING] = damping
+    coefficients = _tmul(U_k, twist)
+    transmission = sigma * gains
+    demanded = coefficients * twist_speed_scale(_mul(U_k, transmission * coefficients),
+                                                n_linear, p[P_MAX_LINEAR], p[P_MAX_ANGULAR])
+    qdot_task = _tmul(Vt_k, gains * demanded)
+    if p[P_GUARDED] == 0.0:  # textbook law: q_dot = J+ x_dot, nothing else.
+        return np.concatenate((qdot_task, qdot_task, np.zeros_like(q), twist, info))
 
     # 5. Null space: posture and limit avoidance, invisible to the task.
-    z = params.null_gain * (limits.posture - q)
-    to_lower = q - limits.lower
-    to_upper = limits.upper - q
-    clearance = float(np.minimum(to_lower, to_upper).min())  # [rad] to the nearest limit
-    if clearance < params.limit_margin:
-        z += limit_avoidance_velocity(q, limits.lower, limits.upper, params.limit_margin,
-                                      params.limit_gain)
-    qdot_null = project_null(svd.Vt, rank(sigma, params.pinv_eps), z)
-    leak_vector = jacobian @ qdot_null
-    leak = math.sqrt(leak_vector @ leak_vector)
+    z = posture_velocity(q, table[_POSTURE], p[P_NULL_GAIN])
+    clearance = min((q - lower).min(), (upper - q).min())  # [rad] to the nearest limit
+    if clearance < p[P_LIMIT_MARGIN]:
+        z += limit_avoidance_velocity(q, lower, upper, p[P_LIMIT_MARGIN], p[P_LIMIT_GAIN])
+    rank = 0
+    while rank < k and sigma[rank] >= p[P_PINV_EPS]:
+        rank += 1
+    qdot_null = project_null(Vt, rank, z)
+    info[_I_LEAK] = np.sqrt(np.sum(_mul(jacobian, qdot_null) ** 2))
     qdot_demanded = qdot_task + qdot_null
 
     # 6a. Singularity guard: slow the thin directions, approaching ones to a stop.
-    singularity_scale = 1.0
-    if sigma[-1] < params.sigma_guard:
-        jacobian_rate = kinematics.jacobian_time_variation(q, qdot_demanded)[rows]
-        sigma_rate = np.einsum("ij,ij->j", U_k, jacobian_rate @ Vt_k.T)
-        speed = params.singular_speed or float(limits.velocity.min())
-        caps = guards.singularity_caps(sigma, gains, sigma_rate, params.sigma_guard, speed)
-        limited, singularity_scale = guards.cap_coefficients(coefficients, caps, demanded)
+    qdot = qdot_demanded
+    if sigma[k - 1] < p[P_SIGMA_GUARD]:
+        if not have_rate:  # the caller computes dJ/dt along qdot_demanded and calls again
+            info[_I_NEEDS_RATE] = 1.0
+            return np.concatenate((qdot_demanded, qdot_demanded, qdot_null, twist, info))
+        # d sigma_i / dt = u_i^T (dJ/dt) v_i: negative means approaching.
+        sigma_rate = np.zeros(k)
+        for i in range(k):
+            sigma_rate[i] = np.sum(U_k[:, i] * _mul(jacobian_rate, Vt[i]))
+        speed = p[P_SINGULAR_SPEED] if p[P_SINGULAR_SPEED] > 0.0 else velocity.min()
+        caps = guards.singularity_caps(sigma, gains, sigma_rate, p[P_SIGMA_GUARD], speed)
+        limited, info[_I_SINGULARITY] = guards.cap_coefficients(coefficients, caps, demanded)
         # The speed limits apply again to what the capped command produces.
-        limited = limited * _speed_scale(U_k, transmission * limited, mask, params)
-        qdot = (gains * limited) @ Vt_k + qdot_null
-    else:
-        qdot = qdot_demanded
+        limited = limited * twist_speed_scale(_mul(U_k, transmission * limited), n_linear,
+                                              p[P_MAX_LINEAR], p[P_MAX_ANGULAR])
+        qdot = _tmul(Vt_k, gains * limited) + qdot_null
 
     # 6b. One direction-keeping scale for the velocity caps.
-    qdot, velocity_scale = guards.velocity_cap(qdot, limits.velocity)
+    qdot, info[_I_VELOCITY] = guards.velocity_cap(qdot, velocity)
     # 6c. Position-limit braking, only where a limit is within braking distance.
-    position_scale = 1.0
-    if clearance < float(limits.brake_distance.max()):
-        qdot, position_scale = guards.position_limit_brake(qdot, q, limits.lower, limits.upper,
-                                                           limits.acceleration)
+    if clearance < table[_BRAKE].max():
+        qdot, info[_I_POSITION] = guards.position_limit_brake(qdot, q, lower, upper,
+                                                              acceleration)
     # 6d. Acceleration: move from the previous command by at most a_max dt.
-    prev = np.minimum(np.maximum(qdot_prev, -limits.velocity), limits.velocity)
-    qdot, acceleration_scale = guards.acceleration_limit(qdot, prev, limits.acceleration,
-                                                         params.dt)
+    prev = np.minimum(np.maximum(qdot_prev, -velocity), velocity)
+    qdot, info[_I_ACCELERATION] = guards.acceleration_limit(qdot, prev, acceleration, p[P_DT])
     # Both ends of that segment lie inside the caps; clip the last rounding ulp.
-    qdot = np.minimum(np.maximum(qdot, -limits.velocity), limits.velocity)
-
-    scales = (singularity_scale, position_scale, velocity_scale, acceleration_scale)
-    return _solution(qdot, qdot_demanded, qdot_null, leak, twist, position, position_error,
-                     rotation_error, sigma, svd, damping, scales)
+    qdot = np.minimum(np.maximum(qdot, -velocity), velocity)
+    return np.concatenate((qdot, qdot_demanded, qdot_null, twist, info))
 
 
-_NO_SCALES = (1.0, 1.0, 1.0, 1.0)
+@njit(cache=True)
+def _mul(A, x):
+    """``A @ x`` for small matrices of any memory layout."""
+    out = np.zeros(A.shape[0])
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            out[i] += A[i, j] * x[j]
+    return out
 
 
-def _check_finite(values: np.ndarray, name: str) -> None:
-    # A sum is finite when every entry is (barring overflow, checked exactly then).
-    if not math.isfinite(values.sum()) and not np.all(np.isfinite(values)):
-        raise NonFiniteInput(name)
-
-
-def _speed_scale(U_k: np.ndarray, produced: np.ndarray, mask: str, params: ControllerParams
-                 ) -> float:
-    """Speed-limit scale of the twist ``U_k @ produced`` (see ``speed_limit_scale``)."""
-    if U_k.shape[0] <= 3:  # linear rows only; U_k has orthonormal columns: |U_k p| = |p|
-        speed = math.sqrt(produced @ produced)
-        return 1.0 if speed <= params.max_linear_speed else params.max_linear_speed / speed
-    return speed_limit_scale(U_k @ produced, mask, params.max_linear_speed,
-                             params.max_angular_speed)
-
-
-def _solution(qdot: np.ndarray, qdot_demanded: np.ndarray, qdot_null: np.ndarray, leak: float,
-              twist: np.ndarray, position: np.ndarray, position_error: np.ndarray,
-              rotation_error: np.ndarray | None, sigma: np.ndarray, svd: JacobianSvd,
-              damping: float, scales: tuple[float, float, float, float]) -> Solution:
-    values = sigma.tolist()
-    smallest = min(scales)
-    binding = guards.GUARD_NAMES[scales.index(smallest)] if smallest < 1.0 else "none"
-    return Solution(
-        qdot=qdot, qdot_demanded=qdot_demanded, qdot_null=qdot_null, leak=leak, twist=twist,
-        tcp_position=position,
-        position_error=math.sqrt(position_error @ position_error),
-        orientation_error=0.0 if rotation_error is None
-        else math.sqrt(rotation_error @ rotation_error),
-        sigma=sigma, U=svd.U, Vt=svd.Vt,
-        manipulability=math.prod(values),
-        condition=values[0] / max(values[-1], CONDITION_FLOOR),
-        damping=damping, scales=scales, binding=binding,
-    )
+@njit(cache=True)
+def _tmul(A, x):
+    """``A.T @ x`` for small matrices of any memory layout."""
+    out = np.zeros(A.shape[1])
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            out[j] += A[i, j] * x[i]
+    return out

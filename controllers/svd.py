@@ -27,7 +27,7 @@ class JacobianSvd(NamedTuple):
 
 
 def jacobian_svd(jacobian: np.ndarray) -> JacobianSvd:
-    """Full SVD by LAPACK's dgesdd (called directly: numpy's wrapper costs ~4 us).
+    """Full SVD by LAPACK's dgesvd (called directly: numpy's wrapper costs ~4 us).
 
     Args:
         jacobian: (m, n) masked Jacobian, finite.
@@ -35,9 +35,9 @@ def jacobian_svd(jacobian: np.ndarray) -> JacobianSvd:
     Returns:
         The decomposition, with ``Vt`` square so that the null space is available.
     """
-    u, s, vt, info = lapack.dgesdd(jacobian, compute_uv=1, full_matrices=1)
-    if info != 0:  # dgesdd failed to converge: fall back to the slower, robust dgesvd.
-        u, s, vt, info = lapack.dgesvd(jacobian, compute_uv=1, full_matrices=1)
+    u, s, vt, info = lapack.dgesvd(jacobian, compute_uv=1, full_matrices=1)
+    if info != 0:  # QR iteration did not converge (rare): try divide and conquer.
+        u, s, vt, info = lapack.dgesdd(jacobian, compute_uv=1, full_matrices=1)
     return JacobianSvd(u, s, vt)
 
 

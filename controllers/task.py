@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
 from models.exceptions import InvalidInput, NonFiniteInput
 
@@ -76,9 +77,6 @@ def task_mask(planar: bool, orientation: bool) -> str:
     return "pose" if orientation else "position"
 
 
-_ZERO3 = np.zeros(3)
-
-
 def task_error(position: np.ndarray, rotation: np.ndarray, target: Target) -> np.ndarray:
     """Full 6-D task error in the world frame.
 
@@ -91,12 +89,22 @@ def task_error(position: np.ndarray, rotation: np.ndarray, target: Target) -> np
         ``[target - position [m], log3(R_target R^T) [rad]]``; the angular part is
         zero when the target has no orientation.
     """
-    if target.rotation is None:
-        return np.concatenate((target.position - position, _ZERO3))
-    return np.concatenate((target.position - position, pin.log3(target.rotation @ rotation.T)))
+    error = np.zeros(6)
+    error[:3] = target.position - position
+    if target.rotation is not None:
+        error[3:] = pin.log3(target.rotation @ rotation.T)
+    return error
 
 
 def speed_limit_scale(twist: np.ndarray, mask: str, max_linear: float, max_angular: float
+                      ) -> float:
+    """``twist_speed_scale`` for a twist with the rows of task mask ``mask``."""
+    return twist_speed_scale(np.ascontiguousarray(twist, dtype=float),
+                             min(len(TASK_ROWS[mask]), 3), max_linear, max_angular)
+
+
+@njit(cache=True)
+def twist_speed_scale(twist: np.ndarray, n_linear: int, max_linear: float, max_angular: float
                       ) -> float:
     """Scale that brings a masked twist within the task-space speed limits.
 
@@ -105,23 +113,23 @@ def speed_limit_scale(twist: np.ndarray, mask: str, max_linear: float, max_angul
     does not slow the components it can.
 
     Args:
-        twist: Masked twist, rows as in ``TASK_ROWS[mask]`` ([m/s], [rad/s]).
-        mask: Task mask name.
+        twist: Masked twist: ``n_linear`` linear rows [m/s], then any angular rows [rad/s].
+        n_linear: Number of linear rows (2 or 3).
         max_linear: Linear speed limit [m/s].
         max_angular: Angular speed limit [rad/s].
 
     Returns:
         ``min(1, max_linear / |v|, max_angular / |w|)``: one scale, direction kept.
     """
-    n_linear = min(len(TASK_ROWS[mask]), 3)
-    linear = twist[:n_linear]
+    linear = 0.0
+    for i in range(n_linear):
+        linear += twist[i] * twist[i]
+    angular = 0.0
+    for i in range(n_linear, twist.shape[0]):
+        angular += twist[i] * twist[i]
     scale = 1.0
-    speed = math.sqrt(linear @ linear)
-    if speed > max_linear:
-        scale = max_linear / speed
-    if twist.shape[0] > 3:
-        angular = twist[3:]
-        speed = math.sqrt(angular @ angular)
-        if speed * scale > max_angular:
-            scale = max_angular / speed
+    if linear > max_linear * max_linear:
+        scale = max_linear / math.sqrt(linear)
+    if angular * scale * scale > max_angular * max_angular:
+        scale = max_angular / math.sqrt(angular)
     return scale

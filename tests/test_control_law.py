@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from controllers import guards
-from controllers.inverse_policies import POLICIES
+from controllers.inverse_policies import POLICY_CODES, inverse_gains
 from controllers.params import POLICY_NAMES, ControllerParams
 from controllers.resolved_rate import Limits, resolved_rate_step
 from controllers.task import Target
@@ -142,19 +142,25 @@ def test_null_space_motion_does_not_move_the_task():
     assert solution.leak < 1e-12
 
 
+def gains_of(policy, sigma, params=None):
+    p = params or ControllerParams()
+    return inverse_gains(np.asarray(sigma, dtype=float), POLICY_CODES[policy], p.pinv_eps,
+                         p.damping, p.damping_max, p.sigma_damping)
+
+
 @pytest.mark.parametrize("policy", POLICY_NAMES)
 def test_policies_agree_far_from_singularities(policy):
     sigma = np.array([2.0, 1.0, 0.5])
-    gains, damping = POLICIES[policy](sigma, ControllerParams())
+    gains, damping = gains_of(policy, sigma)
     if policy == "dls":
         assert damping > 0 and np.allclose(gains, sigma / (sigma**2 + damping**2))
     else:
-        assert damping == 0 and np.allclose(gains, 1 / sigma)
+        assert damping == 0 and np.allclose(gains, 1 / sigma, rtol=1e-15)
 
 
 def test_adaptive_damping_rises_smoothly():
     params = ControllerParams()
-    lams = [POLICIES["adaptive"](np.array([1.0, s]), params)[1]
+    lams = [gains_of("adaptive", [1.0, s], params)[1]
             for s in np.linspace(0.0, 0.05, 51)]
     assert lams[0] == pytest.approx(params.damping_max)
     assert lams[-1] == 0.0
@@ -162,7 +168,7 @@ def test_adaptive_damping_rises_smoothly():
 
 
 def test_filtered_damps_only_small_directions():
-    gains, _ = POLICIES["filtered"](np.array([1.0, 0.001]), ControllerParams())
+    gains, _ = gains_of("filtered", [1.0, 0.001])
     assert gains[0] == 1.0 and gains[1] < 1.0
 
 
