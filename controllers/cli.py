@@ -36,7 +36,11 @@ def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
 
     NaN or inf anywhere in the payload raises instead of writing invalid JSON.
     """
-    text = json.dumps(payload, indent=2, allow_nan=False) + "\n"
+    write_text_atomic(path, json.dumps(payload, indent=2, allow_nan=False) + "\n")
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically: a temporary file, then a rename."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
@@ -202,6 +206,9 @@ def build_parser() -> argparse.ArgumentParser:
     inspect.add_argument("--eps", type=float, default=1e-9,
                          help="singular values below this span the null space")
     inspect.set_defaults(run=_inspect)
+    from controllers.bench import add_parser as add_bench_parser  # rrc bench: speed
+
+    add_bench_parser(commands)
     return parser
 
 

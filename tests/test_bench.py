@@ -1,0 +1,41 @@
+"""The benchmark runs and reports every figure (tiny settings: no timing asserted)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from controllers.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_scripts_bench_runs():
+    process = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench.py"), "--repeats",
+                              "1", "--configurations", "3"], capture_output=True, text=True,
+                             timeout=300, check=False, cwd=ROOT)
+    assert process.returncode == 0, process.stderr
+    assert process.stdout.count("mink.solve_ik") == 2
+
+
+def test_rrc_bench_writes_json_and_markdown(tmp_path, monkeypatch, capsys):
+    import controllers.bench as bench
+
+    monkeypatch.setattr(bench, "CASES", (("planar2", "planar_xy"),))
+    out, md = tmp_path / "b.json", tmp_path / "b.md"
+    assert main(["bench", "--repeats", "1", "--configurations", "3", "--json", str(out),
+                 "--markdown", str(md)]) == 0
+    result = json.loads(out.read_text())
+    times = result["step_us"]["planar2/planar_xy"]
+    assert set(times) >= {"guarded", "pinv", "dls", "mink", "servo", "mink.solve_ik"}
+    assert all(value > 0 for value in times.values())
+    assert result["loop"]["steps_per_s"] > 0
+    assert "| planar2/planar_xy |" in md.read_text()
+    assert result["machine"]["cores"] >= 1
+
+
+def test_rrc_bench_rejects_bad_repeats(capsys):
+    assert main(["bench", "--repeats", "0"]) == 2
+    assert "--repeats" in capsys.readouterr().err
