@@ -152,12 +152,13 @@ def markdown(result: dict[str, Any]) -> str:
     lines = [f"Measured {m['date']} on {m['cpu']} ({m['cores']} cores), Python {m['python']}. "
              "Absolute times vary with the machine and its load; the ratios, measured "
              "side by side in one run, are the figures to compare.", "",
-             "One controller step, median [us] (ratio to `mink.solve_ik` alone):", "",
+             "One controller step, median [us], and how many times faster than "
+             "`mink.solve_ik` alone (the QP peer's own cost) in the same run:", "",
              "| robot / task | " + " | ".join(names) + " |",
              "|---|" + "---:|" * len(names)]
     for case, times in result["step_us"].items():
         qp = times["mink.solve_ik"]
-        cells = [f"{times[n]:.1f} ({times[n] / qp:.2f}x)" for n in names]
+        cells = [f"{times[n]:.1f} ({qp / times[n]:.1f}x)" for n in names]
         lines.append(f"| {case} | " + " | ".join(cells) + " |")
     loop = result["loop"]
     lines += ["", f"Closed loop (panda, guarded, position task, recording off): "
