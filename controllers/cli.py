@@ -109,7 +109,16 @@ def _reach(args: argparse.Namespace) -> int:
             raise UnknownName("--start-name", args.start_name, robot.named_configurations)
         start = robot.named_configurations[args.start_name]
     settings = ReachSettings(duration=args.duration)
-    run = run_reach(controller, target, start, settings)
+    if args.spawn and args.rerun is None:
+        raise InvalidInput("--spawn", "needs --rerun PATH (the recording the viewer opens)")
+    if args.rerun is not None:  # the recording is closed (footer written) whatever happens
+        from controllers.recording import record_reach, spawn_viewer
+
+        run = record_reach(Path(args.rerun), controller, target, start, settings)
+        if args.spawn:
+            spawn_viewer(Path(args.rerun))
+    else:
+        run = run_reach(controller, target, start, settings)
     summary = summarize(run)
     if args.json is not None:
         write_json_atomic(Path(args.json), summary)
@@ -195,6 +204,10 @@ def build_parser() -> argparse.ArgumentParser:
     reach.add_argument("--duration", type=float, default=5.0, help="timeout [s] (default 5)")
     reach.add_argument("--json", metavar="PATH", help="write the result here (atomically)")
     reach.add_argument("--quiet", action="store_true", help="print nothing")
+    reach.add_argument("--rerun", metavar="PATH", help="write a rerun recording (.rrd) of the "
+                       "run here; view it with `rerun PATH`")
+    reach.add_argument("--spawn", action="store_true", help="with --rerun: open the viewer "
+                       "on the recording (needs DISPLAY or WAYLAND_DISPLAY)")
     reach.set_defaults(run=_reach)
 
     inspect = commands.add_parser("inspect", help="print the Jacobian SVD at a configuration")

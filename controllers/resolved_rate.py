@@ -30,7 +30,6 @@ from __future__ import annotations
 from typing import NamedTuple, Protocol
 
 import numpy as np
-import pinocchio as pin
 from numba import njit
 
 from controllers import guards
@@ -56,6 +55,7 @@ from controllers.params import (
 )
 from controllers.svd import CONDITION_FLOOR, jacobian_svd
 from controllers.task import TASK_SLICES, Target, twist_speed_scale
+from controllers.task import rotation_error as rotation_error_of
 from models.exceptions import InvalidInput, NonFiniteInput
 
 
@@ -171,48 +171,45 @@ def resolved_rate_step(kinematics: KinematicsLike, q: np.ndarray, target: Target
     if not _all_finite(q, qdot_prev):
         _raise_non_finite(q, qdot_prev)
 
-    # 1-2. Kinematics and the task error (the kernel keeps the masked rows).
+    # 1. Kinematics.
     position, rotation, jacobian_full = kinematics.update(q)
-    position_error = target.position - position
-    if rows.stop > 3:  # the orientation is controlled
-        if target.rotation is None:
-            raise InvalidInput("target", f"the {mask!r} task needs an orientation (rpy)")
-        rotation_error = pin.log3(target.rotation @ rotation.T)
-    else:
-        rotation_error = _NO_ROTATION
+    orientation = rows.stop > 3  # the orientation is controlled
+    if orientation and target.rotation is None:
+        raise InvalidInput("target", f"the {mask!r} task needs an orientation (rpy)")
     jacobian = jacobian_full[rows]
 
     # 3. SVD every step, on the masked Jacobian.
     U, sigma, Vt = jacobian_svd(jacobian)
 
-    # 4-6. The compiled law; near a singularity it asks for dJ/dt along its demand.
+    # 2, 4-6. The compiled law (task error onward); near a singularity it asks for
+    # dJ/dt along its demand and is called again with it.
+    target_rotation = target.rotation if orientation else rotation
     vector, table = params.vector, limits.table
-    out = _law(U, sigma, Vt, jacobian, position_error, rotation_error, q, qdot_prev, vector,
-               table, jacobian, False)
+    out = _law(U, sigma, Vt, jacobian, target.position, position, target_rotation, rotation,
+               q, qdot_prev, vector, table, jacobian, False)
     n = q.shape[0]
-    if out[-1]:  # the kernel needs dJ/dt along its demand (near a singularity)
+    info = out[3 * n:3 * n + _INFO_SIZE].tolist()
+    if info[_I_NEEDS_RATE]:
         jacobian_rate = kinematics.jacobian_time_variation(q, out[n:2 * n])[rows]
-        out = _law(U, sigma, Vt, jacobian, position_error, rotation_error, q, qdot_prev,
-                   vector, table, jacobian_rate, True)
-    # ``out`` is [qdot | qdot_demanded | qdot_null | twist | info] (one array: cheaper).
-    qdot, qdot_demanded, qdot_null = out[:n], out[n:2 * n], out[2 * n:3 * n]
-    twist = out[3 * n:-_INFO_SIZE]
-    leak, damping, s_sing, s_pos, s_vel, s_acc, manip, condition, e_pos, e_rot, _ = (
-        out[-_INFO_SIZE:].tolist())
-
-    scales = (s_sing, s_pos, s_vel, s_acc)
-    smallest = min(scales)
-    binding = guards.GUARD_NAMES[scales.index(smallest)] if smallest < 1.0 else "none"
-    return Solution(qdot, qdot_demanded, qdot_null, leak, twist, position, e_pos, e_rot,
-                    sigma, U, Vt, manip, condition, damping, scales, binding)
+        out = _law(U, sigma, Vt, jacobian, target.position, position, target_rotation,
+                   rotation, q, qdot_prev, vector, table, jacobian_rate, True)
+        info = out[3 * n:3 * n + _INFO_SIZE].tolist()
+    # ``out`` is [qdot | qdot_demanded | qdot_null | info | twist] (one array: cheaper).
+    (leak, damping, s_sing, s_pos, s_vel, s_acc, manip, condition, e_pos, e_rot, _,
+     binding) = info
+    return Solution(out[:n], out[n:2 * n], out[2 * n:3 * n], leak, out[3 * n + _INFO_SIZE:],
+                    position, e_pos, e_rot, sigma, U, Vt, manip, condition, damping,
+                    (s_sing, s_pos, s_vel, s_acc), _BINDING[int(binding)])
 
 
-_NO_ROTATION = np.zeros(3)
+#: Binding guard by the kernel's code: the guard names, then "none".
+_BINDING = (*guards.GUARD_NAMES, "none")
+_NO_BINDING = len(guards.GUARD_NAMES)
 # Layout of the kernel's ``info`` output.
 (_I_LEAK, _I_DAMPING, _I_SINGULARITY, _I_POSITION, _I_VELOCITY, _I_ACCELERATION,
  _I_MANIPULABILITY, _I_CONDITION, _I_POSITION_ERROR, _I_ORIENTATION_ERROR,
- _I_NEEDS_RATE) = range(11)
-_INFO_SIZE = 11
+ _I_NEEDS_RATE, _I_BINDING) = range(12)
+_INFO_SIZE = 12
 # Rows of ``Limits.table``.
 _LOWER, _UPPER, _VELOCITY, _ACCELERATION, _POSTURE, _BRAKE = range(6)
 
@@ -230,12 +227,12 @@ def _raise_non_finite(q: np.ndarray, qdot_prev: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def _law(U, sigma, Vt, jacobian, position_error, rotation_error, q, qdot_prev, p, table,
-         jacobian_rate, have_rate):
-    """Steps 4-6 of the law (see the module docstring); ``p`` is ``params.vector``.
+def _law(U, sigma, Vt, jacobian, target_position, position, target_rotation, rotation, q,
+         qdot_prev, p, table, jacobian_rate, have_rate):
+    """Steps 2 and 4-6 of the law (see the module docstring); ``p`` is ``params.vector``.
 
     Returns one array: the command, the demand, the null-space part (n each),
-    the desired twist (m) and the scalars ``info`` (``_I_*`` layout, ``_INFO_SIZE``).
+    the scalars ``info`` (``_I_*`` layout, ``_INFO_SIZE``) and the desired twist (m).
     """
     k = sigma.shape[0]
     m = U.shape[0]
@@ -245,6 +242,9 @@ def _law(U, sigma, Vt, jacobian, position_error, rotation_error, q, qdot_prev, p
     lower, upper, velocity = table[_LOWER], table[_UPPER], table[_VELOCITY]
     acceleration = table[_ACCELERATION]
     info = np.zeros(_INFO_SIZE)
+    # 2. Task error -> desired twist, masked rows only.
+    position_error = target_position - position
+    rotation_error = rotation_error_of(target_rotation, rotation)  # 0 when not controlled
     twist = np.zeros(m)
     for i in range(m):
         twist[i] = p[P_GAIN] * (position_error[i] if i < 3 else rotation_error[i - 3])
@@ -269,7 +269,7 @@ def _law(U, sigma, Vt, jacobian, position_error, rotation_error, q, qdot_prev, p
                                                 n_linear, p[P_MAX_LINEAR], p[P_MAX_ANGULAR])
     qdot_task = _tmul(Vt_k, gains * demanded)
     if p[P_GUARDED] == 0.0:  # textbook law: q_dot = J+ x_dot, nothing else.
-        return np.concatenate((qdot_task, qdot_task, np.zeros_like(q), twist, info))
+        return _pack(qdot_task, qdot_task, np.zeros_like(q), info, twist)
 
     # 5. Null space: posture and limit avoidance, invisible to the task.
     z = posture_velocity(q, table[_POSTURE], p[P_NULL_GAIN])
@@ -288,7 +288,7 @@ def _law(U, sigma, Vt, jacobian, position_error, rotation_error, q, qdot_prev, p
     if sigma[k - 1] < p[P_SIGMA_GUARD]:
         if not have_rate:  # the caller computes dJ/dt along qdot_demanded and calls again
             info[_I_NEEDS_RATE] = 1.0
-            return np.concatenate((qdot_demanded, qdot_demanded, qdot_null, twist, info))
+            return _pack(qdot_demanded, qdot_demanded, qdot_null, info, twist)
         # d sigma_i / dt = u_i^T (dJ/dt) v_i: negative means approaching.
         sigma_rate = np.zeros(k)
         for i in range(k):
@@ -312,7 +312,19 @@ def _law(U, sigma, Vt, jacobian, position_error, rotation_error, q, qdot_prev, p
     qdot, info[_I_ACCELERATION] = guards.acceleration_limit(qdot, prev, acceleration, p[P_DT])
     # Both ends of that segment lie inside the caps; clip the last rounding ulp.
     qdot = np.minimum(np.maximum(qdot, -velocity), velocity)
-    return np.concatenate((qdot, qdot_demanded, qdot_null, twist, info))
+    return _pack(qdot, qdot_demanded, qdot_null, info, twist)
+
+
+@njit(cache=True)
+def _pack(qdot, qdot_demanded, qdot_null, info, twist):
+    """One output array; ``info[_I_BINDING]`` set from the guard scales."""
+    binding, smallest = _NO_BINDING, 1.0
+    for i, scale in enumerate((info[_I_SINGULARITY], info[_I_POSITION], info[_I_VELOCITY],
+                               info[_I_ACCELERATION])):
+        if scale < smallest:
+            binding, smallest = i, scale
+    info[_I_BINDING] = binding
+    return np.concatenate((qdot, qdot_demanded, qdot_null, info, twist))
 
 
 @njit(cache=True)

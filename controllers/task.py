@@ -77,6 +77,36 @@ def task_mask(planar: bool, orientation: bool) -> str:
     return "pose" if orientation else "position"
 
 
+@njit(cache=True)
+def rotation_error(target_rotation: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """``log3(R_target R^T)``: the world-frame rotation vector from ``rotation`` to the target.
+
+    Args:
+        target_rotation: (3, 3) target rotation matrix.
+        rotation: (3, 3) current rotation matrix.
+
+    Returns:
+        (3,) axis * angle [rad], angle in [0, pi]; equal to Pinocchio's ``log3``.
+    """
+    R = target_rotation @ rotation.T
+    cos_angle = min(max(0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0), -1.0), 1.0)
+    angle = math.acos(cos_angle)
+    skew = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])  # 2 sin(a) axis
+    if angle < 1e-4:  # small angle: angle / (2 sin angle) = 1/2 (1 + angle^2 / 6) + ...
+        return 0.5 * (1.0 + angle * angle / 6.0) * skew
+    if angle < math.pi - 1e-4:
+        return angle / (2.0 * math.sin(angle)) * skew
+    # Near pi sin(angle) vanishes: the axis comes from the symmetric part,
+    # (R + R^T) / 2 = cos(a) I + (1 - cos(a)) axis axis^T; the skew part gives the sign.
+    symmetric = 0.5 * (R + R.T)
+    k = int(np.argmax(np.diag(symmetric)))
+    axis = symmetric[:, k] - cos_angle * np.eye(3)[:, k]
+    axis /= np.sqrt(np.sum(axis * axis))
+    if np.sum(axis * skew) < 0.0:
+        axis = -axis
+    return angle * axis
+
+
 def task_error(position: np.ndarray, rotation: np.ndarray, target: Target) -> np.ndarray:
     """Full 6-D task error in the world frame.
 

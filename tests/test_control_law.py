@@ -199,3 +199,28 @@ def test_non_positive_cap_rejected():
 def test_unknown_policy_lists_names():
     with pytest.raises(UnknownName, match="adaptive"):
         ControllerParams(policy="magic")
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(axis=st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)),
+       angle=st.one_of(st.floats(0.0, np.pi), st.sampled_from([0.0, 1e-9, 1e-5, np.pi - 1e-6,
+                                                                np.pi - 1e-5, np.pi])),
+       base=st.tuples(st.floats(-np.pi, np.pi), st.floats(-1.5, 1.5), st.floats(-np.pi, np.pi)))
+def test_rotation_error_equals_pinocchio_log3(axis, angle, base):
+    import pinocchio as pin
+
+    from controllers.task import rotation_error
+
+    axis = np.asarray(axis)
+    if np.linalg.norm(axis) < 1e-3:
+        axis = np.array([0.0, 0.0, 1.0])
+    axis = axis / np.linalg.norm(axis)
+    current = pin.rpy.rpyToMatrix(np.asarray(base))
+    target = pin.exp3(angle * axis) @ current
+    ours = rotation_error(target, current)
+    reference = pin.log3(target @ current.T)
+    if angle > np.pi - 1e-5:  # at pi, +axis and -axis are the same rotation
+        assert np.allclose(np.abs(ours), np.abs(reference), atol=1e-6)
+        assert np.linalg.norm(ours) == pytest.approx(np.linalg.norm(reference), abs=1e-6)
+    else:
+        assert np.allclose(ours, reference, atol=1e-9)
