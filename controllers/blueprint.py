@@ -1,0 +1,95 @@
+"""Where a reach recording puts each signal (entity paths) and how the viewer lays it out.
+
+The paths are shared by the recorder (``controllers/recording.py``) and the
+blueprint below; the README's "Recordings (rerun)" section lists them. Every
+time series is logged on two timelines, ``step`` (control step index) and
+``sim_time`` (simulated time [s]).
+"""
+
+from __future__ import annotations
+
+import rerun.blueprint as rrb
+
+#: Timelines every per-step signal is logged on.
+STEP_TIMELINE = "step"
+SIM_TIME_TIMELINE = "sim_time"
+
+# Joint rates [rad/s], one series per joint (named after the joint).
+QDOT = "/joints/qdot/commanded"
+QDOT_DEMANDED = "/joints/qdot/demanded"
+QDOT_MEASURED = "/joints/qdot/measured"
+CAP_UPPER = "/joints/qdot/cap_upper"
+CAP_LOWER = "/joints/qdot/cap_lower"
+SPIKE_MARKERS = "/joints/qdot/spike"
+SPIKE_PREVENTED_MARKERS = "/joints/qdot/spike_prevented"
+HALT_MARKERS = "/joints/qdot/halt"
+
+# SVD of the masked Jacobian.
+SIGMA = "/svd/sigma"
+SIGMA_GUARD = "/svd/sigma_guard"
+SIGMA_CROSSING_MARKERS = "/svd/sigma_crossing"
+MANIPULABILITY = "/svd/manipulability"
+DAMPING = "/svd/damping"
+CONDITION = "/svd/condition"
+
+# Guards: one scale per guard, in ``GUARD_NAMES`` order.
+GUARD_SCALES = "/guards/scale"
+GUARD_MARKERS = "/guards/singularity_events"
+
+# Null space.
+QDOT_NULL = "/null_space/qdot"
+NULL_LEAK = "/null_space/leak"
+
+# Task error.
+POSITION_ERROR = "/task/position_error"
+ORIENTATION_ERROR = "/task/orientation_error"
+
+# Event log (rr.TextLog).
+EVENTS = "/events"
+
+# 3D, world frame (z up), decimated.
+WORLD = "/world"
+LINKS = "/world/robot/links"
+JOINTS = "/world/robot/joints"
+TCP = "/world/tcp/position"
+TCP_TRAIL = "/world/tcp/trail"
+TARGET = "/world/target"
+ELLIPSOID = "/world/tcp/manipulability"
+NULL_SELF_MOTION = "/world/null_space/self_motion"
+NULL_UNPROJECTED = "/world/null_space/unprojected"
+
+
+def reach_blueprint(velocity_cap_max: float | None = None) -> rrb.Blueprint:
+    """The viewer layout stored in every reach recording.
+
+    Left: the 3D view over the event log. Right, top to bottom: joint rates with
+    their caps and spike markers; singular values (tabs: condition number, task
+    error); guard scales beside the null-space motion.
+
+    Args:
+        velocity_cap_max: Largest joint velocity cap [rad/s]; when given the
+            joint-rate plot opens on +-3 times it, so a spike runs off the top
+            while the caps stay readable (double-click the plot to fit all).
+    """
+    axis = (rrb.ScalarAxis(range=(-3.0 * velocity_cap_max, 3.0 * velocity_cap_max))
+            if velocity_cap_max is not None else None)
+    joint_rates = rrb.TimeSeriesView(name="Joint rates [rad/s]", origin="/joints",
+                                     axis_y=axis)
+    svd = rrb.Tabs(
+        rrb.TimeSeriesView(name="Singular values", origin="/svd",
+                           contents=["+ /svd/**", f"- {CONDITION}"]),
+        rrb.TimeSeriesView(name="Condition number", origin=CONDITION),
+        rrb.TimeSeriesView(name="Task error [m], [rad]", origin="/task"),
+    )
+    guards_and_null = rrb.Horizontal(
+        rrb.TimeSeriesView(name="Guard scales", origin="/guards"),
+        rrb.TimeSeriesView(name="Null space [rad/s]", origin="/null_space"),
+    )
+    left = rrb.Vertical(
+        rrb.Spatial3DView(name="3D", origin=WORLD),
+        rrb.TextLogView(name="Events", origin=EVENTS),
+        row_shares=[3, 1],
+    )
+    right = rrb.Vertical(joint_rates, svd, guards_and_null, row_shares=[2, 2, 1])
+    return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[2, 3]),
+                         collapse_panels=False)

@@ -1,0 +1,370 @@
+"""Rerun recordings of a reach: every control step's signals, the 3D arm, the events.
+
+Nothing is logged inside the control loop: the loop fills its ``ReachTrace``
+arrays and, once the run is over, each signal goes out as one column
+(``send_columns``) on the ``step`` and ``sim_time`` timelines. The 3D frames
+are recomputed from the recorded ``q`` every ``frame_every`` steps
+(``controllers/reach_frames.py``); events are found in the trace
+(``controllers/events.py``); entity paths and the viewer layout stored in the
+file are in ``controllers/blueprint.py``.
+
+``record_reach`` is what ``rrc reach --rerun PATH`` runs: the file gets its
+footer whatever happens (a failed run, Ctrl-C), since the stream is closed in
+``finally``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+import uuid
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from controllers import blueprint as paths
+from controllers.closed_loop import ReachRun, ReachSettings, run_reach
+from controllers.controller import Controller
+from controllers.events import Event, detect_events
+from controllers.guards import GUARD_NAMES
+from controllers.reach_frames import compute_frames
+from controllers.task import TASK_ROWS, Target
+from models import Kinematics
+from scenes.simulation import Simulation
+
+APP_ID = "rrc"
+#: 3D frames every this many control steps (50 Hz at the default 500 Hz).
+FRAME_EVERY = 10
+#: Radius of the drawn arm skeleton [m] (planar2's capsules).
+LINK_RADIUS = 0.04
+
+_LEVELS = {"INFO": rr.TextLogLevel.INFO, "WARN": rr.TextLogLevel.WARN,
+           "ERROR": rr.TextLogLevel.ERROR}
+# One colour per joint (tab10), shared by every per-joint series.
+_PALETTE = np.array([[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40],
+                     [148, 103, 189], [140, 86, 75], [227, 119, 194], [127, 127, 127],
+                     [188, 189, 34], [23, 190, 207]], dtype=np.uint8)
+
+
+def recording_id(controller: Controller, target: Target, start: np.ndarray | None,
+                 settings: ReachSettings | None) -> str:
+    """A deterministic recording id (a UUID string) from the run's parameters.
+
+    The same controller, parameters, target, start and settings give the same id,
+    so re-recording a reach replaces it in the viewer instead of adding a copy.
+    """
+    parts = [controller.name, controller.robot.name, controller.mask, repr(controller.params),
+             repr(settings or ReachSettings())]
+    arrays = [target.position, target.rotation, start, *controller.limits]
+    digest = hashlib.sha256("|".join(parts).encode())
+    for array in arrays:
+        digest.update(b"-" if array is None else np.ascontiguousarray(array, float).tobytes())
+    return str(uuid.UUID(bytes=digest.digest()[:16], version=4))
+
+
+def open_recording(path: Path, recording_id_: str, velocity_cap_max: float | None = None
+                   ) -> rr.RecordingStream:
+    """A new recording stream writing to ``path`` (parents created), the blueprint stored.
+
+    Args:
+        path: The ``.rrd`` file to write.
+        recording_id_: Its recording id (``recording_id``).
+        velocity_cap_max: Largest joint velocity cap [rad/s], for the plot range.
+
+    Returns:
+        The stream; close it with ``close_recording``.
+    """
+    stream = rr.RecordingStream(APP_ID, recording_id=recording_id_)
+    stream.set_log_time_enabled(False)  # no wall-clock timeline: smaller, reproducible files
+    stream.set_log_tick_enabled(False)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _save_with_blueprint(stream, path, paths.reach_blueprint(velocity_cap_max))
+    return stream
+
+
+def _save_with_blueprint(stream: rr.RecordingStream, path: Path, blueprint: rrb.Blueprint
+                         ) -> None:
+    """``stream.save(path, default_blueprint=blueprint)``, without leaking two threads.
+
+    ``save`` logs the blueprint through a temporary blueprint stream it never
+    closes: its two threads outlive everything (measured: 5 recordings, 10
+    threads, which ``release_threads`` does not free). This does what ``save``
+    does (rerun 0.41) and then closes that stream; with another rerun it falls
+    back to ``save``.
+    """
+    try:
+        blueprint_stream = rr.RecordingStream._from_native(rr.bindings.new_blueprint(
+            application_id=APP_ID, make_default=False, make_thread_default=False,
+            default_enabled=True))
+        blueprint_stream.set_time("blueprint", sequence=0)
+        blueprint.to_blueprint()._log_to_stream(blueprint_stream)
+        storage = blueprint_stream.memory_recording().storage
+    except (AttributeError, TypeError):  # rerun's internals moved: the public call
+        stream.save(path, default_blueprint=blueprint)
+        return
+    rr.bindings.save(path=str(path), default_blueprint=storage, recording=stream.to_native(),
+                     write_footer=True)
+    blueprint_stream.disconnect()
+
+
+def close_recording(stream: rr.RecordingStream) -> None:
+    """Flush everything logged and write the footer; the file is then complete."""
+    stream.disconnect()
+
+
+def release_threads() -> None:
+    """Free the threads of closed recordings that are no longer referenced.
+
+    Each closed stream otherwise keeps two threads until the process exits
+    (measured: 10 recordings, 20 threads); drop the stream, then call this.
+    """
+    cleanup = getattr(rr.bindings, "flush_and_cleanup_orphaned_recordings", None)
+    if cleanup is not None:  # an internal rerun binding: skip it if it goes away
+        cleanup()
+
+
+def record_reach(path: Path, controller: Controller, target: Target,
+                 start: np.ndarray | None = None, settings: ReachSettings | None = None,
+                 simulation: Simulation | None = None, frame_every: int = FRAME_EVERY
+                 ) -> ReachRun:
+    """Run one reach (``run_reach``) and write its recording to ``path``.
+
+    The recording is closed (footer written) also when the run or the logging
+    fails or is interrupted; a failure is logged as an ERROR event first and
+    then re-raised. Ctrl-C inside the loop ends the run as ``"interrupted"``
+    (``run_reach``) and the steps run are recorded.
+
+    Args:
+        path: The ``.rrd`` file to write.
+        controller: The controller to run.
+        target: TCP goal, world frame.
+        start: Initial joint positions [rad]; default: the robot's home.
+        settings: End conditions.
+        simulation: A simulation to reuse.
+        frame_every: 3D frames every this many steps.
+
+    Returns:
+        The run, exactly as ``run_reach`` returns it.
+    """
+    stream = open_recording(Path(path), recording_id(controller, target, start, settings),
+                            float(np.max(controller.limits.velocity)))
+    run = None
+    try:
+        log_setup(stream, controller, target)
+        run = run_reach(controller, target, start, settings, simulation)
+        log_reach(stream, run, controller, frame_every=frame_every)
+        return run
+    except BaseException as error:
+        _log_failure(stream, error, run)
+        raise
+    finally:
+        close_recording(stream)
+        del stream
+        release_threads()
+
+
+def log_setup(stream: rr.RecordingStream, controller: Controller, target: Target) -> None:
+    """Log what is known before the run: series names and colours, 3D styles, the target.
+
+    ``record_reach`` logs it before starting the loop, so a run that fails still
+    leaves a recording that opens with its layout and target.
+    """
+    names = list(controller.robot.joint_names)
+    k = min(len(TASK_ROWS[controller.mask]), controller.robot.nq)
+    for path, width, alpha in ((paths.QDOT, 2.0, 255), (paths.QDOT_DEMANDED, 1.0, 150),
+                               (paths.QDOT_MEASURED, 1.0, 150)):
+        suffix = path.rsplit("/", 1)[1]
+        _style_lines(stream, path, [f"{name} {suffix}" for name in names], width, alpha)
+    _style_lines(stream, paths.CAP_UPPER, [f"{name} +cap" for name in names], 1.0, 90)
+    _style_lines(stream, paths.CAP_LOWER, [f"{name} -cap" for name in names], 1.0, 90)
+    _style_lines(stream, paths.SIGMA, [f"sigma_{j + 1}" for j in range(k)], 2.0)
+    _style_lines(stream, paths.GUARD_SCALES, list(GUARD_NAMES), 1.5)
+    _style_lines(stream, paths.QDOT_NULL, [f"{name} null" for name in names], 1.5)
+
+    stream.log(paths.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    stream.log(paths.TARGET, rr.Points3D([target.position], radii=[0.03],
+                                         colors=[(44, 160, 44)], labels=["target"]),
+               static=True)
+    for path, archetype in (
+            (paths.LINKS, rr.LineStrips3D.from_fields(radii=[LINK_RADIUS],
+                                                      colors=[(70, 110, 200)])),
+            (paths.JOINTS, rr.Points3D.from_fields(radii=[LINK_RADIUS * 1.3],
+                                                   colors=[(40, 40, 40)])),
+            (paths.TCP, rr.Points3D.from_fields(radii=[0.02], colors=[(255, 127, 14)])),
+            (paths.ELLIPSOID, rr.Ellipsoids3D.from_fields(colors=[(148, 103, 189, 160)])),
+            (paths.NULL_SELF_MOTION, rr.Arrows3D.from_fields(radii=[0.008],
+                                                             colors=[(23, 190, 207)])),
+            (paths.NULL_UNPROJECTED, rr.Arrows3D.from_fields(radii=[0.008],
+                                                             colors=[(227, 119, 194)]))):
+        stream.log(path, archetype, static=True)
+
+
+def log_reach(stream: rr.RecordingStream, run: ReachRun, controller: Controller,
+              frame_every: int = FRAME_EVERY) -> list[Event]:
+    """Log a finished run: every per-step signal, the events and the 3D frames.
+
+    One ``send_columns`` per signal; call ``log_setup`` first for the names and styles.
+
+    Args:
+        stream: An open recording.
+        run: The run.
+        controller: The controller that ran it (for the joint names, the guard
+            threshold, the limits and the kinematics).
+        frame_every: 3D frames every this many steps.
+
+    Returns:
+        The events logged.
+    """
+    trace = run.trace
+    steps = np.arange(run.steps)
+    indexes = _indexes(steps, trace.t)
+    ends = _indexes(steps[[0, -1]], trace.t[[0, -1]])  # constant lines: first and last step
+    caps = run.velocity_caps
+    for path, values in (
+            # Joint rates: commanded, demanded (before the guards), measured.
+            (paths.QDOT, trace.qdot), (paths.QDOT_DEMANDED, trace.qdot_demanded),
+            (paths.QDOT_MEASURED, trace.qdot_measured),
+            # SVD of the masked Jacobian and what the inverse policy did with it.
+            (paths.SIGMA, trace.sigma), (paths.MANIPULABILITY, trace.manipulability),
+            (paths.DAMPING, trace.damping), (paths.CONDITION, trace.condition),
+            # Guards, null space, task error.
+            (paths.GUARD_SCALES, trace.scales), (paths.QDOT_NULL, trace.qdot_null),
+            (paths.NULL_LEAK, trace.leak), (paths.POSITION_ERROR, trace.position_error),
+            (paths.ORIENTATION_ERROR, trace.orientation_error)):
+        _send_scalars(stream, path, indexes, values)
+    _send_scalars(stream, paths.CAP_UPPER, ends, np.tile(caps, (2, 1)))
+    _send_scalars(stream, paths.CAP_LOWER, ends, np.tile(-caps, (2, 1)))
+    _send_scalars(stream, paths.SIGMA_GUARD, ends, np.full(2, controller.params.sigma_guard))
+
+    events = detect_events(trace, caps, controller.params.sigma_guard,
+                           tuple(controller.robot.joint_names), run.end_reason)
+    _log_events(stream, events, trace.t)
+    _log_frames(stream, run, controller, frame_every)
+    return events
+
+
+def has_display(environ: Mapping[str, str] | None = None) -> bool:
+    """True when ``DISPLAY`` or ``WAYLAND_DISPLAY`` is set (a viewer can open)."""
+    environ = os.environ if environ is None else environ
+    return bool(environ.get("DISPLAY") or environ.get("WAYLAND_DISPLAY"))
+
+
+def spawn_viewer(path: Path, stderr: TextIO | None = None) -> subprocess.Popen | None:
+    """Open the rerun viewer on a written recording, where a display exists.
+
+    Without a display it prints one line on ``stderr`` and returns None (asking
+    rerun for a viewer there blocks for ~20 s and drops the data).
+
+    Returns:
+        The viewer process (detached), or None.
+    """
+    if not has_display():
+        print(f"rrc reach: --spawn: no display (neither DISPLAY nor WAYLAND_DISPLAY is set); "
+              f"recording written to {path}; open it with `rerun {path}`",
+              file=stderr or sys.stderr)
+        return None
+    return subprocess.Popen([sys.executable, "-m", "rerun", str(path)], start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def _indexes(steps: np.ndarray, t: np.ndarray) -> list[rr.TimeColumn]:
+    """Both timelines; ``t`` [s] to the nearest nanosecond (rerun would truncate)."""
+    nanoseconds = np.round(np.asarray(t) * 1e9).astype("timedelta64[ns]")
+    return [rr.TimeColumn(paths.STEP_TIMELINE, sequence=steps),
+            rr.TimeColumn(paths.SIM_TIME_TIMELINE, duration=nanoseconds)]
+
+
+def _send_scalars(stream: rr.RecordingStream, path: str, indexes: list[rr.TimeColumn],
+                  values: np.ndarray) -> None:
+    stream.send_columns(path, indexes=indexes, columns=rr.Scalars.columns(scalars=values))
+
+
+def _colors(count: int, alpha: int = 255) -> np.ndarray:
+    colors = np.empty((count, 4), dtype=np.uint8)
+    colors[:, :3] = _PALETTE[np.arange(count) % len(_PALETTE)]
+    colors[:, 3] = alpha
+    return colors
+
+
+def _style_lines(stream: rr.RecordingStream, path: str, names: list[str], width: float,
+                 alpha: int = 255) -> None:
+    stream.log(path, rr.SeriesLines(names=names, widths=[width] * len(names),
+                                    colors=_colors(len(names), alpha)), static=True)
+
+
+_MARKERS = {  # kind -> (entity, marker shape, colour)
+    "spike": (paths.SPIKE_MARKERS, "cross", (214, 39, 40)),
+    "spike_prevented": (paths.SPIKE_PREVENTED_MARKERS, "diamond", (255, 127, 14)),
+    "halt": (paths.HALT_MARKERS, "square", (127, 127, 127)),
+    "guard_engaged": (paths.GUARD_MARKERS, "down", (214, 39, 40)),
+    "guard_released": (paths.GUARD_MARKERS, "up", (44, 160, 44)),
+    "sigma_below": (paths.SIGMA_CROSSING_MARKERS, "down", (214, 39, 40)),
+    "sigma_above": (paths.SIGMA_CROSSING_MARKERS, "up", (44, 160, 44)),
+}
+
+
+def _log_events(stream: rr.RecordingStream, events: list[Event], t: np.ndarray) -> None:
+    """The text log at ``/events`` and one marker series per marker entity."""
+    if not events:
+        return
+    steps = np.array([event.step for event in events])
+    stream.send_columns(paths.EVENTS, indexes=_indexes(steps, t[steps]),
+                        columns=rr.TextLog.columns(text=[event.text for event in events],
+                                                   level=[event.level for event in events]))
+    by_path: dict[str, list[Event]] = {}
+    for event in events:
+        if event.kind in _MARKERS:
+            by_path.setdefault(_MARKERS[event.kind][0], []).append(event)
+    for path, group in by_path.items():
+        kinds = sorted({event.kind for event in group}, key=list(_MARKERS).index)
+        shape, color = _MARKERS[kinds[0]][1:]
+        stream.log(path, rr.SeriesPoints(names=[" / ".join(kinds)], markers=[shape],
+                                         marker_sizes=[6.0], colors=[color]), static=True)
+        marker_steps = np.array([event.step for event in group])
+        # Two events at one step would collide on the index: keep the last.
+        keep = np.append(marker_steps[1:] != marker_steps[:-1], True)
+        _send_scalars(stream, path, _indexes(marker_steps[keep], t[marker_steps[keep]]),
+                      np.array([event.value for event in group])[keep])
+
+
+def _log_frames(stream: rr.RecordingStream, run: ReachRun, controller: Controller,
+                frame_every: int) -> None:
+    """The decimated 3D frames (arm, TCP, ellipsoid, null-space arrows) and the TCP trail."""
+    kinematics = getattr(controller, "kinematics", None) or Kinematics(controller.robot)
+    frames = compute_frames(run, kinematics, frame_every, controller.limits, controller.params)
+    count, n = frames.self_motion.shape[:2]
+    indexes = _indexes(frames.steps, run.trace.t[frames.steps])
+    stream.log(paths.TCP_TRAIL, rr.LineStrips3D([run.trace.tcp_position], radii=[0.004],
+                                                colors=[(255, 127, 14)]), static=True)
+    stream.send_columns(paths.LINKS, indexes=indexes,
+                        columns=rr.LineStrips3D.columns(strips=frames.points))
+    stream.send_columns(paths.JOINTS, indexes=indexes, columns=rr.Points3D.columns(
+        positions=frames.points[:, 1:n + 1].reshape(-1, 3)).partition([n] * count))
+    stream.send_columns(paths.TCP, indexes=indexes,
+                        columns=rr.Points3D.columns(positions=frames.tcp))
+    stream.send_columns(paths.ELLIPSOID, indexes=indexes, columns=rr.Ellipsoids3D.columns(
+        centers=frames.tcp, half_sizes=frames.ellipsoid_half_sizes,
+        quaternions=frames.ellipsoid_quaternions))
+    stream.send_columns(paths.NULL_SELF_MOTION, indexes=indexes, columns=rr.Arrows3D.columns(
+        origins=frames.points[:, 1:n + 1].reshape(-1, 3),
+        vectors=frames.self_motion.reshape(-1, 3)).partition([n] * count))
+    if controller.params.guarded:  # the unguarded laws have no null-space objective
+        stream.send_columns(paths.NULL_UNPROJECTED, indexes=indexes, columns=rr.Arrows3D.columns(
+            origins=frames.tcp, vectors=frames.unprojected))
+
+
+def _log_failure(stream: rr.RecordingStream, error: BaseException, run: ReachRun | None
+                 ) -> None:
+    """An ERROR event saying why the recording is incomplete, at the last step run."""
+    step, t = (run.steps - 1, float(run.trace.t[-1])) if run is not None else (0, 0.0)
+    reason = "interrupted (Ctrl-C)" if isinstance(error, KeyboardInterrupt) else "failed"
+    stream.send_columns(paths.EVENTS, indexes=_indexes(np.array([step]), np.array([t])),
+                        columns=rr.TextLog.columns(
+                            text=[f"recording {reason}: {type(error).__name__}: {error}"],
+                            level=["ERROR"]))

@@ -1,0 +1,359 @@
+"""Rerun recordings: read back exactly, events, blueprint, failures, the CLI flags, the bench."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pytest
+import rerun as rr
+from rerun.chunk import RrdReader
+
+from controllers import blueprint as paths
+from controllers import cli, closed_loop, controller, recording
+from controllers.cli import main
+from controllers.closed_loop import ReachTrace
+from controllers.controller import make_controller
+from controllers.events import detect_events
+from controllers.reach_frames import frame_steps
+from controllers.task import Target
+from models import get_robot
+
+ROOT = Path(__file__).resolve().parents[1]
+SINGULAR_REACH = ["reach", "--robot", "planar2", "--start-name", "stretched", "--target", "1",
+                  "1", "--quiet"]
+
+
+@pytest.fixture(autouse=True)
+def strict_rerun():
+    """Bad input to rerun raises instead of warning."""
+    previous = rr.strict_mode()
+    rr.set_strict_mode(True)
+    yield
+    rr.set_strict_mode(previous)
+
+
+def _series(path: Path, entity: str, component: str = "Scalars:scalars"
+            ) -> tuple[np.ndarray, np.ndarray, list]:
+    """Steps, sim_time [ns] and values (rows) of one temporal entity, sorted by step."""
+    steps, times, values = [], [], []
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path != entity or chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        steps.append(batch.column("step").to_numpy())
+        times.append(batch.column("sim_time").cast(pa.int64()).to_numpy())
+        values += batch.column(component).to_pylist()
+    if not steps:
+        return np.zeros(0, int), np.zeros(0, int), []
+    step = np.concatenate(steps)
+    order = np.argsort(step, kind="stable")
+    return step[order], np.concatenate(times)[order], [values[i] for i in order]
+
+
+def _static_entities(path: Path) -> set[str]:
+    return {chunk.entity_path for chunk in RrdReader(path).stream() if chunk.is_static}
+
+
+def _scalars(path: Path, entity: str) -> tuple[np.ndarray, np.ndarray]:
+    steps, _, values = _series(path, entity)
+    return steps, np.array(values, dtype=float)
+
+
+def _events(path: Path) -> list[tuple[int, str, str]]:
+    steps, _, texts = _series(path, paths.EVENTS, "TextLog:text")
+    _, _, levels = _series(path, paths.EVENTS, "TextLog:level")
+    return [(int(s), level[0], text[0]) for s, level, text in zip(steps, levels, texts,
+                                                                  strict=True)]
+
+
+def _record(tmp_path: Path, name: str, start: str | None, target, **kwargs):
+    robot = get_robot("planar2")
+    law = make_controller(name, robot, "planar_xy")
+    path = tmp_path / f"{name}-{start}.rrd"
+    start_q = robot.named_configurations[start] if start else None
+    run = recording.record_reach(path, law, Target(np.append(target, 0.0)), start_q, **kwargs)
+    return path, run, law
+
+
+@pytest.fixture(scope="module")
+def singular_pinv(tmp_path_factory):
+    return _record(tmp_path_factory.mktemp("pinv"), "pinv", "stretched", [1.0, 1.0])
+
+
+@pytest.fixture(scope="module")
+def singular_guarded(tmp_path_factory):
+    return _record(tmp_path_factory.mktemp("guarded"), "guarded", "stretched", [1.0, 1.0])
+
+
+@pytest.fixture(scope="module")
+def far_guarded(tmp_path_factory):
+    robot = get_robot("planar2")
+    return _record(tmp_path_factory.mktemp("far"), "guarded", None, robot.demo_target[:2])
+
+
+SERIES = {  # entity -> trace field
+    paths.QDOT: "qdot", paths.QDOT_DEMANDED: "qdot_demanded", paths.QDOT_MEASURED: "qdot_measured",
+    paths.SIGMA: "sigma", paths.GUARD_SCALES: "scales", paths.QDOT_NULL: "qdot_null",
+    paths.NULL_LEAK: "leak", paths.MANIPULABILITY: "manipulability",
+    paths.CONDITION: "condition", paths.DAMPING: "damping",
+    paths.POSITION_ERROR: "position_error", paths.ORIENTATION_ERROR: "orientation_error",
+}
+
+
+@pytest.mark.parametrize("which", ["singular_pinv", "singular_guarded"])
+def test_recorded_series_equal_the_trace_step_for_step(which, request):
+    path, run, _ = request.getfixturevalue(which)
+    for entity, field in SERIES.items():
+        steps, times, values = _series(path, entity)
+        expected = getattr(run.trace, field)
+        np.testing.assert_array_equal(steps, np.arange(run.steps), err_msg=entity)
+        np.testing.assert_array_equal(times, np.round(run.trace.t * 1e9).astype(int))
+        got = np.array(values, dtype=float).reshape(expected.shape)
+        assert np.array_equal(got, expected), entity  # exact, float64 round trip
+
+
+def test_caps_and_threshold_lines_span_the_run(singular_guarded):
+    path, run, law = singular_guarded
+    for entity, sign in ((paths.CAP_UPPER, 1.0), (paths.CAP_LOWER, -1.0)):
+        steps, values = _scalars(path, entity)
+        assert steps.tolist() == [0, run.steps - 1]
+        assert np.array_equal(values, np.tile(sign * run.velocity_caps, (2, 1)))
+    steps, values = _scalars(path, paths.SIGMA_GUARD)
+    assert values.ravel().tolist() == [law.params.sigma_guard] * 2
+
+
+def test_blueprint_is_stored_with_every_panel(singular_pinv):
+    path = singular_pinv[0]
+    reader = RrdReader(path)
+    (store,) = reader.blueprints()
+    names = set()
+    for chunk in reader.stream(store=store):
+        batch = chunk.to_record_batch()
+        if "ViewBlueprint:display_name" in batch.schema.names:
+            names.update(row[0] for row in batch.column("ViewBlueprint:display_name").to_pylist())
+    assert names == {"3D", "Events", "Joint rates [rad/s]", "Singular values",
+                     "Condition number", "Task error [m], [rad]", "Guard scales",
+                     "Null space [rad/s]"}
+
+
+def test_event_log_is_the_detected_events(singular_guarded):
+    path, run, law = singular_guarded
+    expected = detect_events(run.trace, run.velocity_caps, law.params.sigma_guard,
+                             law.robot.joint_names, run.end_reason)
+    assert _events(path) == [(e.step, e.level, e.text) for e in expected]
+
+
+def test_pinv_through_the_singularity_logs_spikes(singular_pinv):
+    path, run, _ = singular_pinv
+    events = _events(path)
+    spikes = [e for e in events if e[2].startswith("spike:")]
+    assert spikes and all(level == "ERROR" for _, level, _ in spikes)
+    assert not [e for e in events if "guard engaged" in e[2]]
+    # The marker sits on the commanded rate at the peak, beyond the cap.
+    steps, values = _scalars(path, paths.SPIKE_MARKERS)
+    assert steps.tolist() == [s for s, _, _ in spikes]
+    peak = np.abs(run.trace.qdot) / run.velocity_caps
+    assert np.isclose(np.abs(values).max() / run.velocity_caps.max(), peak.max())
+    assert f"{peak.max():.4g}x its cap" in spikes[0][2]
+
+
+def test_guarded_singular_crossing_engages_the_guard_instead(singular_guarded):
+    path, run, _ = singular_guarded
+    texts = [text for _, _, text in _events(path)]
+    assert any(text.startswith("singularity guard engaged") for text in texts)
+    assert any(text.startswith("singularity guard released") for text in texts)
+    assert any(text.startswith("sigma_2 ") for text in texts)
+    assert not any(text.startswith("spike:") for text in texts)
+    prevented = [text for text in texts if text.startswith("spike prevented")]
+    ratio = (np.abs(run.trace.qdot_demanded) / run.velocity_caps).max()
+    assert prevented and f"{ratio:.4g}x its cap" in prevented[0]
+    steps, _ = _scalars(path, paths.GUARD_MARKERS)
+    engaged = np.flatnonzero(np.diff((run.trace.scales[:, 0] < 1).astype(int)) == 1) + 1
+    assert set(engaged) <= set(steps.tolist())
+
+
+def test_guarded_reach_far_from_singularities_logs_no_spike(far_guarded):
+    path, run, _ = far_guarded
+    texts = [text for _, _, text in _events(path)]
+    assert run.reached
+    assert texts == [text for text in texts if not text.startswith(("spike", "singularity"))]
+    assert texts[-1].startswith("run ended: reached")
+    assert _series(path, paths.SPIKE_MARKERS)[0].size == 0
+
+
+def test_3d_frames_are_decimated_and_follow_the_trace(singular_guarded):
+    path, run, _ = singular_guarded
+    expected = frame_steps(run.steps, recording.FRAME_EVERY)
+    steps, _, tcp = _series(path, paths.TCP, "Points3D:positions")
+    assert np.array_equal(steps, expected)
+    np.testing.assert_allclose(np.array(tcp).reshape(-1, 3), run.trace.tcp_position[expected],
+                               atol=1e-6)  # float32 in 3D
+    steps, _, strips = _series(path, paths.LINKS, "LineStrips3D:strips")
+    assert np.array_equal(steps, expected) and len(strips[0][0]) == run.trace.q.shape[1] + 2
+    for entity, component in ((paths.ELLIPSOID, "Ellipsoids3D:half_sizes"),
+                              (paths.NULL_SELF_MOTION, "Arrows3D:vectors"),
+                              (paths.NULL_UNPROJECTED, "Arrows3D:vectors")):
+        assert np.array_equal(_series(path, entity, component)[0], expected), entity
+
+
+def _run_spy(monkeypatch) -> list:
+    """Collect every ReachRun the CLI makes, with or without --rerun."""
+    runs = []
+
+    def spy(*args, **kwargs):
+        run = original(*args, **kwargs)
+        runs.append(run)
+        return run
+
+    original = closed_loop.run_reach
+    monkeypatch.setattr(closed_loop, "run_reach", spy)
+    monkeypatch.setattr(recording, "run_reach", spy)
+    return runs
+
+
+def test_recording_does_not_change_the_numbers(tmp_path, monkeypatch):
+    runs = _run_spy(monkeypatch)
+    summaries = []
+    for extra in ([], ["--rerun", str(tmp_path / "r.rrd")]):
+        out = tmp_path / f"r{len(extra)}.json"
+        assert main([*SINGULAR_REACH, "--controller", "guarded", "--json", str(out), *extra]) == 0
+        summary = json.loads(out.read_text())
+        del summary["wall_time_s"]
+        summaries.append(summary)
+    assert summaries[0] == summaries[1]
+    without, with_recording = runs
+    for field in ReachTrace._fields:
+        assert np.array_equal(getattr(without.trace, field), getattr(with_recording.trace, field))
+    steps, values = _scalars(tmp_path / "r.rrd", paths.QDOT)
+    assert np.array_equal(values, with_recording.trace.qdot)
+
+
+class _FailAt:
+    """A controller that raises ``error`` on its ``step``-th solve (0-based)."""
+
+    def __init__(self, inner, step: int, error: type[BaseException]):
+        self.inner, self.step, self.error, self.calls = inner, step, error, 0
+        self.name, self.robot, self.mask = inner.name, inner.robot, inner.mask
+        self.limits, self.params, self.kinematics = inner.limits, inner.params, inner.kinematics
+
+    def solve(self, q, target, qdot_prev):
+        if self.calls == self.step:
+            raise self.error("simulated at step 300")
+        self.calls += 1
+        return self.inner.solve(q, target, qdot_prev)
+
+
+def _failing_cli(monkeypatch, error: type[BaseException]) -> None:
+    real = controller.make_controller
+    monkeypatch.setattr(controller, "make_controller",
+                        lambda *a, **k: _FailAt(real(*a, **k), 300, error))
+
+
+def test_ctrl_c_mid_run_leaves_a_complete_recording(tmp_path, monkeypatch):
+    _failing_cli(monkeypatch, KeyboardInterrupt)
+    path = tmp_path / "interrupted.rrd"
+    assert main([*SINGULAR_REACH, "--rerun", str(path)]) == cli.EXIT_NOT_REACHED
+    RrdReader(path).store()  # needs the footer
+    steps, _ = _scalars(path, paths.QDOT)
+    assert np.array_equal(steps, np.arange(300))
+    assert _events(path)[-1][2].startswith("run ended: interrupted after 300 steps")
+
+
+def test_exception_mid_run_leaves_a_complete_recording(tmp_path, monkeypatch):
+    _failing_cli(monkeypatch, RuntimeError)
+    path = tmp_path / "failed.rrd"
+    with pytest.raises(RuntimeError, match="step 300"):
+        main([*SINGULAR_REACH, "--rerun", str(path)])
+    RrdReader(path).store()
+    assert _events(path) == [(0, "ERROR", "recording failed: RuntimeError: simulated at step 300")]
+    assert paths.TARGET in _static_entities(path)  # the setup logged before the run
+    assert _series(path, paths.QDOT)[0].size == 0
+
+
+@pytest.mark.parametrize("error", [RuntimeError, KeyboardInterrupt])
+def test_failure_while_logging_leaves_a_complete_recording(tmp_path, monkeypatch, error):
+    def broken(*args):
+        raise error("disk on fire")
+
+    monkeypatch.setattr(recording, "_log_frames", broken)
+    with pytest.raises(error):
+        _record(tmp_path, "pinv", "stretched", [1.0, 1.0])
+    path = tmp_path / "pinv-stretched.rrd"
+    RrdReader(path).store()
+    steps, _ = _scalars(path, paths.QDOT)
+    assert steps.size == 258  # the columns sent before the failure are kept
+    last = _events(path)[-1]
+    assert last[:2] == (257, "ERROR") and error.__name__ in last[2]
+
+
+def test_spawn_without_a_display_says_so_and_still_writes(tmp_path, monkeypatch, capsys):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    path = tmp_path / "spawned.rrd"
+    assert main([*SINGULAR_REACH, "--controller", "pinv", "--rerun", str(path), "--spawn"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no display" in err[0] and str(path) in err[0]
+    RrdReader(path).store()
+
+
+def test_spawn_with_a_display_opens_the_viewer_on_the_file(tmp_path, monkeypatch):
+    calls = []
+    monkeypatch.setenv("DISPLAY", ":99")
+    monkeypatch.setattr(recording.subprocess, "Popen", lambda argv, **kw: calls.append(argv))
+    path = tmp_path / "spawned.rrd"
+    main([*SINGULAR_REACH, "--controller", "pinv", "--rerun", str(path), "--spawn"])
+    assert calls == [[sys.executable, "-m", "rerun", str(path)]]
+
+
+def test_spawn_needs_rerun(capsys):
+    assert main([*SINGULAR_REACH, "--spawn"]) == cli.EXIT_BAD_INPUT
+    assert "--spawn: needs --rerun" in capsys.readouterr().err
+
+
+def test_recording_id_is_deterministic():
+    robot = get_robot("planar2")
+    law = make_controller("guarded", robot, "planar_xy")
+    target = Target(np.array([1.0, 1.0, 0.0]))
+    first = recording.recording_id(law, target, None, None)
+    assert first == recording.recording_id(make_controller("guarded", robot, "planar_xy"),
+                                            Target(np.array([1.0, 1.0, 0.0])), None, None)
+    assert first != recording.recording_id(law, Target(np.array([1.0, 0.9, 0.0])), None, None)
+    assert first != recording.recording_id(make_controller("pinv", robot, "planar_xy"),
+                                            target, None, None)
+
+
+def test_recordings_release_their_threads(tmp_path):
+    def threads() -> int:
+        return len(os.listdir("/proc/self/task"))
+
+    _record(tmp_path, "pinv", "stretched", [1.0, 1.0])
+    before = threads()
+    for _ in range(4):
+        _record(tmp_path, "pinv", "stretched", [1.0, 1.0])
+    assert threads() <= before
+
+
+def test_bench_script_runs(capsys):
+    from scripts.bench_recording import main as bench
+
+    bench(["--repeats", "2", "--duration", "0.1"])
+    out = capsys.readouterr().out
+    assert "per step" in out and "us" in out
+
+
+def test_ruff_is_clean_on_the_recording_files():
+    import subprocess
+
+    files = ["controllers/recording.py", "controllers/blueprint.py", "controllers/events.py",
+             "controllers/reach_frames.py", "controllers/batch_kinematics.py",
+             "scripts/bench_recording.py", "tests/test_recording.py",
+             "tests/test_recording_frames.py"]
+    ruff = Path(sys.executable).with_name("ruff")
+    process = subprocess.run([str(ruff), "check", *files], cwd=ROOT, capture_output=True,
+                             text=True, check=False)
+    assert process.returncode == 0, process.stdout + process.stderr
