@@ -5,7 +5,7 @@ The fields, documented in the README:
 =============================== ===============================================
 ``robot``, ``controller``       names
 ``success``                     target reached and settled
-``end_reason``                  ``reached``, ``stalled`` or ``timeout``
+``end_reason``                  ``reached``, ``stalled``, ``timeout`` or ``interrupted``
 ``steps``, ``sim_time_s``       control steps run and simulated time [s]
 ``wall_time_s``                 wall-clock time of the loop [s] (not deterministic)
 ``final_position_error_m``      TCP position error at the end [m]
