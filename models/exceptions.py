@@ -45,3 +45,22 @@ class NonFiniteInput(InvalidInput):
 
 class ModelError(RrcError):
     """A robot description could not be found or built (an installation problem)."""
+
+
+class TaskFileError(InvalidInput):
+    """A suite task file (TOML) is malformed: the message names the file, the reach and the field.
+
+    Args:
+        path: The file, as the user named it.
+        task: The reach's name (or ``"#3"`` when it has none yet), or None for a
+            file-level field.
+        field: The offending key (``target``, ``params.velocity_caps``...).
+        message: What is wrong and what is allowed, one line.
+    """
+
+    def __init__(self, path: str, task: str | None, field: str, message: str):
+        self.path = path
+        self.task = task
+        super().__init__(field, message)
+        where = f"{path}: " + (f"reach {task!r}: " if task is not None else "")
+        self.args = (where + self.args[0],)
