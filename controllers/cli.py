@@ -219,6 +219,9 @@ def build_parser() -> argparse.ArgumentParser:
     inspect.add_argument("--eps", type=float, default=1e-9,
                          help="singular values below this span the null space")
     inspect.set_defaults(run=_inspect)
+    from controllers.suite import add_parser as add_suite_parser  # rrc suite: the CI gate
+
+    add_suite_parser(commands)
     from controllers.bench import add_parser as add_bench_parser  # rrc bench: speed
 
     add_bench_parser(commands)
