@@ -36,6 +36,7 @@ from controllers.guards import GUARD_NAMES
 from controllers.reach_frames import compute_frames
 from controllers.task import TASK_ROWS, Target
 from models import Kinematics
+from models.exceptions import InvalidInput
 from scenes.simulation import Simulation
 
 APP_ID = "rrc"
@@ -79,12 +80,25 @@ def open_recording(path: Path, recording_id_: str, velocity_cap_max: float | Non
 
     Returns:
         The stream; close it with ``close_recording``.
+
+    Raises:
+        InvalidInput: ``path`` cannot be written (field ``--rerun``).
     """
+    try:  # before any stream exists (a dropped stream warns on stderr)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if path.is_dir():
+            raise IsADirectoryError(f"{path} is a folder")
+    except OSError as error:
+        raise InvalidInput("--rerun", f"cannot write {path}: {error}") from None
     stream = rr.RecordingStream(APP_ID, recording_id=recording_id_)
     stream.set_log_time_enabled(False)  # no wall-clock timeline: smaller, reproducible files
     stream.set_log_tick_enabled(False)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    _save_with_blueprint(stream, path, paths.reach_blueprint(velocity_cap_max))
+    try:
+        _save_with_blueprint(stream, path, paths.reach_blueprint(velocity_cap_max))
+    except RuntimeError as error:  # rerun's file errors
+        del stream
+        release_threads()
+        raise InvalidInput("--rerun", f"cannot write {path}: {error}") from None
     return stream
 
 

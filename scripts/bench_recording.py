@@ -46,33 +46,53 @@ def main(argv: list[str] | None = None) -> int:
 
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "bench.rrd"
-        # Warm up both paths (imports, numba, rerun's first stream), then interleave pairs.
+        # The reach, and the same reach cut at a quarter of its steps (a timeout): two
+        # lengths split the overhead into a fixed part and a part per step.
         run = run_reach(law, target, start, settings)
-        record_reach(path, law, target, start, settings)
-        without, with_recording = [], []
-        for _ in range(args.repeats):
-            begin = time.perf_counter()
-            run_reach(law, target, start, settings)
-            middle = time.perf_counter()
-            record_reach(path, law, target, start, settings)
-            with_recording.append(time.perf_counter() - middle)
-            without.append(middle - begin)
+        short = ReachSettings(duration=max(run.steps // 4, 1) * law.params.dt)
+        full_pair = _pair(path, law, target, start, settings, args.repeats)
+        short_pair = _pair(path, law, target, start, short, args.repeats)
         phases = _phases(path, law, target, start, settings, run, args.repeats)
         size = path.stat().st_size
 
     steps = run.steps
-    wall_without, wall_with = statistics.median(without), statistics.median(with_recording)
+    short_steps = run_reach(law, target, start, short).steps
+    wall_without, wall_with = full_pair
+    overhead = wall_with - wall_without
+    short_overhead = short_pair[1] - short_pair[0]
+    per_step = ((overhead - short_overhead) / (steps - short_steps) if steps > short_steps
+                else float("nan"))
     print(f"{args.robot} / {args.controller} from {args.start_name} to {position.tolist()}: "
-          f"{steps} steps ({run.end_reason}), {args.repeats} pairs, {size / 1e3:.0f} kB .rrd")
+          f"{steps} steps ({run.end_reason}), {args.repeats} interleaved pairs, "
+          f"{size / 1e3:.0f} kB .rrd")
     print(f"  without recording: median {wall_without * 1e3:8.2f} ms "
           f"({wall_without / steps * 1e6:6.2f} us per step)")
     print(f"  with recording:    median {wall_with * 1e3:8.2f} ms "
           f"({wall_with / steps * 1e6:6.2f} us per step)")
-    print(f"  overhead: (with - without) / steps = "
-          f"{(wall_with - wall_without) / steps * 1e6:.2f} us per step")
+    print(f"  overhead: (with - without) / steps = {overhead / steps * 1e6:.2f} us per step")
+    print(f"  split (same reach cut at {short_steps} steps: overhead "
+          f"{short_overhead * 1e3:.2f} ms): {per_step * 1e6:.2f} us per step + "
+          f"{(overhead - per_step * steps) * 1e3:.2f} ms per recording")
     print("  recording phases (medians): " + ", ".join(
         f"{name} {seconds * 1e3:.2f} ms" for name, seconds in phases.items()))
     return 0
+
+
+def _pair(path: Path, law, target: Target, start: np.ndarray, settings: ReachSettings,
+          repeats: int) -> tuple[float, float]:
+    """Median wall time [s] of the reach without and with its recording, runs interleaved."""
+    # Warm up both paths (imports, numba, rerun's first stream) first.
+    run_reach(law, target, start, settings)
+    record_reach(path, law, target, start, settings)
+    without, with_recording = [], []
+    for _ in range(repeats):
+        begin = time.perf_counter()
+        run_reach(law, target, start, settings)
+        middle = time.perf_counter()
+        record_reach(path, law, target, start, settings)
+        with_recording.append(time.perf_counter() - middle)
+        without.append(middle - begin)
+    return statistics.median(without), statistics.median(with_recording)
 
 
 def _phases(path: Path, law, target: Target, start: np.ndarray, settings: ReachSettings, run,

@@ -315,6 +315,12 @@ def test_spawn_needs_rerun(capsys):
     assert "--spawn: needs --rerun" in capsys.readouterr().err
 
 
+def test_unwritable_path_is_one_line_and_exit_2(tmp_path, capsys):
+    assert main([*SINGULAR_REACH, "--rerun", str(tmp_path)]) == cli.EXIT_BAD_INPUT  # a folder
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("rrc reach: error: --rerun: cannot write")
+
+
 def test_recording_id_is_deterministic():
     robot = get_robot("planar2")
     law = make_controller("guarded", robot, "planar_xy")
@@ -346,12 +352,20 @@ def test_bench_script_runs(capsys):
     assert "per step" in out and "us" in out
 
 
+def test_spike_figure_script_runs(tmp_path):
+    from scripts.spike_figure import main as figure
+
+    out = tmp_path / "spike.png"
+    assert figure(["--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 def test_ruff_is_clean_on_the_recording_files():
     import subprocess
 
     files = ["controllers/recording.py", "controllers/blueprint.py", "controllers/events.py",
              "controllers/reach_frames.py", "controllers/batch_kinematics.py",
-             "scripts/bench_recording.py", "tests/test_recording.py",
+             "scripts/bench_recording.py", "scripts/spike_figure.py", "tests/test_recording.py",
              "tests/test_recording_frames.py"]
     ruff = Path(sys.executable).with_name("ruff")
     process = subprocess.run([str(ruff), "check", *files], cwd=ROOT, capture_output=True,
