@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import shutil
 import sys
 import time
@@ -418,6 +419,10 @@ def _suite_command(args: argparse.Namespace) -> int:
         if args.controller not in CONTROLLER_NAMES:
             raise UnknownName("--controller", args.controller, CONTROLLER_NAMES)
     suites = load_suites(args.files, args.controller)  # all valid before anything runs
+    for option, folder in (("--plots", args.plots), ("--rerun", args.rerun),
+                           ("--report", args.report and Path(args.report).parent),
+                           ("--junit", args.junit and Path(args.junit).parent)):
+        _writable_folder(option, folder)
     baseline_path = None if args.baseline is None else Path(args.baseline)
     old = {} if baseline_path is None else read_baseline(baseline_path)
     compare_with = None if baseline_path is None or args.update_baseline else old
@@ -452,6 +457,18 @@ def _suite_command(args: argparse.Namespace) -> int:
                                                                                suites)))
             print(f"baseline written: {args.baseline} ({len(results)} reaches)")
     return EXIT_FAILED if failed else EXIT_PASSED
+
+
+def _writable_folder(option: str, folder: str | Path | None) -> None:
+    """Create ``folder`` now, so an unwritable output path is bad input before any reach runs."""
+    if folder is None:
+        return
+    try:
+        Path(folder).mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise InvalidInput(option, f"cannot create {folder} ({error.strerror})") from None
+    if not os.access(folder, os.W_OK):
+        raise InvalidInput(option, f"{folder} is not writable")
 
 
 def add_parser(commands: Any) -> argparse.ArgumentParser:
