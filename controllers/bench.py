@@ -9,8 +9,12 @@ Sections:
 1. One controller step [us] on planar2, ur5 and panda (FK + Jacobian + SVD +
    guards + null space), along the configurations of a real reach, and each
    controller's ratio to ``mink.solve_ik`` alone (the QP peer's own cost).
-2. Closed-loop control steps per second (MuJoCo step + controller + recording
-   into the trace), for the guarded controller.
+2. Closed-loop control steps per second (MuJoCo step + controller + the trace),
+   for the guarded controller, with the rerun recording off and on.
+3. Wall time of the committed suites through the gate (``--jobs 2``).
+4. Behaviour on the gauntlet (the committed singular-crossing suites) per
+   controller: success rate, peak commanded and measured |q_dot|/cap, peak
+   |q_ddot|/a_max, time to reach, time halted, final error, cap violations.
 """
 
 from __future__ import annotations
@@ -19,8 +23,10 @@ import datetime
 import os
 import platform
 import statistics
+import tempfile
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import mink
@@ -126,23 +132,108 @@ def _mink_qp_only(controller: Any, states: list) -> Callable[[], None]:
     return call
 
 
+#: The committed suites, and the gauntlet: the ones that cross or start at singularities.
+SUITES = Path(__file__).resolve().parents[1] / "scenes" / "suites"
+GAUNTLET = ("singular_planar2.toml", "singular_panda.toml", "singular_ur5.toml")
+
+
 def loop_rate(robot_name: str = "panda", repeats: int = 5) -> dict[str, float]:
-    """Closed-loop control steps per second (median over repeated demo reaches)."""
+    """Closed-loop control steps per second, recording off and on (median of demo reaches).
+
+    With recording on, the time counted is the whole ``record_reach`` call: the
+    loop plus logging the trace to a ``.rrd`` file.
+    """
+    from controllers.recording import record_reach, release_threads
+
     robot = get_robot(robot_name)
     controller = make_controller("guarded", robot, "position")
     target = Target(robot.demo_target)
-    rates = []
-    for _ in range(repeats):
-        run = run_reach(controller, target)
-        rates.append(run.steps / run.wall_time_s)
-    return {"steps_per_s": statistics.median(rates), "steps": float(run.steps)}
+    off, on = [], []
+    with tempfile.TemporaryDirectory() as folder:
+        for i in range(repeats):
+            run = run_reach(controller, target)
+            off.append(run.steps / run.wall_time_s)
+            start = time.perf_counter()
+            recorded = record_reach(Path(folder) / f"{i}.rrd", controller, target)
+            on.append(recorded.steps / (time.perf_counter() - start))
+    release_threads()
+    return {"steps_per_s": statistics.median(off), "steps_per_s_recording": statistics.median(on),
+            "steps": float(run.steps)}
 
 
-def run_bench(repeats: int = 15, configurations: int = 200) -> dict[str, Any]:
+def suite_wall_time(jobs: int = 2) -> dict[str, float]:
+    """Wall time [s] of every committed suite through the gate, and its reach count."""
+    from controllers.suite import run_suites
+    from controllers.task_file import load_suites
+
+    suites = load_suites(sorted(str(p) for p in SUITES.glob("*.toml")))
+    start = time.perf_counter()
+    outcomes = run_suites(suites, jobs=jobs)
+    return {"wall_time_s": time.perf_counter() - start, "reaches": float(len(outcomes)),
+            "jobs": float(jobs)}
+
+
+def behaviour(controllers: tuple[str, ...] = CONTROLLER_NAMES, jobs: int = 2
+              ) -> dict[str, dict[str, float | None]]:
+    """Each controller on the gauntlet suites (the file's controller overridden)."""
+    from controllers.suite import run_suites
+    from controllers.task_file import load_suites
+
+    table: dict[str, dict[str, float | None]] = {}
+    for name in controllers:
+        suites = load_suites([str(SUITES / f) for f in GAUNTLET], controller=name)
+        outcomes = run_suites(suites, jobs=jobs)
+        table[name] = _behaviour_row(outcomes, suites)
+    return table
+
+
+def _behaviour_row(outcomes: list, suites: list) -> dict[str, float | None]:
+    dts = {suite.path: _dt(suite) for suite in suites}
+    expects = {suite.key(reach): reach.expect for suite in suites for reach in suite.reaches}
+    ran = [o for o in outcomes if o.metrics]
+    met = [o for o in ran if not any(v.bound in ("expectation", "claim", "error")
+                                     for v in o.violations)]
+    reached = [o.metrics["time_to_reach_s"] for o in ran
+               if expects[o.key] == "reach" and o.metrics.get("time_to_reach_s") is not None]
+
+    def peak(key: str) -> float | None:
+        values = [o.metrics[key] for o in ran if o.metrics.get(key) is not None]
+        return max(values) if values else None
+
+    return {
+        "reaches": float(len(outcomes)),
+        "success_rate": len(met) / len(outcomes) if outcomes else None,
+        "peak_commanded_speed_ratio": peak("peak_commanded_speed_ratio"),
+        "peak_measured_speed_ratio": peak("peak_measured_speed_ratio"),
+        "peak_accel_ratio": peak("peak_accel_ratio"),
+        "median_time_to_reach_s": statistics.median(reached) if reached else None,
+        "reached_count": float(len(reached)),
+        "reach_count": float(sum(expects[o.key] == "reach" for o in outcomes)),
+        "halted_s": sum(o.metrics["halted_steps"] * dts[o.file] for o in ran),
+        "median_final_error_m": statistics.median(o.metrics["final_position_error_m"]
+                                                  for o in ran) if ran else None,
+        "cap_violations": float(sum(any(v.bound == "commanded_speed" for v in o.violations)
+                                    for o in outcomes)),
+    }
+
+
+def _dt(suite: Any) -> float:
+    from controllers.params import ControllerParams
+
+    return float(suite.params.get("dt", ControllerParams().dt))
+
+
+def run_bench(repeats: int = 15, configurations: int = 200, jobs: int = 2,
+              gauntlet: bool = True) -> dict[str, Any]:
     """Every section; the JSON-ready result."""
     steps = {f"{robot}/{mask}": step_times(robot, mask, repeats, configurations)
              for robot, mask in CASES}
-    return {"machine": machine(), "step_us": steps, "loop": loop_rate(repeats=max(1, repeats // 3))}
+    result: dict[str, Any] = {"machine": machine(), "step_us": steps,
+                              "loop": loop_rate(repeats=max(1, repeats // 3))}
+    if gauntlet:
+        result["suite"] = suite_wall_time(jobs)
+        result["behaviour"] = behaviour(jobs=jobs)
+    return result
 
 
 def markdown(result: dict[str, Any]) -> str:
@@ -161,10 +252,41 @@ def markdown(result: dict[str, Any]) -> str:
         cells = [f"{times[n]:.1f} ({qp / times[n]:.1f}x)" for n in names]
         lines.append(f"| {case} | " + " | ".join(cells) + " |")
     loop = result["loop"]
-    lines += ["", f"Closed loop (panda, guarded, position task, recording off): "
-                  f"{loop['steps_per_s']:,.0f} control steps/s "
-                  f"(MuJoCo step + controller + trace)."]
+    lines += ["", f"Closed loop (panda, guarded, position task; MuJoCo step + controller + "
+                  f"trace): {loop['steps_per_s']:,.0f} control steps/s with recording off, "
+                  f"{loop['steps_per_s_recording']:,.0f} with the rerun recording on."]
+    if "suite" in result:
+        suite = result["suite"]
+        lines += ["", f"Committed suites through the gate: {suite['reaches']:.0f} reaches in "
+                      f"{suite['wall_time_s']:.1f} s with --jobs {suite['jobs']:.0f}."]
+    if "behaviour" in result:
+        lines += ["", "Behaviour on the gauntlet (" + ", ".join(GAUNTLET) + "): "
+                  "every reach crosses, approaches or starts at a singularity.", "",
+                  "| controller | expectation met | peak cmd \\|q̇\\|/cap | peak measured | "
+                  "peak \\|q̈\\|/a_max | median time to reach [s] (reached) | halted [s] | "
+                  "median final error [mm] | reaches over the cap |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for name, row in result["behaviour"].items():
+            lines.append(
+                f"| {name} | {_pct(row['success_rate'])} | "
+                f"{_num(row['peak_commanded_speed_ratio'])} | "
+                f"{_num(row['peak_measured_speed_ratio'])} | {_num(row['peak_accel_ratio'])} | "
+                f"{_num(row['median_time_to_reach_s'])} "
+                f"({row['reached_count']:.0f}/{row['reach_count']:.0f}) | {row['halted_s']:.2f} | "
+                f"{_num(row['median_final_error_m'], 1e3)} | "
+                f"{row['cap_violations']:.0f} / {row['reaches']:.0f} |")
     return "\n".join(lines) + "\n"
+
+
+def _num(value: float | None, scale: float = 1.0) -> str:
+    if value is None:
+        return "–"
+    value *= scale
+    return f"{value:.3g}" if abs(value) < 1e4 else f"{value:.2e}"
+
+
+def _pct(value: float | None) -> str:
+    return "–" if value is None else f"{100 * value:.0f}%"
 
 
 def add_parser(commands: Any) -> None:
@@ -173,6 +295,9 @@ def add_parser(commands: Any) -> None:
     bench.add_argument("--repeats", type=int, default=15, help="timed batches per controller")
     bench.add_argument("--configurations", type=int, default=200,
                        help="reach configurations per batch")
+    bench.add_argument("--jobs", type=int, default=2, help="worker processes for the suites")
+    bench.add_argument("--no-gauntlet", action="store_true",
+                       help="skip the suite wall time and the behaviour table")
     bench.add_argument("--json", metavar="PATH", help="write the figures here (atomically)")
     bench.add_argument("--markdown", metavar="PATH", help="write the tables here (atomically)")
     bench.set_defaults(run=_bench_command)
@@ -184,10 +309,10 @@ def _bench_command(args: Any) -> int:
     from controllers.cli import write_json_atomic, write_text_atomic
     from models.exceptions import InvalidInput
 
-    for name in ("repeats", "configurations"):
+    for name in ("repeats", "configurations", "jobs"):
         if getattr(args, name) < 1:
             raise InvalidInput(f"--{name}", f"must be >= 1 (got {getattr(args, name)})")
-    result = run_bench(args.repeats, args.configurations)
+    result = run_bench(args.repeats, args.configurations, args.jobs, not args.no_gauntlet)
     text = markdown(result)
     print(text, end="")
     if args.json:

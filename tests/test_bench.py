@@ -25,13 +25,14 @@ def test_rrc_bench_writes_json_and_markdown(tmp_path, monkeypatch, capsys):
 
     monkeypatch.setattr(bench, "CASES", (("planar2", "planar_xy"),))
     out, md = tmp_path / "b.json", tmp_path / "b.md"
-    assert main(["bench", "--repeats", "1", "--configurations", "3", "--json", str(out),
-                 "--markdown", str(md)]) == 0
+    assert main(["bench", "--repeats", "1", "--configurations", "3", "--no-gauntlet",
+                 "--json", str(out), "--markdown", str(md)]) == 0
     result = json.loads(out.read_text())
     times = result["step_us"]["planar2/planar_xy"]
     assert set(times) >= {"guarded", "pinv", "dls", "mink", "servo", "mink.solve_ik"}
     assert all(value > 0 for value in times.values())
     assert result["loop"]["steps_per_s"] > 0
+    assert result["loop"]["steps_per_s_recording"] > 0
     assert "| planar2/planar_xy |" in md.read_text()
     assert result["machine"]["cores"] >= 1
 
@@ -39,3 +40,26 @@ def test_rrc_bench_writes_json_and_markdown(tmp_path, monkeypatch, capsys):
 def test_rrc_bench_rejects_bad_repeats(capsys):
     assert main(["bench", "--repeats", "0"]) == 2
     assert "--repeats" in capsys.readouterr().err
+
+
+def test_behaviour_table_separates_guarded_from_pinv():
+    from controllers.bench import behaviour, markdown
+
+    table = behaviour(("guarded", "pinv"), jobs=2)
+    guarded, pinv = table["guarded"], table["pinv"]
+    assert guarded["cap_violations"] == 0 and guarded["success_rate"] == 1.0
+    assert guarded["peak_commanded_speed_ratio"] <= 1.0
+    assert pinv["cap_violations"] > 0 and pinv["peak_commanded_speed_ratio"] > 10
+    text = markdown({"machine": {"date": "d", "cpu": "c", "cores": 2, "python": "3"},
+                     "step_us": {}, "loop": {"steps_per_s": 1.0, "steps_per_s_recording": 1.0},
+                     "behaviour": table})
+    assert "| guarded | 100% |" in text
+
+
+def test_compare_figure_script_writes_a_png(tmp_path):
+    out = tmp_path / "figure.png"
+    process = subprocess.run([sys.executable, str(ROOT / "scripts" / "compare_figure.py"),
+                              "--out", str(out), "--duration", "0.3"], capture_output=True,
+                             text=True, timeout=300, check=False, cwd=ROOT)
+    assert process.returncode == 0, process.stderr
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
