@@ -1,4 +1,4 @@
-"""The simulated world: floor, light, camera, optional table, a target marker and the arm.
+"""The simulated world: floor, light, camera, optional table and obstacles, target marker, arm.
 
 The arm is attached at the world origin with the prefix ``robot/``: its joints
 and actuators are ``robot/<joint>``, its TCP site ``robot/tcp``. The table is a
@@ -8,12 +8,15 @@ are a visual marker only (a site never collides).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import mujoco
 import numpy as np
 
 from models.exceptions import InvalidInput
 from models.robot import Robot
 from scenes.arm import arm_spec
+from scenes.obstacles import SceneObstacle, add_obstacles
 
 PREFIX = "robot/"
 TARGET = "target"
@@ -26,13 +29,16 @@ TABLE_HALF_SIZE = (0.25, 0.4, 0.05)  # [m]
 PLANAR_FLOOR_Z = -0.1  # a planar arm lies in z = 0; its floor sits below its links [m]
 
 
-def build_scene(robot: Robot, *, table: bool | None = None) -> mujoco.MjSpec:
+def build_scene(robot: Robot, *, table: bool | None = None,
+                obstacles: Sequence[SceneObstacle] | None = None) -> mujoco.MjSpec:
     """The world for `robot` as a fresh MjSpec, with a ``home`` keyframe.
 
     Args:
         robot: The arm to place at the world origin.
         table: Add a table in front of the arm; None means yes for spatial arms
             and no for planar ones.
+        obstacles: Obstacles to add on a static body ``obstacles``
+            (`scenes.obstacles.add_obstacles`); None or empty adds nothing.
 
     Raises:
         InvalidInput: A table was asked for a planar arm (it lies in z = 0).
@@ -72,15 +78,18 @@ def build_scene(robot: Robot, *, table: bool | None = None) -> mujoco.MjSpec:
             rgba=[0.55, 0.4, 0.25, 1.0],
         )
     _add_target(world, robot.demo_target)
+    if obstacles:
+        add_obstacles(scene, obstacles)
 
     scene.attach(arm_spec(robot), prefix=PREFIX, frame=world.add_frame())
     scene.add_key(name="home", qpos=robot.home, act=robot.home, ctrl=np.zeros(robot.nq))
     return scene
 
 
-def compile_scene(robot: Robot, *, table: bool | None = None) -> mujoco.MjModel:
+def compile_scene(robot: Robot, *, table: bool | None = None,
+                  obstacles: Sequence[SceneObstacle] | None = None) -> mujoco.MjModel:
     """The compiled `build_scene` world (same arguments)."""
-    return build_scene(robot, table=table).compile()
+    return build_scene(robot, table=table, obstacles=obstacles).compile()
 
 
 def _add_target(world: mujoco.MjsBody, position: np.ndarray) -> None:

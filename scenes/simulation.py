@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
@@ -9,6 +11,7 @@ from numpy.typing import ArrayLike
 from models.exceptions import InvalidInput, NonFiniteInput
 from models.robot import Robot
 from scenes.arm import TCP_SITE
+from scenes.obstacles import SceneObstacle
 from scenes.scene import PREFIX, TARGET, compile_scene
 
 
@@ -27,19 +30,21 @@ class Simulation:
         n_substeps: MuJoCo timesteps per control period.
     """
 
-    def __init__(self, robot: Robot, *, control_dt: float = 0.002, table: bool | None = None):
+    def __init__(self, robot: Robot, *, control_dt: float = 0.002, table: bool | None = None,
+                 obstacles: Sequence[SceneObstacle] | None = None):
         """Compile the scene for `robot` and reset it to ``robot.home``.
 
         Args:
             robot: The robot to simulate.
             control_dt: Control period [s]; a positive multiple of the model timestep.
             table: Passed to `scenes.scene.build_scene`.
+            obstacles: Passed to `scenes.scene.build_scene` (None: no obstacles).
 
         Raises:
             InvalidInput: `control_dt` is not a positive multiple of the timestep.
         """
         self.robot = robot
-        self.model = compile_scene(robot, table=table)
+        self.model = compile_scene(robot, table=table, obstacles=obstacles)
         self.data = mujoco.MjData(self.model)
         timestep = self.model.opt.timestep
         ratio = float(control_dt) / timestep
@@ -93,6 +98,11 @@ class Simulation:
     def set_velocity_command(self, qdot: ArrayLike) -> None:
         """Command joint velocities (n,) [rad/s], held until the next command."""
         self._ctrl[self._ctrl_index] = qdot
+
+    @property
+    def velocity_command(self) -> np.ndarray:
+        """The joint velocity command (n,) [rad/s] being held (a copy; zero after `reset`)."""
+        return self._ctrl[self._ctrl_index].copy()
 
     def step(self) -> None:
         """Advance `control_dt` seconds (`n_substeps` MuJoCo steps).
