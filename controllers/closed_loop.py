@@ -155,8 +155,8 @@ class ReachRun:
 
 
 def run_reach(controller: Controller, target: Target, start: np.ndarray | None = None,
-              settings: ReachSettings | None = None, simulation: Simulation | None = None
-              ) -> ReachRun:
+              settings: ReachSettings | None = None, simulation: Simulation | None = None,
+              *, reset: bool = True) -> ReachRun:
     """Run one reach in MuJoCo, the controller in the loop.
 
     Args:
@@ -165,6 +165,12 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
         start: Initial joint positions [rad]; default: the robot's home.
         settings: End conditions; default ``ReachSettings()``.
         simulation: A simulation to reuse (it is reset); default: a new one.
+        reset: Reset the simulation to ``start`` at rest first (the default). False
+            continues from the simulation's current state (positions, velocities,
+            servo references) and takes its held velocity command as the previous
+            command, so the acceleration cap holds across consecutive reaches
+            (e.g. the waypoints of a plan); ``start`` must then be None and a
+            ``simulation`` given.
 
     Returns:
         The run, with its trace.
@@ -172,6 +178,13 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
     robot = controller.robot
     settings = settings or ReachSettings()
     dt = controller.params.dt
+    if not reset:
+        if simulation is None:
+            raise InvalidInput("reset", "False needs the simulation to continue from")
+        if start is not None:
+            raise InvalidInput("start", "must be None when reset is False (the simulation's "
+                                        "state is the start)")
+        start = simulation.q
     start = np.asarray(robot.home if start is None else start, dtype=float).reshape(-1)
     if start.shape != (robot.nq,):
         raise InvalidInput("start", f"needs {robot.nq} joint positions [rad] for {robot.name} "
@@ -180,7 +193,9 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
         raise NonFiniteInput("start")
     if simulation is None:
         simulation = Simulation(robot, control_dt=dt)
-    simulation.reset(start)
+    if reset:
+        simulation.reset(start)
+    qdot_prev = np.zeros(robot.nq) if reset else simulation.velocity_command
     simulation.set_target(target.position)
 
     max_steps = max(1, round(settings.duration / dt))
@@ -191,7 +206,7 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
 
     wall_start = time.perf_counter()
     try:
-        end_reason = _loop(controller, simulation, target, trace, settings, done)
+        end_reason = _loop(controller, simulation, target, trace, settings, done, qdot_prev)
     except KeyboardInterrupt:  # keep what was run: the caller still writes its reports
         end_reason = "interrupted"
     wall_time = time.perf_counter() - wall_start
@@ -209,13 +224,12 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
 
 
 def _loop(controller: Controller, simulation: Simulation, target: Target, trace: ReachTrace,
-          settings: ReachSettings, done: list[int]) -> str:
+          settings: ReachSettings, done: list[int], qdot_prev: np.ndarray) -> str:
     """Step until an end condition; return its name. ``done[0]`` counts finished steps."""
     dt = controller.params.dt
     max_steps = trace.t.shape[0]
     settle_steps = max(1, round(settings.settle_time / dt))
     stall_steps = max(1, round(settings.stall_time / dt))
-    qdot_prev = np.zeros(controller.robot.nq)
     within = 0
     for i in range(max_steps):
         # Read the plant, solve, command, step, record.
