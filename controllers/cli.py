@@ -1,6 +1,7 @@
 """``rrc``: the command line.
 
-``rrc reach`` runs one headless reach in MuJoCo and writes its JSON result;
+``rrc reach`` runs one headless reach in MuJoCo (optionally planned around obstacles:
+``--plan``, ``--obstacles``) and writes its JSON result;
 ``rrc inspect`` prints the SVD of the TCP Jacobian at a configuration.
 Exit codes: 0 reached, 1 not reached, 2 bad input (one line on stderr).
 """
@@ -111,6 +112,8 @@ def _reach(args: argparse.Namespace) -> int:
     settings = ReachSettings(duration=args.duration)
     if args.spawn and args.rerun is None:
         raise InvalidInput("--spawn", "needs --rerun PATH (the recording the viewer opens)")
+    if args.plan is not None or args.obstacles is not None:
+        return _planned_reach(args, robot, target, start, mask, overrides, settings)
     if args.rerun is not None:  # the recording is closed (footer written) whatever happens
         from controllers.recording import record_reach, spawn_viewer
 
@@ -125,6 +128,45 @@ def _reach(args: argparse.Namespace) -> int:
     if not args.quiet:
         _print_summary(summary)
     return EXIT_REACHED if run.reached else EXIT_NOT_REACHED
+
+
+def _planned_reach(args: argparse.Namespace, robot: Any, target: Any, start: np.ndarray | None,
+                   mask: str, overrides: dict[str, object], settings: Any) -> int:
+    """``rrc reach --plan/--obstacles``: plan around the obstacles, follow the waypoints."""
+    from controllers.metrics import summarize
+    from planners.execution import plan_fields, plan_reach, run_plan
+    from scenes.obstacles import load_obstacles
+
+    if args.rerun is not None:
+        raise InvalidInput("--rerun", "is not supported with --plan or --obstacles yet")
+    obstacles = () if args.obstacles is None else load_obstacles(args.obstacles)
+    plan = plan_reach(robot, target, start, obstacles, args.plan, mask=mask)
+    planned = run_plan(plan, robot, start, obstacles, controller=args.controller,
+                       overrides=overrides, settings=settings, mask=mask)
+    if planned.run is not None:
+        summary = {**summarize(planned.run), **plan_fields(planned)}
+    else:  # no path: nothing was run
+        summary = {"robot": robot.name, "controller": args.controller, "success": False,
+                   "end_reason": "no_path", **plan_fields(planned)}
+    if args.json is not None:
+        write_json_atomic(Path(args.json), summary)
+    if not args.quiet:
+        if planned.run is not None:
+            _print_summary(summary)
+        else:
+            print(f"{robot.name} / {args.controller}: NOT reached (no path: "
+                  f"{summary['plan_reason']}; {summary['plan_detail']})")
+        _print_plan(summary)
+    return EXIT_REACHED if planned.reached else EXIT_NOT_REACHED
+
+
+def _print_plan(summary: dict[str, Any]) -> None:
+    length = summary["path_length_m"]
+    print(f"  plan {summary['planner']}: {summary['planning_time_s']:.3f} s, "
+          + (f"TCP path {length:.3f} m" if length is not None else "no path")
+          + f" (straight line {summary['straight_line_distance_m']:.3f} m), "
+            f"{len(summary['waypoints'])} waypoints, {summary['segments_reached']} reached; "
+            f"arm-obstacle contacts {summary['arm_obstacle_contacts']} steps")
 
 
 def _print_summary(summary: dict[str, Any]) -> None:
@@ -208,6 +250,11 @@ def build_parser() -> argparse.ArgumentParser:
                        "run here; view it with `rerun PATH`")
     reach.add_argument("--spawn", action="store_true", help="with --rerun: open the viewer "
                        "on the recording (needs DISPLAY or WAYLAND_DISPLAY)")
+    reach.add_argument("--plan", choices=("visibility", "vcd", "prm"), help="plan around the "
+                       "obstacles and follow the waypoints: visibility or vcd (TCP path in a "
+                       "plane at the target's height), prm (joint-space roadmap)")
+    reach.add_argument("--obstacles", metavar="FILE", help="obstacles (TOML [[obstacles]] "
+                       "tables, e.g. scenes/obstacles/*.toml) placed in the scene")
     reach.set_defaults(run=_reach)
 
     inspect = commands.add_parser("inspect", help="print the Jacobian SVD at a configuration")

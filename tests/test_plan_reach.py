@@ -1,0 +1,221 @@
+"""Reaches around obstacles: planned, followed by the guarded controller, zero arm contacts.
+
+Each task's straight-line reach (no planner) runs into the obstacles: that is what
+makes the planned reach's zero contacts meaningful.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controllers.cli import main
+from controllers.closed_loop import ReachSettings, run_reach
+from controllers.controller import make_controller
+from controllers.metrics import summarize
+from controllers.task import Target
+from models import get_robot
+from models.exceptions import InvalidInput
+from planners.execution import (
+    WAYPOINT_TOLERANCE,
+    plan_fields,
+    plan_reach,
+    resample_path,
+    run_planned_reach,
+)
+from planners.path import NoPathReason
+from scenes.obstacles import load_obstacle_file
+from scenes.simulation import Simulation
+
+ROOT = Path(__file__).resolve().parents[1]
+OBSTACLES = ROOT / "scenes" / "obstacles"
+SETTINGS = ReachSettings(duration=10.0)
+
+TASKS = [
+    ("planar2_post", "visibility"),
+    ("planar2_post", "vcd"),
+    ("panda_table_wall", "visibility"),
+    ("panda_table_wall", "vcd"),
+    ("panda_table_wall", "prm"),
+    ("panda_wall", "prm"),
+    ("ur5_wall", "prm"),
+    ("planar2_post", "prm"),
+]
+
+
+@functools.cache
+def _task(scene: str):
+    loaded = load_obstacle_file(OBSTACLES / f"{scene}.toml")
+    robot = get_robot(loaded.task.robot)
+    start = loaded.task.start
+    start = robot.named_configurations[start] if isinstance(start, str) else np.array(start)
+    return robot, start, Target(np.array(loaded.task.target)), loaded.obstacles
+
+
+@functools.cache
+def _straight(scene: str):
+    robot, start, target, obstacles = _task(scene)
+    return run_planned_reach(robot, target, start, obstacles, None,
+                             settings=ReachSettings(duration=3.0))
+
+
+@pytest.mark.parametrize("scene,planner", TASKS, ids=[f"{s}-{p}" for s, p in TASKS])
+def test_reach_around_obstacles_without_touching_them(scene, planner):
+    robot, start, target, obstacles = _task(scene)
+    assert planner in load_obstacle_file(OBSTACLES / f"{scene}.toml").task.planners
+
+    straight = _straight(scene)
+    assert straight.arm_obstacle_contacts > 0 and not straight.reached
+
+    planned = run_planned_reach(robot, target, start, obstacles, planner, settings=SETTINGS)
+    summary = summarize(planned.run)
+    assert planned.plan.success, planned.plan.reason
+    assert planned.reached and summary["end_reason"] == "reached"
+    assert summary["final_position_error_m"] <= 1e-3
+    assert planned.arm_obstacle_contacts == 0 and planned.arm_obstacle_pairs == ()
+    assert planned.arm_other_contacts == 0  # no table, floor or self contact either
+    assert summary["peak_commanded_speed_ratio"] <= 1.0
+    assert summary["peak_accel_ratio"] <= 1.0 + 1e-9  # across the waypoint switches too
+    assert planned.segments_reached == len(planned.plan.waypoints)
+    assert planned.plan.path_length >= planned.plan.straight_line_distance - 1e-9
+    # The joined trace is continuous in time and ends at the target.
+    assert np.allclose(np.diff(planned.run.trace.t), planned.run.dt)
+    assert np.allclose(summary["target_position_m"], target.position)
+
+
+def test_plane_path_keeps_the_inflated_clearance():
+    robot, start, target, obstacles = _task("panda_table_wall")
+    plan = plan_reach(robot, target, start, obstacles, "visibility")
+    footprint = obstacles[0].footprint()
+    from shapely.geometry import LineString
+
+    line = LineString(plan.tcp_path[:, :2])
+    assert line.distance(footprint) >= plan.clearance - 1e-9
+    # Run: the TCP stays within the intermediate tolerance of the planned polyline
+    # (plus a little overshoot at the corners).
+    planned = run_planned_reach(robot, target, start, obstacles, "visibility", settings=SETTINGS)
+    from shapely.geometry import Point
+
+    deviation = max(line.distance(Point(p[:2])) for p in planned.run.trace.tcp_position)
+    assert deviation < WAYPOINT_TOLERANCE + 0.02
+
+
+def test_prm_waypoints_are_the_planned_configurations():
+    robot, start, target, obstacles = _task("ur5_wall")
+    plan = plan_reach(robot, target, start, obstacles, "prm")
+    dense = resample_path(plan.roadmap.waypoints, 0.1)
+    postures = np.array([w.posture for w in plan.waypoints[:-1]])
+    assert np.allclose(postures, dense[1:-1])
+    assert np.allclose(plan.waypoints[-1].posture, plan.goal_configuration)
+    assert all(w.target.rotation is not None for w in plan.waypoints[:-1])  # pose waypoints
+    assert plan.waypoints[-1].target.rotation is None  # the user's position target
+
+
+def test_same_seed_same_plan():
+    robot, start, target, obstacles = _task("panda_wall")
+    first = plan_reach(robot, target, start, obstacles, "prm")
+    again = plan_reach(robot, target, start, obstacles, "prm")
+    assert np.array_equal(first.tcp_path, again.tcp_path)
+
+
+def test_no_path_is_named_and_runs_nothing():
+    robot, start, target, obstacles = _task("ur5_wall")
+    planned = run_planned_reach(robot, target, start, obstacles, "visibility")
+    assert planned.run is None and not planned.reached
+    assert planned.plan.reason == NoPathReason.DIFFERENT_ISLANDS
+    robot, start, _, obstacles = _task("panda_wall")
+    inside = Target(np.array([0.45, 0.17, 0.3]))  # the wall's centre
+    for planner in ("visibility", "vcd", "prm"):
+        plan = plan_reach(robot, inside, start, obstacles, planner)
+        assert plan.reason == NoPathReason.GOAL_IN_COLLISION, planner
+
+
+def test_unreachable_target_is_named():
+    robot = get_robot("planar2")
+    plan = plan_reach(robot, Target(np.array([3.0, 0.0, 0.0])), None, (), "prm")
+    assert not plan.success and plan.reason.startswith("goal unreachable")
+
+
+def test_unknown_planner_lists_the_names():
+    with pytest.raises(InvalidInput, match="visibility, vcd, prm"):
+        plan_reach(get_robot("planar2"), Target(np.array([1.0, 1.0, 0.0])), None, (), "rrt")
+
+
+def test_run_reach_continues_without_reset():
+    robot = get_robot("planar2")
+    simulation = Simulation(robot)
+    controller = make_controller("guarded", robot, "planar_xy")
+    first = run_reach(controller, Target(np.array([1.2, 0.9, 0.0])),
+                      settings=ReachSettings(duration=0.2), simulation=simulation)
+    q, command = simulation.q, simulation.velocity_command
+    assert np.any(command != 0)  # stopped at the timeout while moving
+    second = run_reach(controller, Target(np.array([1.2, 0.9, 0.0])), simulation=simulation,
+                       reset=False)
+    assert np.array_equal(second.start, q) and np.array_equal(second.trace.q[0], q)
+    # The acceleration cap holds across the seam: the first command continues the last one.
+    step = np.abs(second.trace.qdot[0] - first.trace.qdot[-1])
+    assert np.all(step <= robot.acceleration_caps * controller.params.dt + 1e-12)
+    with pytest.raises(InvalidInput, match="start"):
+        run_reach(controller, Target(np.array([1.2, 0.9, 0.0])), robot.home,
+                  simulation=simulation, reset=False)
+    with pytest.raises(InvalidInput, match="reset"):
+        run_reach(controller, Target(np.array([1.2, 0.9, 0.0])), reset=False)
+
+
+def test_cli_plan_writes_the_plan_fields(tmp_path, capsys):
+    out = tmp_path / "reach.json"
+    code = main(["reach", "--robot", "ur5", "--target", "0.35", "0.5", "0.2", "--plan", "prm",
+                 "--obstacles", str(OBSTACLES / "ur5_wall.toml"), "--duration", "10",
+                 "--json", str(out)])
+    assert code == 0
+    result = json.loads(out.read_text())
+    assert result["success"] and result["planner"] == "prm"
+    assert result["arm_obstacle_contacts"] == 0
+    assert result["planning_time_s"] > 0 and result["path_length_m"] > 0
+    assert len(result["waypoints"]) == result["segments_reached"]
+    assert "plan prm" in capsys.readouterr().out
+
+
+def test_cli_no_path_exits_1_with_the_reason(tmp_path, capsys):
+    out = tmp_path / "reach.json"
+    code = main(["reach", "--robot", "ur5", "--target", "0.35", "0.5", "0.2", "--plan", "vcd",
+                 "--obstacles", str(OBSTACLES / "ur5_wall.toml"), "--json", str(out)])
+    assert code == 1
+    result = json.loads(out.read_text())
+    assert not result["success"] and result["end_reason"] == "no_path"
+    assert result["plan_reason"] == "start and goal in different free-space islands"
+    assert "no path" in capsys.readouterr().out
+
+
+def test_cli_obstacles_without_plan_counts_the_contacts(tmp_path):
+    out = tmp_path / "reach.json"
+    code = main(["reach", "--robot", "planar2", "--target", "1.75", "0.5", "--start",
+                 "-0.7058", "0.855", "--obstacles", str(OBSTACLES / "planar2_post.toml"),
+                 "--duration", "2", "--quiet", "--json", str(out)])
+    result = json.loads(out.read_text())
+    assert code == 1 and result["planner"] == "none" and result["arm_obstacle_contacts"] > 0
+
+
+def test_plan_fields_are_json(tmp_path):
+    robot, start, target, obstacles = _task("planar2_post")
+    planned = run_planned_reach(robot, target, start, obstacles, "vcd", settings=SETTINGS)
+    fields = plan_fields(planned)
+    json.dumps({**summarize(planned.run), **fields}, allow_nan=False)
+    assert fields["waypoints"][-1] == target.position.tolist()
+
+
+def test_bench_planners_script_runs_tiny():
+    process = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "bench_planners.py"),
+         str(OBSTACLES / "planar2_post.toml"), "--repeats", "1", "--samples", "50",
+         "--planners", "visibility", "prm"],
+        capture_output=True, text=True, timeout=120, check=False, cwd=ROOT)
+    assert process.returncode == 0, process.stderr
+    rows = [line for line in process.stdout.splitlines() if line.startswith("| planar2_post")]
+    assert len(rows) == 2 and all("| yes | 0 |" in row for row in rows)
