@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.closed_loop import ReachSettings, run_reach
+from controllers.closed_loop import ReachRun, ReachSettings, run_reach
 from controllers.controller import make_controller
 from controllers.recording import (
     close_recording,
@@ -24,9 +24,11 @@ from controllers.recording import (
 from controllers.task import Target, task_mask
 from models import get_robot
 
+PHASES = ("open", "setup", "columns+events+3D", "close")
+
 
 def main(argv: list[str] | None = None) -> int:
-    """Print the median wall time of both and (with - without) / steps."""
+    """Print the median wall time of both, (with - without) / steps, and where it goes."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--robot", default="planar2")
     parser.add_argument("--controller", default="guarded")
@@ -46,22 +48,33 @@ def main(argv: list[str] | None = None) -> int:
 
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "bench.rrd"
-        # The reach, and the same reach cut at a quarter of its steps (a timeout): two
-        # lengths split the overhead into a fixed part and a part per step.
+        # Warm up both paths (imports, numba, rerun's first stream), then time interleaved
+        # pairs: the reach alone, the same reach recorded (what `rrc reach --rerun` runs).
         run = run_reach(law, target, start, settings)
-        short = ReachSettings(duration=max(run.steps // 4, 1) * law.params.dt)
-        full_pair = _pair(path, law, target, start, settings, args.repeats)
-        short_pair = _pair(path, law, target, start, short, args.repeats)
-        phases = _phases(path, law, target, start, settings, run, args.repeats)
+        record_reach(path, law, target, start, settings)
+        without, with_recording = [], []
+        for _ in range(args.repeats):
+            begin = time.perf_counter()
+            run_reach(law, target, start, settings)
+            middle = time.perf_counter()
+            record_reach(path, law, target, start, settings)
+            with_recording.append(time.perf_counter() - middle)
+            without.append(middle - begin)
         size = path.stat().st_size
+        # The recording alone, on the finished run and on the same run cut at a quarter of
+        # its steps (a timeout): two lengths split it into a fixed and a per-step part.
+        short = run_reach(law, target, start,
+                          ReachSettings(duration=max(run.steps // 4, 1) * law.params.dt))
+        full_phases, short_phases = [], []
+        for _ in range(args.repeats):
+            full_phases.append(_phases(path, law, target, start, settings, run))
+            short_phases.append(_phases(path, law, target, start, settings, short))
 
     steps = run.steps
-    short_steps = run_reach(law, target, start, short).steps
-    wall_without, wall_with = full_pair
-    overhead = wall_with - wall_without
-    short_overhead = short_pair[1] - short_pair[0]
-    per_step = ((overhead - short_overhead) / (steps - short_steps) if steps > short_steps
-                else float("nan"))
+    wall_without, wall_with = statistics.median(without), statistics.median(with_recording)
+    full = statistics.median(sum(phases) for phases in full_phases)
+    cut = statistics.median(sum(phases) for phases in short_phases)
+    per_step = (full - cut) / (steps - short.steps) if steps > short.steps else float("nan")
     print(f"{args.robot} / {args.controller} from {args.start_name} to {position.tolist()}: "
           f"{steps} steps ({run.end_reason}), {args.repeats} interleaved pairs, "
           f"{size / 1e3:.0f} kB .rrd")
@@ -69,53 +82,33 @@ def main(argv: list[str] | None = None) -> int:
           f"({wall_without / steps * 1e6:6.2f} us per step)")
     print(f"  with recording:    median {wall_with * 1e3:8.2f} ms "
           f"({wall_with / steps * 1e6:6.2f} us per step)")
-    print(f"  overhead: (with - without) / steps = {overhead / steps * 1e6:.2f} us per step")
-    print(f"  split (same reach cut at {short_steps} steps: overhead "
-          f"{short_overhead * 1e3:.2f} ms): {per_step * 1e6:.2f} us per step + "
-          f"{(overhead - per_step * steps) * 1e3:.2f} ms per recording")
-    print("  recording phases (medians): " + ", ".join(
-        f"{name} {seconds * 1e3:.2f} ms" for name, seconds in phases.items()))
+    print(f"  overhead: (with - without) / steps = "
+          f"{(wall_with - wall_without) / steps * 1e6:.2f} us per step")
+    print(f"  the recording alone: median {full * 1e3:.2f} ms for {steps} steps, "
+          f"{cut * 1e3:.2f} ms for {short.steps}: {per_step * 1e6:.2f} us per step + "
+          f"{(full - per_step * steps) * 1e3:.2f} ms per recording")
+    print("  its phases (medians): " + ", ".join(
+        f"{name} {statistics.median(p[i] for p in full_phases) * 1e3:.2f} ms"
+        for i, name in enumerate(PHASES)))
     return 0
 
 
-def _pair(path: Path, law, target: Target, start: np.ndarray, settings: ReachSettings,
-          repeats: int) -> tuple[float, float]:
-    """Median wall time [s] of the reach without and with its recording, runs interleaved."""
-    # Warm up both paths (imports, numba, rerun's first stream) first.
-    run_reach(law, target, start, settings)
-    record_reach(path, law, target, start, settings)
-    without, with_recording = [], []
-    for _ in range(repeats):
-        begin = time.perf_counter()
-        run_reach(law, target, start, settings)
-        middle = time.perf_counter()
-        record_reach(path, law, target, start, settings)
-        with_recording.append(time.perf_counter() - middle)
-        without.append(middle - begin)
-    return statistics.median(without), statistics.median(with_recording)
-
-
-def _phases(path: Path, law, target: Target, start: np.ndarray, settings: ReachSettings, run,
-            repeats: int) -> dict[str, float]:
-    """Median time of each phase of ``record_reach`` on an already-finished run [s]."""
-    times: dict[str, list[float]] = {"open": [], "setup": [], "columns+events+3D": [],
-                                     "close": []}
-    for _ in range(repeats):
-        marks = [time.perf_counter()]
-        stream = open_recording(path, recording_id(law, target, start, settings),
-                                float(np.max(law.limits.velocity)))
-        marks.append(time.perf_counter())
-        log_setup(stream, law, target)
-        marks.append(time.perf_counter())
-        log_reach(stream, run, law)
-        marks.append(time.perf_counter())
-        close_recording(stream)
-        del stream
-        release_threads()
-        marks.append(time.perf_counter())
-        for name, begin, end in zip(times, marks, marks[1:], strict=False):
-            times[name].append(end - begin)
-    return {name: statistics.median(values) for name, values in times.items()}
+def _phases(path: Path, law, target: Target, start: np.ndarray, settings: ReachSettings,
+            run: ReachRun) -> list[float]:
+    """Time [s] of each phase of ``record_reach`` (``PHASES``) on an already-finished run."""
+    marks = [time.perf_counter()]
+    stream = open_recording(path, recording_id(law, target, start, settings),
+                            float(np.max(law.limits.velocity)))
+    marks.append(time.perf_counter())
+    log_setup(stream, law, target)
+    marks.append(time.perf_counter())
+    log_reach(stream, run, law)
+    marks.append(time.perf_counter())
+    close_recording(stream)
+    del stream
+    release_threads()
+    marks.append(time.perf_counter())
+    return [end - begin for begin, end in zip(marks, marks[1:], strict=False)]
 
 
 if __name__ == "__main__":
