@@ -137,12 +137,21 @@ def _planned_reach(args: argparse.Namespace, robot: Any, target: Any, start: np.
     from planners.execution import plan_fields, plan_reach, run_plan
     from scenes.obstacles import load_obstacles
 
-    if args.rerun is not None:
-        raise InvalidInput("--rerun", "is not supported with --plan or --obstacles yet")
     obstacles = () if args.obstacles is None else load_obstacles(args.obstacles)
     plan = plan_reach(robot, target, start, obstacles, args.plan, mask=mask)
     planned = run_plan(plan, robot, start, obstacles, controller=args.controller,
                        overrides=overrides, settings=settings, mask=mask)
+    if args.rerun is not None:  # the run, the obstacles, the plan and its roadmap
+        from controllers.controller import make_controller
+        from planners.plan_recording import record_planned_reach
+
+        controller = planned.controller or make_controller(args.controller, robot, mask,
+                                                           **overrides)
+        record_planned_reach(Path(args.rerun), planned, controller, target, obstacles)
+        if args.spawn:
+            from controllers.recording import spawn_viewer
+
+            spawn_viewer(Path(args.rerun))
     if planned.run is not None:
         summary = {**summarize(planned.run), **plan_fields(planned)}
     else:  # no path: nothing was run

@@ -167,6 +167,7 @@ class PlannedRun:
         arm_obstacle_pairs: The (robot body, obstacle geom) pairs seen in contact.
         arm_other_contacts: Control steps with an arm contact not involving an obstacle
             (table, floor, self).
+        controller: The last segment's controller (None when nothing was run).
     """
 
     plan: ReachPlan
@@ -175,6 +176,7 @@ class PlannedRun:
     arm_obstacle_contacts: int = 0
     arm_obstacle_pairs: tuple[tuple[str, str], ...] = field(default_factory=tuple)
     arm_other_contacts: int = 0
+    controller: Controller | None = None
 
     @property
     def reached(self) -> bool:
@@ -290,7 +292,7 @@ def run_plan(plan: ReachPlan, robot: Robot, start: ArrayLike | None = None,
                       segments_reached=sum(run.reached for run in runs),
                       arm_obstacle_contacts=watch.obstacle_steps,
                       arm_obstacle_pairs=tuple(sorted(watch.pairs)),
-                      arm_other_contacts=watch.other_steps)
+                      arm_other_contacts=watch.other_steps, controller=segment)
 
 
 def run_planned_reach(robot: Robot, target: Target, start: ArrayLike | None = None,

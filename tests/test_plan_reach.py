@@ -219,3 +219,44 @@ def test_bench_planners_script_runs_tiny():
     assert process.returncode == 0, process.stderr
     rows = [line for line in process.stdout.splitlines() if line.startswith("| planar2_post")]
     assert len(rows) == 2 and all("| yes | 0 |" in row for row in rows)
+
+
+@pytest.mark.parametrize("planner", ["prm", "visibility"])
+def test_rerun_recording_holds_the_run_and_the_plan(tmp_path, planner):
+    import rerun as rr
+    from rerun.chunk import RrdReader
+
+    from controllers import blueprint as paths
+    from planners import plan_recording
+
+    out = tmp_path / "plan.rrd"
+    previous = rr.strict_mode()
+    rr.set_strict_mode(True)  # bad input to rerun raises instead of warning
+    try:
+        code = main(["reach", "--robot", "planar2", "--target", "1.75", "0.5", "--start",
+                     "-0.7058", "0.855", "--plan", planner, "--obstacles",
+                     str(OBSTACLES / "planar2_post.toml"), "--duration", "10", "--quiet",
+                     "--rerun", str(out)])
+    finally:
+        rr.set_strict_mode(previous)
+    assert code == 0
+    chunks = list(RrdReader(out).stream())
+    static = {chunk.entity_path for chunk in chunks if chunk.is_static}
+    temporal = {chunk.entity_path for chunk in chunks if not chunk.is_static}
+    assert {plan_recording.OBSTACLES, plan_recording.TCP_PATH, plan_recording.WAYPOINTS,
+            plan_recording.ROADMAP_NODES, plan_recording.ROADMAP_EDGES} <= static
+    assert {paths.QDOT, paths.LINKS} <= temporal
+
+
+def test_rerun_recording_of_a_failed_plan_still_has_the_obstacles(tmp_path):
+    from rerun.chunk import RrdReader
+
+    from planners import plan_recording
+
+    out = tmp_path / "none.rrd"
+    code = main(["reach", "--robot", "ur5", "--target", "0.35", "0.5", "0.2", "--plan", "vcd",
+                 "--obstacles", str(OBSTACLES / "ur5_wall.toml"), "--quiet", "--rerun",
+                 str(out)])
+    assert code == 1
+    static = {chunk.entity_path for chunk in RrdReader(out).stream() if chunk.is_static}
+    assert plan_recording.OBSTACLES in static and plan_recording.TCP_PATH not in static
