@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from numpy.typing import ArrayLike
 
 from models.exceptions import InvalidInput, NonFiniteInput
-from planners.path import NoPathReason
+from planners.path import NoPathReason, PlanResult
 from planners.world2d import World2D
 
 
@@ -56,3 +58,31 @@ def query_failure(world: World2D, start: np.ndarray, goal: np.ndarray) -> NoPath
     if world.in_collision(goal):
         return NoPathReason.GOAL_IN_COLLISION
     return None
+
+
+def open_query(world: World2D, start: ArrayLike, goal: ArrayLike, t0: float
+               ) -> tuple[np.ndarray, np.ndarray, PlanResult | None]:
+    """Validate a query and answer it at once where no roadmap is needed.
+
+    Args:
+        world: The world.
+        start: Start point [m].
+        goal: Goal point [m].
+        t0: ``time.perf_counter()`` when planning began, for the result's time.
+
+    Returns:
+        The start and goal as points, and a result when the query is already
+        decided (no path: an end outside the box or in an obstacle; the trivial
+        path: start equal to goal), else ``None``.
+
+    Raises:
+        InvalidInput: ``start`` or ``goal`` is not a finite point.
+    """
+    q_start, q_goal = as_point(start, "start"), as_point(goal, "goal")
+    reason = query_failure(world, q_start, q_goal)
+    if reason is not None:
+        return q_start, q_goal, PlanResult.no_path(reason, time.perf_counter() - t0)
+    if np.array_equal(q_start, q_goal):
+        return q_start, q_goal, PlanResult.found(q_start[None], time.perf_counter() - t0,
+                                                 nodes=q_start[None])
+    return q_start, q_goal, None

@@ -32,7 +32,7 @@ from numpy.typing import ArrayLike
 from shapely.geometry import LineString, Point, Polygon
 
 from planners.path import NoPathReason, PlanResult
-from planners.query import as_point, query_failure
+from planners.query import open_query
 from planners.world2d import World2D
 
 
@@ -265,12 +265,9 @@ def plan_vcd(world: World2D, start: ArrayLike, goal: ArrayLike) -> PlanResult:
         InvalidInput: ``start`` or ``goal`` is not a finite point.
     """
     t0 = time.perf_counter()
-    q_start, q_goal = as_point(start, "start"), as_point(goal, "goal")
-    reason = query_failure(world, q_start, q_goal)
-    if reason is not None:
-        return PlanResult.no_path(reason, time.perf_counter() - t0)
-    if np.array_equal(q_start, q_goal):
-        return PlanResult.found(q_start[None], time.perf_counter() - t0, nodes=q_start[None])
+    q_start, q_goal, decided = open_query(world, start, goal, t0)
+    if decided is not None:
+        return decided
 
     decomposition = decompose(world)
     nodes, edges = roadmap(decomposition)

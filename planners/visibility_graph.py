@@ -24,7 +24,7 @@ import shapely
 from numpy.typing import ArrayLike
 
 from planners.path import NoPathReason, PlanResult
-from planners.query import as_point, query_failure
+from planners.query import open_query
 from planners.world2d import World2D
 
 _TWO_PI = 2.0 * math.pi
@@ -116,12 +116,9 @@ def plan_visibility(world: World2D, start: ArrayLike, goal: ArrayLike) -> PlanRe
         InvalidInput: ``start`` or ``goal`` is not a finite point.
     """
     t0 = time.perf_counter()
-    q_start, q_goal = as_point(start, "start"), as_point(goal, "goal")
-    reason = query_failure(world, q_start, q_goal)
-    if reason is not None:
-        return PlanResult.no_path(reason, time.perf_counter() - t0)
-    if np.array_equal(q_start, q_goal):
-        return PlanResult.found(q_start[None], time.perf_counter() - t0, nodes=q_start[None])
+    q_start, q_goal, decided = open_query(world, start, goal, t0)
+    if decided is not None:
+        return decided
 
     # Points: obstacle vertices, then start and goal (unless they sit on a vertex).
     neighbours = _ring_neighbours(world)
