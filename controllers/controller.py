@@ -81,7 +81,7 @@ class ResolvedRateController:
         )
 
     def solve(self, q: np.ndarray, target: Target, qdot_prev: np.ndarray) -> Solution:
-        """One step of the law (see ``resolved_rate_step``)."""
+        """One step of the law (see ``resolved_rate_step``); ``q`` [rad], ``qdot_prev`` [rad/s]."""
         return resolved_rate_step(self.kinematics, q, target, qdot_prev, self.mask,
                                   self.limits, self.params)
 

@@ -168,8 +168,10 @@ def resolved_rate_step(kinematics: KinematicsLike, q: np.ndarray, target: Target
     if rows is None:
         raise InvalidInput("mask", f"unknown {mask!r}; allowed: {', '.join(TASK_SLICES)}")
 
-    if not _all_finite(q, qdot_prev):
-        _raise_non_finite(q, qdot_prev)
+    if type(q) is not np.ndarray or type(qdot_prev) is not np.ndarray:
+        q, qdot_prev = np.asarray(q, dtype=float), np.asarray(qdot_prev, dtype=float)
+    if not _inputs_ok(q, qdot_prev, limits.table.shape[1]):
+        _raise_bad_input(q, qdot_prev, limits.table.shape[1])
 
     # 1. Kinematics.
     position, rotation, jacobian_full = kinematics.update(q)
@@ -215,15 +217,18 @@ _LOWER, _UPPER, _VELOCITY, _ACCELERATION, _POSTURE, _BRAKE = range(6)
 
 
 @njit(cache=True)
-def _all_finite(q, qdot_prev):
-    return np.isfinite(q).all() and np.isfinite(qdot_prev).all()
+def _inputs_ok(q, qdot_prev, n):
+    return (q.ndim == 1 and qdot_prev.ndim == 1 and q.shape[0] == n and qdot_prev.shape[0] == n
+            and np.isfinite(q).all() and np.isfinite(qdot_prev).all())
 
 
-def _raise_non_finite(q: np.ndarray, qdot_prev: np.ndarray) -> None:
-    if not np.all(np.isfinite(q)):
-        raise NonFiniteInput("q")
-    if not np.all(np.isfinite(qdot_prev)):
-        raise NonFiniteInput("qdot_prev")
+def _raise_bad_input(q: np.ndarray, qdot_prev: np.ndarray, n: int) -> None:
+    for name, values in (("q", q), ("qdot_prev", qdot_prev)):
+        if values.shape != (n,):
+            raise InvalidInput(name, f"needs {n} numbers, one per joint (got shape "
+                                     f"{values.shape})")
+        if not np.all(np.isfinite(values)):
+            raise NonFiniteInput(name)
 
 
 @njit(cache=True)

@@ -224,3 +224,17 @@ def test_rotation_error_equals_pinocchio_log3(axis, angle, base):
         assert np.linalg.norm(ours) == pytest.approx(np.linalg.norm(reference), abs=1e-6)
     else:
         assert np.allclose(ours, reference, atol=1e-9)
+
+
+def test_controller_solve_accepts_lists_and_rejects_wrong_lengths():
+    from controllers.controller import make_controller
+    from models import get_robot
+
+    robot = get_robot("planar2")
+    controller = make_controller("guarded", robot, "planar_xy")
+    solution = controller.solve([0.4, 1.2], Target([1.2, 0.9, 0.0]), [0.0, 0.0])
+    assert np.all(np.abs(solution.qdot) <= robot.velocity_caps)
+    with pytest.raises(InvalidInput, match="q: needs 2 numbers"):
+        controller.solve([0.4, 1.2, 0.0], Target([1.2, 0.9, 0.0]), [0.0, 0.0])
+    with pytest.raises(InvalidInput, match="qdot_prev: needs 2 numbers"):
+        controller.solve([0.4, 1.2], Target([1.2, 0.9, 0.0]), [0.0])
