@@ -107,3 +107,16 @@ def test_guarded_loop_never_exceeds_caps_from_random_starts(seed, robot_name, po
     ratios = np.abs(run.trace.qdot) / run.velocity_caps
     assert np.all(np.isfinite(run.trace.qdot))
     assert ratios.max() <= 1.0
+
+
+def test_target_behind_a_joint_limit_brakes_at_the_limit():
+    # (0.1, 0.05) needs the elbow folded past its 2.9 rad limit: the arm must stop there.
+    robot = get_robot("planar2")
+    run = run_reach(make_controller("guarded", robot, "planar_xy"), Target([0.1, 0.05, 0.0]),
+                    settings=ReachSettings(duration=6.0))
+    summary = summarize(run)
+    assert not run.reached and run.end_reason == "stalled"
+    assert summary["guard_steps"]["position_limit"] > 0
+    assert np.max(run.trace.q[:, 1]) <= robot.upper[1] + 1e-4  # MuJoCo's servo lag only
+    assert summary["peak_commanded_speed_ratio"] <= 1.0
+    assert summary["peak_accel_ratio"] <= 1.0 + 1e-9
