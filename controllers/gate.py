@@ -8,7 +8,9 @@ Hard bounds (any violation fails the suite), at every step of every reach:
   (``metrics.accel_ratios``, from rest);
 - every recorded joint value and error finite;
 - the reach's expectation (``reach``, ``closest``, ``hold``) and its claims
-  (``sigma_below``, ``limit_within``) met.
+  (``sigma_below``, ``limit_within``) met;
+- in a file with ``obstacles``: no control step with an arm-obstacle contact
+  (``obstacle_contacts``), and a ``plan`` found (else an ``expectation`` violation).
 
 Regressions: a few metrics per reach compared with a committed baseline;
 each may grow by ``max(absolute, relative * baseline)`` (``REGRESSION_TOLERANCES``).
@@ -18,7 +20,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -61,7 +63,8 @@ class Violation(NamedTuple):
 
     Attributes:
         bound: ``commanded_speed``, ``measured_speed``, ``acceleration``, ``finite``,
-            ``expectation``, ``claim`` or ``error`` (the reach could not run).
+            ``expectation``, ``claim``, ``obstacle_contacts`` or ``error`` (the reach
+            could not run).
         joint: Joint name, or None when the bound is not per joint.
         step: The control step of the worst value (0-based), or None.
         value: The worst value (a ratio to the cap for speeds and accelerations).
@@ -258,6 +261,32 @@ def _claims(run: ReachRun, spec: ReachSpec, robot: Robot) -> list[Violation]:
                                     f"{closest:.4f} rad ({name}, step {step}) is not within "
                                     f"{spec.limit_within:g} rad"))
     return claims
+
+
+def obstacle_contacts(spec: ReachSpec, contact_steps: int,
+                      pairs: Sequence[Sequence[str]] = ()) -> list[Violation]:
+    """The ``obstacle_contacts`` bound: no control step with an arm-obstacle contact.
+
+    Args:
+        spec: The reach (of a file with obstacles).
+        contact_steps: Control steps with at least one arm-obstacle contact.
+        pairs: The (robot body, obstacle geom) pairs seen in contact.
+    """
+    if contact_steps <= 0:
+        return []
+    touched = ", ".join(f"{body} on {geom}" for body, geom in pairs)
+    return [Violation("obstacle_contacts", None, None, float(contact_steps), 0.0,
+                      contact_steps,
+                      f"obstacle_contacts: reach {spec.name!r}: the arm touched the obstacles "
+                      f"at {contact_steps} control steps (allowed 0)"
+                      + (f"; {touched}" if touched else ""))]
+
+
+def no_plan(spec: ReachSpec, reason: str | None, detail: str) -> list[Violation]:
+    """The ``expectation`` violation of a reach whose planner found no path (nothing ran)."""
+    return [Violation("expectation", None, None, None, None, 1,
+                      f"expectation reach: planner {spec.plan!r} found no path: {reason} "
+                      f"({' '.join(detail.split())})")]
 
 
 def baseline_metrics(metrics: Mapping[str, Any]) -> dict[str, Any]:

@@ -79,6 +79,8 @@ class ReachOutcome(NamedTuple):
         violations: Hard bounds broken.
         wall_time_s: Wall-clock time of the reach [s] (not deterministic).
         plot: The PNG written, or None.
+        planning_time_s: Wall-clock planning time [s] of a reach in a file with
+            obstacles (not deterministic), else None.
     """
 
     key: str
@@ -88,24 +90,26 @@ class ReachOutcome(NamedTuple):
     violations: tuple[Violation, ...]
     wall_time_s: float
     plot: str | None
+    planning_time_s: float | None = None
 
 
 def run_job(job: Job) -> ReachOutcome:
     """Run one reach and check its hard bounds (in a worker or in-process)."""
     wall_start = time.perf_counter()
     try:
-        metrics, violations, plot = _run_checked(job)
+        metrics, violations, plot, planning_time = _run_checked(job)
     except Exception as error:  # noqa: BLE001 -- one broken reach must not hide the others
-        metrics, plot = {}, None
+        metrics, plot, planning_time = {}, None, None
         text = " ".join(str(error).split())  # one line
         violations = [Violation("error", None, None, None, None, 0,
                                 f"error: the reach could not run: {type(error).__name__}: "
                                 f"{text}")]
     return ReachOutcome(job.key, job.suite.path, job.reach.name, metrics, tuple(violations),
-                        time.perf_counter() - wall_start, plot)
+                        time.perf_counter() - wall_start, plot, planning_time)
 
 
-def _run_checked(job: Job) -> tuple[dict[str, Any], list[Violation], str | None]:
+def _run_checked(job: Job
+                 ) -> tuple[dict[str, Any], list[Violation], str | None, float | None]:
     from controllers.closed_loop import run_reach
     from controllers.controller import make_controller
     from controllers.gate import check_bounds
@@ -118,15 +122,40 @@ def _run_checked(job: Job) -> tuple[dict[str, Any], list[Violation], str | None]
                                  **params_arrays(suite.params))
     start = np.array(reach.start)
     target = _target(robot, reach, start)
-    simulation = _simulation(robot, controller.params.dt)
-    if job.rerun is None:
-        run = run_reach(controller, target, start, reach.settings, simulation)
-    else:  # the same run, recorded (controllers/recording.py)
-        from controllers.recording import record_reach
+    planning_time = None
+    extra: dict[str, Any] = {}
+    if suite.has_obstacles:  # among the obstacles, planned or straight, contacts counted
+        from controllers.gate import no_plan, obstacle_contacts
+        from planners.execution import plan_fields, run_planned_reach
 
-        run = record_reach(Path(job.rerun) / f"{suite.name}__{reach.name}.rrd", controller,
-                           target, start, reach.settings, simulation)
-    violations = check_bounds(run, reach, robot, job.bounds)
+        planned = run_planned_reach(robot, target, start, suite.obstacles, reach.plan,
+                                    controller=suite.controller,
+                                    overrides=params_arrays(suite.params),
+                                    settings=reach.settings, mask=reach.mask)
+        if job.rerun is not None:
+            from planners.plan_recording import record_planned_reach
+
+            record_planned_reach(Path(job.rerun) / f"{suite.name}__{reach.name}.rrd", planned,
+                                 planned.controller or controller, target, suite.obstacles)
+        extra = plan_fields(planned)
+        planning_time = extra.pop("planning_time_s")  # wall clock: reported under timing
+        if planned.run is None:
+            return {}, no_plan(reach, extra["plan_reason"], extra["plan_detail"]), None, \
+                planning_time
+        run = planned.run
+        violations = check_bounds(run, reach, robot, job.bounds)
+        violations += obstacle_contacts(reach, planned.arm_obstacle_contacts,
+                                        planned.arm_obstacle_pairs)
+    else:
+        simulation = _simulation(robot, controller.params.dt)
+        if job.rerun is None:
+            run = run_reach(controller, target, start, reach.settings, simulation)
+        else:  # the same run, recorded (controllers/recording.py)
+            from controllers.recording import record_reach
+
+            run = record_reach(Path(job.rerun) / f"{suite.name}__{reach.name}.rrd", controller,
+                               target, start, reach.settings, simulation)
+        violations = check_bounds(run, reach, robot, job.bounds)
 
     metrics = summarize(run)
     metrics.pop("wall_time_s")
@@ -143,6 +172,7 @@ def _run_checked(job: Job) -> tuple[dict[str, Any], list[Violation], str | None]
             np.minimum(trace.q - robot.lower, robot.upper - trace.q)))
     metrics["velocity_caps_rad_s"] = run.velocity_caps.tolist()
     metrics["acceleration_caps_rad_s2"] = run.acceleration_caps.tolist()
+    metrics.update(extra)  # plan fields (planner, path_length_m, arm_obstacle_contacts...)
 
     plot = None
     if job.plots is not None:
@@ -150,7 +180,7 @@ def _run_checked(job: Job) -> tuple[dict[str, Any], list[Violation], str | None]
 
         plot = str(Path(job.plots) / f"{suite.name}__{reach.name}.png")
         plot_reach(run, robot, job.key, violations, job.bounds, Path(plot))
-    return _finite(metrics), violations, plot
+    return _finite(metrics), violations, plot, planning_time
 
 
 def _target(robot: Any, reach: ReachSpec, start: np.ndarray) -> Any:
@@ -285,6 +315,8 @@ def build_report(results: Sequence[ReachResult], *, files: Sequence[str],
             "mask": spec.mask,
             "expect": spec.expect,
             "start": spec.start_label,
+            "obstacles": result.suite.obstacles_file,
+            "plan": spec.plan,
             "residual_m": spec.residual,
             "passed": result.passed,
             "baseline": result.baseline,
@@ -303,6 +335,8 @@ def build_report(results: Sequence[ReachResult], *, files: Sequence[str],
             "measured_tolerance": bounds.measured_tolerance,
             "acceleration": "|q_dot_k - q_dot_k-1| / (a_max_i dt) <= 1 + accel_slack",
             "accel_slack": bounds.accel_slack,
+            "obstacle_contacts": "no control step with an arm-obstacle contact (files with "
+                                 "obstacles)",
         },
         "regression_tolerances": {
             name: {"absolute": t.absolute, "relative": t.relative, "unit": t.unit,
@@ -322,6 +356,8 @@ def build_report(results: Sequence[ReachResult], *, files: Sequence[str],
             "jobs": jobs,
             "wall_time_s": wall_time_s,
             "reaches_s": {r.outcome.key: r.outcome.wall_time_s for r in results},
+            "planning_s": {r.outcome.key: r.outcome.planning_time_s for r in results
+                           if r.outcome.planning_time_s is not None},
         },
     }
 

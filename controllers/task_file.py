@@ -7,6 +7,8 @@ parameters, and a list of reaches, each with an expectation::
     robot = "ur5"
     controller = "guarded"        # any make_controller name; `rrc suite --controller` overrides
     start = "home"                # a robot.named_configurations name, or one number a joint [rad]
+    obstacles = "../obstacles/ur5_wall.toml"   # optional: an obstacle file (scenes/obstacles.py),
+                                  # relative to this file; every reach then runs among them
 
     [params]                      # ControllerParams fields (not policy, guarded: the controller)
     velocity_caps = [3.14, 3.14, 3.14, 3.14, 3.14, 3.14]   # [rad/s]
@@ -26,6 +28,8 @@ parameters, and a list of reaches, each with an expectation::
     expect = "reach"              # "reach" (default), "closest" or "hold"
     sigma_below = 1e-6            # optional claim: the run's smallest sigma goes below this
     limit_within = 0.1            # optional claim: some joint comes this close to a limit [rad]
+    plan = "prm"                  # optional, with `obstacles`: plan around them first
+                                  # ("visibility", "vcd" or "prm"; expect = "reach" only)
 
 Expectations:
 
@@ -39,6 +43,11 @@ Expectations:
 - ``hold``: no target: the target is the TCP pose at the start (the full pose
   for spatial arms), which must be held within the tolerances at every step
   of ``duration``.
+
+In a file with ``obstacles`` every reach runs in a scene holding them
+(``planners.execution.run_planned_reach``; without ``plan`` straight to the
+target) and the control steps with an arm-obstacle contact are counted: any is a
+violation (``controllers.gate.obstacle_contacts``).
 
 Every problem raises `TaskFileError` naming the file, the reach and the field.
 """
@@ -62,11 +71,14 @@ from models.exceptions import InvalidInput, TaskFileError
 
 EXPECTATIONS = ("reach", "closest", "hold")
 
-FILE_KEYS = ("description", "robot", "controller", "start", "params", "settings", "reach")
+FILE_KEYS = ("description", "robot", "controller", "start", "obstacles", "params", "settings",
+             "reach")
 REACH_KEYS = ("name", "note", "target", "rpy", "start", "expect", "duration",
               "position_tolerance", "orientation_tolerance", "settle_time", "stall_time",
               "stall_progress", "residual", "residual_tolerance", "sigma_below",
-              "limit_within")
+              "limit_within", "plan")
+#: What ``plan`` may name (``planners.execution.PLANNER_NAMES``; a test keeps them equal).
+PLAN_NAMES = ("visibility", "vcd", "prm")
 SETTINGS_KEYS = tuple(f.name for f in fields(ReachSettings))
 #: ControllerParams fields a file may not set: they are what the controller name chooses.
 CONTROLLER_CHOSEN = ("policy", "guarded")
@@ -95,6 +107,7 @@ class ReachSpec:
         residual_tolerance: ``closest``: allowed |error - residual| [m].
         sigma_below: Claim: the smallest singular value seen is below this.
         limit_within: Claim: some joint comes within this of a limit [rad].
+        plan: Planner to plan around the file's obstacles with (``PLAN_NAMES``), or None.
     """
 
     name: str
@@ -110,6 +123,7 @@ class ReachSpec:
     residual_tolerance: float = DEFAULT_RESIDUAL_TOLERANCE
     sigma_below: float | None = None
     limit_within: float | None = None
+    plan: str | None = None
 
 
 @dataclass(frozen=True)
@@ -124,6 +138,8 @@ class SuiteFile:
         controller: Controller name (after any command-line override).
         params: ``ControllerParams`` overrides; vectors as tuples.
         reaches: In file order.
+        obstacles_file: The obstacle file as written in the suite (relative to it), or None.
+        obstacles: Its obstacles (``scenes.obstacles``); empty without one.
     """
 
     path: str
@@ -133,6 +149,13 @@ class SuiteFile:
     controller: str
     params: Mapping[str, Any]
     reaches: tuple[ReachSpec, ...]
+    obstacles_file: str | None = None
+    obstacles: tuple[Any, ...] = ()
+
+    @property
+    def has_obstacles(self) -> bool:
+        """Whether the file names an obstacle file (its reaches run among the obstacles)."""
+        return self.obstacles_file is not None
 
     def key(self, reach: ReachSpec) -> str:
         """The report and baseline key of one of this file's reaches."""
@@ -214,6 +237,7 @@ def _suite(where: _Where, data: dict[str, Any], controller_override: str | None)
     controller = controller_override or controller
     description = _string(where, "description", data.get("description", ""))
     start, start_label = _start(where, robot, data.get("start", "home"))
+    obstacles_file, obstacles = _obstacles(where, data.get("obstacles"))
     params = _params(where, robot, data.get("params", {}))
     defaults = _table(where, "settings", data.get("settings", {}))
     _known_keys(where, defaults, SETTINGS_KEYS, "settings.")
@@ -228,7 +252,8 @@ def _suite(where: _Where, data: dict[str, Any], controller_override: str | None)
     reaches: list[ReachSpec] = []
     names: set[str] = set()
     for index, raw in enumerate(raw_reaches, start=1):
-        reach = _reach(where, robot, index, raw, defaults, start, start_label)
+        reach = _reach(where, robot, index, raw, defaults, start, start_label,
+                       obstacles_file is not None)
         if reach.name in names:
             raise TaskFileError(where.path, reach.name, "name",
                                 "is used twice; reach names must be unique in a file")
@@ -245,7 +270,25 @@ def _suite(where: _Where, data: dict[str, Any], controller_override: str | None)
             raise where.wrap(error, "params." if error.field in params else "") from None
     return SuiteFile(path=where.path, name=Path(where.path).stem, description=description,
                      robot=robot.name, controller=controller, params=params,
-                     reaches=tuple(reaches))
+                     reaches=tuple(reaches), obstacles_file=obstacles_file,
+                     obstacles=obstacles)
+
+
+def _obstacles(where: _Where, value: object) -> tuple[str | None, tuple[Any, ...]]:
+    """The file-level ``obstacles``: the path as written and the obstacles it holds."""
+    if value is None:
+        return None, ()
+    written = _string(where, "obstacles", value)
+    if not written:
+        raise where.error("obstacles", "must name an obstacle file (relative to this file)")
+    from scenes.obstacles import load_obstacle_file
+
+    path = Path(where.path).parent / written
+    try:
+        loaded = load_obstacle_file(path)
+    except InvalidInput as error:
+        raise where.error("obstacles", " ".join(str(error).split())) from None
+    return written, loaded.obstacles
 
 
 def params_arrays(params: Mapping[str, Any]) -> dict[str, Any]:
@@ -273,8 +316,8 @@ def _params(where: _Where, robot: Robot, raw: object) -> dict[str, Any]:
 
 
 def _reach(where: _Where, robot: Robot, index: int, raw: dict[str, Any],
-           defaults: dict[str, Any], file_start: tuple[float, ...], file_label: str
-           ) -> ReachSpec:
+           defaults: dict[str, Any], file_start: tuple[float, ...], file_label: str,
+           has_obstacles: bool = False) -> ReachSpec:
     name = raw.get("name")
     here = _Where(where.path, name if isinstance(name, str) and name else f"#{index}")
     name = _string(here, "name", _required(here, raw, "name"))
@@ -286,6 +329,17 @@ def _reach(where: _Where, robot: Robot, index: int, raw: dict[str, Any],
     expect = _string(here, "expect", raw.get("expect", "reach"))
     if expect not in EXPECTATIONS:
         raise here.error("expect", f"unknown {expect!r}; allowed: {', '.join(EXPECTATIONS)}")
+
+    plan = None
+    if "plan" in raw:
+        plan = _string(here, "plan", raw["plan"])
+        if plan not in PLAN_NAMES:
+            raise here.error("plan", f"unknown {plan!r}; allowed: {', '.join(PLAN_NAMES)}")
+        if not has_obstacles:
+            raise here.error("plan", "plans around obstacles: set the file's `obstacles` "
+                                     "(an obstacle file, relative to this file)")
+        if expect != "reach":
+            raise here.error("plan", f"only for expect = 'reach' (got {expect!r})")
 
     if "start" in raw:
         start, start_label = _start(here, robot, raw["start"])
@@ -345,7 +399,7 @@ def _reach(where: _Where, robot: Robot, index: int, raw: dict[str, Any],
     return ReachSpec(name=name, note=note, expect=expect, mask=mask, target=target, rpy=rpy,
                      start=start, start_label=start_label, settings=settings,
                      residual=residual, residual_tolerance=residual_tolerance,
-                     sigma_below=sigma_below, limit_within=limit_within)
+                     sigma_below=sigma_below, limit_within=limit_within, plan=plan)
 
 
 def planar_residual(robot: Robot, target: np.ndarray) -> float:

@@ -158,7 +158,7 @@ def test_update_baseline_merges_sorted_and_is_reproducible(tmp_path):
     original = json.loads(BASELINE.read_text())
     assert list(written["reaches"]) == sorted(written["reaches"])
     assert written["reaches"].keys() == original["reaches"].keys()  # other files kept
-    assert "wall" not in first
+    assert "wall_time" not in first and "planning_time" not in first  # no wall-clock times
 
 
 def test_update_baseline_refuses_a_failing_run(tmp_path):
