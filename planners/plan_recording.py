@@ -9,7 +9,9 @@ on the joined run) this logs, all static, under ``/world/plan``:
   in the plane (at the target's height); for PRM, the TCP position of every
   roadmap configuration and a straight line per edge between the two TCPs (the
   edge itself is straight in joint space, not in the world: the lines only show
-  which configurations are joined).
+  which configurations are joined);
+- ``roadmap/cells``: for VCD, the outline of every 2-cell (trapezoid or
+  triangle) in the plane.
 
 The 3D null-space arrows use the final segment's controller (its posture is
 the goal configuration), also for the earlier segments.
@@ -46,6 +48,7 @@ TCP_PATH = f"{PLAN}/tcp_path"
 WAYPOINTS = f"{PLAN}/waypoints"
 ROADMAP_NODES = f"{PLAN}/roadmap/nodes"
 ROADMAP_EDGES = f"{PLAN}/roadmap/edges"
+ROADMAP_CELLS = f"{PLAN}/roadmap/cells"
 
 
 def record_planned_reach(path: Path, planned: PlannedRun, controller: Controller,
@@ -98,6 +101,22 @@ def log_plan(stream: rr.RecordingStream, planned: PlannedRun,
         stream.log(ROADMAP_EDGES, rr.LineStrips3D([nodes[[a, b]] for a, b in edges],
                                                   radii=[0.001], colors=[(160, 160, 160)]),
                    static=True)
+    cells = _cells(plan.roadmap, plan.tcp_path)
+    if cells:
+        stream.log(ROADMAP_CELLS, rr.LineStrips3D(cells, radii=[0.0015],
+                                                  colors=[(90, 120, 200)]), static=True)
+
+
+def _cells(roadmap: PlanResult | PrmResult | None, tcp_path: np.ndarray) -> list[np.ndarray]:
+    """Closed outlines [m] of a VCD's 2-cells, in the plane of the TCP path."""
+    if not isinstance(roadmap, PlanResult) or not roadmap.cells:
+        return []
+    height = tcp_path[-1, 2] if len(tcp_path) else 0.0
+    outlines = []
+    for cell in roadmap.cells:
+        ring = np.asarray(cell.exterior.coords)
+        outlines.append(np.column_stack([ring[:, :2], np.full(len(ring), height)]))
+    return outlines
 
 
 def _roadmap(roadmap: PlanResult | PrmResult | None, tcp_path: np.ndarray,

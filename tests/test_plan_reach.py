@@ -221,7 +221,7 @@ def test_bench_planners_script_runs_tiny():
     assert len(rows) == 2 and all("| yes | 0 |" in row for row in rows)
 
 
-@pytest.mark.parametrize("planner", ["prm", "visibility"])
+@pytest.mark.parametrize("planner", ["prm", "visibility", "vcd"])
 def test_rerun_recording_holds_the_run_and_the_plan(tmp_path, planner):
     import rerun as rr
     from rerun.chunk import RrdReader
@@ -245,6 +245,7 @@ def test_rerun_recording_holds_the_run_and_the_plan(tmp_path, planner):
     temporal = {chunk.entity_path for chunk in chunks if not chunk.is_static}
     assert {plan_recording.OBSTACLES, plan_recording.TCP_PATH, plan_recording.WAYPOINTS,
             plan_recording.ROADMAP_NODES, plan_recording.ROADMAP_EDGES} <= static
+    assert (plan_recording.ROADMAP_CELLS in static) == (planner == "vcd")  # VCD's 2-cells
     assert {paths.QDOT, paths.LINKS} <= temporal
 
 
