@@ -79,6 +79,12 @@ class ResolvedRateController:
             else params.acceleration_caps,
             posture=robot.home if params.posture is None else params.posture,
         )
+        # One step now, so that compiling the law's kernels (first use on a machine,
+        # then loaded from numba's cache) is not counted in a reach's loop time.
+        # (Arrays of the same kinds as in the loop: q and qdot_prev writable.)
+        home = np.array(robot.home)
+        position, rotation = self.kinematics.tcp_pose(home)
+        self.solve(home, Target(position, rotation), np.zeros(n))
 
     def solve(self, q: np.ndarray, target: Target, qdot_prev: np.ndarray) -> Solution:
         """One step of the law (see ``resolved_rate_step``); ``q`` [rad], ``qdot_prev`` [rad/s]."""

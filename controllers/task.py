@@ -43,14 +43,18 @@ class Target:
     rotation: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        position = np.asarray(self.position, dtype=float).reshape(-1)
+        # Own read-only copies: a target cannot change under a running reach, and the
+        # compiled law always sees the same array type.
+        position = np.array(self.position, dtype=float).reshape(-1)
+        position.setflags(write=False)
         if position.shape != (3,):
             raise InvalidInput("target", f"needs 3 numbers x y z [m] (got {position.size})")
         if not np.all(np.isfinite(position)):
             raise NonFiniteInput("target")
         object.__setattr__(self, "position", position)
         if self.rotation is not None:
-            rotation = np.asarray(self.rotation, dtype=float)
+            rotation = np.array(self.rotation, dtype=float)
+            rotation.setflags(write=False)
             if rotation.shape != (3, 3) or not np.all(np.isfinite(rotation)):
                 raise InvalidInput("--rpy", "must give a finite 3x3 rotation")
             object.__setattr__(self, "rotation", rotation)
