@@ -53,7 +53,7 @@ from controllers.params import (
     P_SINGULAR_SPEED,
     ControllerParams,
 )
-from controllers.svd import CONDITION_FLOOR, jacobian_svd
+from controllers.svd import CONDITION_FLOOR, jacobian_svd, rank
 from controllers.task import TASK_SLICES, Target, twist_speed_scale
 from controllers.task import rotation_error as rotation_error_of
 from models.exceptions import InvalidInput, NonFiniteInput
@@ -281,10 +281,7 @@ def _law(U, sigma, Vt, jacobian, target_position, position, target_rotation, rot
     clearance = min((q - lower).min(), (upper - q).min())  # [rad] to the nearest limit
     if clearance < p[P_LIMIT_MARGIN]:
         z += limit_avoidance_velocity(q, lower, upper, p[P_LIMIT_MARGIN], p[P_LIMIT_GAIN])
-    rank = 0
-    while rank < k and sigma[rank] >= p[P_PINV_EPS]:
-        rank += 1
-    qdot_null = project_null(Vt, rank, z)
+    qdot_null = project_null(Vt, rank(sigma, p[P_PINV_EPS]), z)
     info[_I_LEAK] = np.sqrt(np.sum(_mul(jacobian, qdot_null) ** 2))
     qdot_demanded = qdot_task + qdot_null
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 from scipy.linalg import lapack
 
 #: Condition numbers are reported as sigma_max / max(sigma_min, CONDITION_FLOOR).
@@ -51,11 +52,13 @@ def condition_number(sigma: np.ndarray) -> float:
     return float(sigma[0] / max(sigma[-1], CONDITION_FLOOR))
 
 
+@njit(cache=True)
 def rank(sigma: np.ndarray, eps: float) -> int:
     """Number of singular values at or above ``eps`` (``sigma`` descending)."""
-    if sigma[-1] >= eps:
-        return sigma.shape[0]
-    return int(np.count_nonzero(sigma >= eps))
+    count = 0
+    while count < sigma.shape[0] and sigma[count] >= eps:
+        count += 1
+    return count
 
 
 def null_space_basis(svd: JacobianSvd, eps: float) -> np.ndarray:

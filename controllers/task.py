@@ -120,13 +120,13 @@ def task_error(position: np.ndarray, rotation: np.ndarray, target: Target) -> np
         target: The goal.
 
     Returns:
-        ``[target - position [m], log3(R_target R^T) [rad]]``; the angular part is
+        ``[target - position [m], rotation_error(R_target, R) [rad]]``; the angular part is
         zero when the target has no orientation.
     """
     error = np.zeros(6)
     error[:3] = target.position - position
     if target.rotation is not None:
-        error[3:] = pin.log3(target.rotation @ rotation.T)
+        error[3:] = rotation_error(target.rotation, np.asarray(rotation, dtype=float))
     return error
 
 
