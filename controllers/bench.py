@@ -8,7 +8,10 @@ Sections:
 
 1. One controller step [us] on planar2, ur5 and panda (FK + Jacobian + SVD +
    guards + null space), along the configurations of a real reach, and each
-   controller's ratio to ``mink.solve_ik`` alone (the QP peer's own cost).
+   controller's ratio to ``mink.solve_ik`` alone (the QP peer's own cost). A
+   step is what the closed loop calls (``row_solver``: the guarded law's packed
+   row, a peer's ``solve`` + ``pack``); ``guarded.solve`` is the guarded law's
+   ``solve``, which also builds the ``Solution`` record.
 2. Closed-loop control steps per second (MuJoCo step + controller + the trace),
    for the guarded controller, with the rerun recording off and on.
 3. Wall time of the committed suites through the gate (``--jobs 2``).
@@ -33,7 +36,7 @@ import mink
 import numpy as np
 
 from controllers.closed_loop import run_reach
-from controllers.controller import CONTROLLER_NAMES, make_controller
+from controllers.controller import CONTROLLER_NAMES, make_controller, row_solver
 from controllers.task import Target
 from models import get_robot
 
@@ -81,7 +84,7 @@ def _median_us(calls: dict[str, Callable[[], None]], repeats: int, batch: int
 
 def step_times(robot_name: str, mask: str, repeats: int = 15, configurations: int = 200
                ) -> dict[str, float]:
-    """Median us of one ``solve`` per controller, plus ``mink.solve_ik`` alone.
+    """Median us of one loop step per controller, ``guarded.solve``, ``mink.solve_ik`` alone.
 
     The configurations come from a guarded reach to the demo target, so every
     controller is timed on the same, realistic states.
@@ -95,7 +98,9 @@ def step_times(robot_name: str, mask: str, repeats: int = 15, configurations: in
     calls: dict[str, Callable[[], None]] = {}
     for name in CONTROLLER_NAMES:
         controller = make_controller(name, robot, mask)
-        calls[name] = _cycle(controller.solve, target, states)
+        calls[name] = _cycle(row_solver(controller), target, states)
+        if name == "guarded":
+            calls["guarded.solve"] = _cycle(controller.solve, target, states)
     peer = make_controller("mink", robot, mask)
     peer.solve(states[0][0], target, states[0][1])  # sets the frame task's target
     calls["mink.solve_ik"] = _mink_qp_only(peer, states)
@@ -239,12 +244,13 @@ def run_bench(repeats: int = 15, configurations: int = 200, jobs: int = 2,
 def markdown(result: dict[str, Any]) -> str:
     """The result as markdown tables (what the README includes)."""
     m = result["machine"]
-    names = [*CONTROLLER_NAMES, "mink.solve_ik"]
+    names = [*CONTROLLER_NAMES, "guarded.solve", "mink.solve_ik"]
     lines = [f"Measured {m['date']} on {m['cpu']} ({m['cores']} cores), Python {m['python']}. "
              "Absolute times vary with the machine and its load; the ratios, measured "
              "side by side in one run, are the figures to compare.", "",
-             "One controller step, median [us], and how many times faster than "
-             "`mink.solve_ik` alone (the QP peer's own cost) in the same run:", "",
+             "One controller step as the closed loop calls it, median [us], and how many "
+             "times faster than `mink.solve_ik` alone (the QP peer's own cost) in the same "
+             "run; `guarded.solve` also builds the `Solution` record:", "",
              "| robot / task | " + " | ".join(names) + " |",
              "|---|" + "---:|" * len(names)]
     for case, times in result["step_us"].items():

@@ -15,9 +15,22 @@ from typing import NamedTuple
 
 import numpy as np
 
-from controllers.controller import Controller
+from controllers.controller import Controller, row_solver
 from controllers.guards import GUARD_NAMES
-from controllers.resolved_rate import Solution
+from controllers.solution import (
+    I_ACCELERATION,
+    I_BINDING,
+    I_CONDITION,
+    I_DAMPING,
+    I_LEAK,
+    I_MANIPULABILITY,
+    I_ORIENTATION_ERROR,
+    I_POSITION_ERROR,
+    I_SINGULARITY,
+    NO_BINDING,
+    RowLayout,
+    row_layout,
+)
 from controllers.task import TASK_ROWS, Target
 from models.exceptions import InvalidInput, NonFiniteInput
 from scenes.simulation import Simulation
@@ -200,22 +213,26 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
 
     max_steps = max(1, round(settings.duration / dt))
     settle_steps = max(1, round(settings.settle_time / dt))
-    k = min(len(TASK_ROWS[controller.mask]), robot.nq)
-    trace = ReachTrace.allocate(max_steps, robot.nq, k)
+    layout = row_layout(robot.nq, len(TASK_ROWS[controller.mask]))
+    steps = _Steps(t=np.arange(max_steps) * dt, q=np.empty((max_steps, robot.nq)),
+                   qdot_measured=np.empty((max_steps, robot.nq)),
+                   rows=np.empty((max_steps, layout.size)))
     done = [0]  # steps completed, kept up to date so an interrupt knows where it stopped
 
     wall_start = time.perf_counter()
     try:
-        end_reason = _loop(controller, simulation, target, trace, settings, done, qdot_prev)
+        end_reason = _loop(controller, simulation, target, steps, layout, settings, done,
+                           qdot_prev)
     except KeyboardInterrupt:  # keep what was run: the caller still writes its reports
         end_reason = "interrupted"
     wall_time = time.perf_counter() - wall_start
-    steps = max(done[0], 1)
+    trace = _trace(steps, layout, max(done[0], 1))
+    steps = trace.t.shape[0]
 
     reached = end_reason == "reached"
     return ReachRun(
         controller=controller.name, robot=robot.name, mask=controller.mask, target=target,
-        start=start, settings=settings, trace=trace.truncated(steps), reached=reached,
+        start=start, settings=settings, trace=trace, reached=reached,
         end_reason=end_reason,
         time_to_reach_s=(steps - settle_steps) * dt if reached else None,
         dt=dt, velocity_caps=controller.limits.velocity,
@@ -223,57 +240,86 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
     )
 
 
-def _loop(controller: Controller, simulation: Simulation, target: Target, trace: ReachTrace,
-          settings: ReachSettings, done: list[int], qdot_prev: np.ndarray) -> str:
-    """Step until an end condition; return its name. ``done[0]`` counts finished steps."""
+class _Steps(NamedTuple):
+    """What the loop fills per step: times [s], q [rad], measured q_dot [rad/s], packed rows."""
+
+    t: np.ndarray
+    q: np.ndarray
+    qdot_measured: np.ndarray
+    rows: np.ndarray
+
+
+def _loop(controller: Controller, simulation: Simulation, target: Target, steps: _Steps,
+          layout: RowLayout, settings: ReachSettings, done: list[int], qdot_prev: np.ndarray
+          ) -> str:
+    """Step until an end condition; return its name. ``done[0]`` counts finished steps.
+
+    The controller's result is kept as it comes, one packed row per step
+    (``controllers/solution.py``); ``_trace`` cuts the columns out afterwards.
+    """
     dt = controller.params.dt
-    max_steps = trace.t.shape[0]
+    max_steps = steps.t.shape[0]
     settle_steps = max(1, round(settings.settle_time / dt))
     stall_steps = max(1, round(settings.stall_time / dt))
+    solve = row_solver(controller)
+    rows, qs, measured = steps.rows, steps.q, steps.qdot_measured
+    n = layout.n
+    errors = slice(layout.info + I_POSITION_ERROR, layout.info + I_ORIENTATION_ERROR + 1)
+    position_tolerance = settings.position_tolerance
+    orientation_tolerance = settings.orientation_tolerance
     within = 0
     for i in range(max_steps):
         # Read the plant, solve, command, step, record.
         q = simulation.q
-        solution = controller.solve(q, target, qdot_prev)
-        simulation.set_velocity_command(solution.qdot)
+        row = solve(q, target, qdot_prev)
+        qdot_prev = row[:n]
+        simulation.set_velocity_command(qdot_prev)
         simulation.step()
-        _record(trace, i, i * dt, q, solution, simulation.qvel)
-        qdot_prev = solution.qdot
+        rows[i] = row
+        qs[i] = q
+        measured[i] = simulation.qvel
         done[0] = i + 1
 
         # End conditions: settled inside tolerance, or stalled outside it.
-        inside = (solution.position_error <= settings.position_tolerance
-                  and solution.orientation_error <= settings.orientation_tolerance)
+        position_error, orientation_error = row[errors].tolist()
+        inside = (position_error <= position_tolerance
+                  and orientation_error <= orientation_tolerance)
         within = within + 1 if inside else 0
         if within >= settle_steps:
             return "reached"
-        if not inside and i >= stall_steps and _stalled(trace, i, stall_steps, settings):
+        if not inside and i >= stall_steps and _stalled(rows, layout, i, stall_steps, settings):
             return "stalled"
     return "timeout"
 
 
-def _stalled(trace: ReachTrace, i: int, window: int, settings: ReachSettings) -> bool:
+def _stalled(rows: np.ndarray, layout: RowLayout, i: int, window: int,
+             settings: ReachSettings) -> bool:
     """True when neither error has improved enough over the last ``window`` steps."""
-    progress = trace.position_error[i - window] - trace.position_error[i]
-    turned = trace.orientation_error[i - window] - trace.orientation_error[i]
+    position, orientation = layout.info + I_POSITION_ERROR, layout.info + I_ORIENTATION_ERROR
+    progress = rows[i - window, position] - rows[i, position]
+    turned = rows[i - window, orientation] - rows[i, orientation]
     return progress < settings.stall_progress and turned < 10 * settings.stall_progress
 
 
-def _record(trace: ReachTrace, i: int, t: float, q: np.ndarray, solution: Solution,
-            qdot_measured: np.ndarray) -> None:
-    trace.t[i] = t
-    trace.q[i] = q
-    trace.qdot[i] = solution.qdot
-    trace.qdot_demanded[i] = solution.qdot_demanded
-    trace.qdot_measured[i] = qdot_measured
-    trace.qdot_null[i] = solution.qdot_null
-    trace.leak[i] = solution.leak
-    trace.sigma[i] = solution.sigma
-    trace.manipulability[i] = solution.manipulability
-    trace.condition[i] = solution.condition
-    trace.damping[i] = solution.damping
-    trace.scales[i] = solution.scales
-    trace.binding[i] = GUARD_NAMES.index(solution.binding) if solution.binding != "none" else -1
-    trace.position_error[i] = solution.position_error
-    trace.orientation_error[i] = solution.orientation_error
-    trace.tcp_position[i] = solution.tcp_position
+def _trace(steps: _Steps, layout: RowLayout, count: int) -> ReachTrace:
+    """The first ``count`` steps as a ``ReachTrace``: the packed rows' columns, copied."""
+    rows = steps.rows[:count]
+    n, info = layout.n, layout.info
+
+    def column(start: int, stop: int | None = None) -> np.ndarray:
+        return rows[:, start].copy() if stop is None else rows[:, start:stop].copy()
+
+    binding = rows[:, info + I_BINDING].astype(np.int8)
+    binding[binding == NO_BINDING] = -1
+    return ReachTrace(
+        t=steps.t[:count].copy(), q=steps.q[:count].copy(), qdot=column(0, n),
+        qdot_demanded=column(n, 2 * n), qdot_measured=steps.qdot_measured[:count].copy(),
+        qdot_null=column(2 * n, info), leak=column(info + I_LEAK),
+        sigma=column(layout.sigma, layout.tcp),
+        manipulability=column(info + I_MANIPULABILITY), condition=column(info + I_CONDITION),
+        damping=column(info + I_DAMPING),
+        scales=column(info + I_SINGULARITY, info + I_ACCELERATION + 1), binding=binding,
+        position_error=column(info + I_POSITION_ERROR),
+        orientation_error=column(info + I_ORIENTATION_ERROR),
+        tcp_position=column(layout.tcp, layout.u),
+    )

@@ -8,18 +8,23 @@
   same loop and measurements (``controllers/peers/``).
 
 Every controller has ``solve(q, target, qdot_prev) -> Solution``; the closed
-loop (``controllers/closed_loop.py``) needs nothing else.
+loop (``controllers/closed_loop.py``) needs nothing else. A controller may also
+offer ``solve_row``, the same step as a packed row (``controllers/solution.py``),
+which the loop then prefers (``row_solver``): the guarded law does, skipping
+the ``Solution`` record it does not need per step.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
 
 from controllers.params import ControllerParams
 from controllers.peers import PEER_NAMES, make_peer
-from controllers.resolved_rate import Limits, Solution, resolved_rate_step
+from controllers.resolved_rate import Limits, Solution, resolved_rate_row, resolved_rate_step
+from controllers.solution import pack
 from controllers.task import Target
 from models import Kinematics, Robot
 from models.exceptions import InvalidInput, UnknownName
@@ -90,6 +95,27 @@ class ResolvedRateController:
         """One step of the law (see ``resolved_rate_step``); ``q`` [rad], ``qdot_prev`` [rad/s]."""
         return resolved_rate_step(self.kinematics, q, target, qdot_prev, self.mask,
                                   self.limits, self.params)
+
+    def solve_row(self, q: np.ndarray, target: Target, qdot_prev: np.ndarray) -> np.ndarray:
+        """``solve`` as a packed row (``controllers/solution.py``): the closed loop's path."""
+        return resolved_rate_row(self.kinematics, q, target, qdot_prev, self.mask,
+                                 self.limits, self.params)
+
+
+#: A controller step that returns a packed row.
+RowSolver = Callable[[np.ndarray, Target, np.ndarray], np.ndarray]
+
+
+def row_solver(controller: Controller) -> RowSolver:
+    """The controller's step as a packed row: its ``solve_row``, else ``pack(solve(...))``."""
+    fast = getattr(controller, "solve_row", None)
+    if fast is not None:
+        return fast
+
+    def solve_row(q: np.ndarray, target: Target, qdot_prev: np.ndarray) -> np.ndarray:
+        return pack(controller.solve(q, target, qdot_prev))
+
+    return solve_row
 
 
 def make_controller(name: str, robot: Robot, mask: str, **overrides: object

@@ -4,22 +4,24 @@ One step, from the joint positions ``q`` and a TCP target to a joint velocity
 command:
 
 1. Kinematics (Pinocchio): TCP pose and the 6 x n Jacobian, world-aligned.
-2. Task: error -> desired twist (gain [1/s]); keep the masked rows.
-3. SVD of the masked Jacobian, ``J = U diag(sigma) V^T``, every step (LAPACK).
+2. SVD of the masked Jacobian, ``J = U diag(sigma) V^T``, every step (LAPACK's
+   Jacobi SVD, ``controllers/svd.py``).
+3. Task: error -> desired twist (gain [1/s]); keep the masked rows.
 4. Inverse policy: gains ``g_i`` so that ``q_dot = V diag(g) U^T x_dot``; the
    task-space speed limits apply to the twist this command produces.
 5. Null space: posture and joint-limit avoidance moved through ``V_null V_null^T``.
 6. Guards (when guarded): singularity, velocity caps, position limits,
    acceleration caps, in that order (``controllers/guards.py``).
 
-Every intermediate the user may want to inspect comes back in a ``Solution``.
+Every intermediate the user may want to inspect comes back in a ``Solution``
+(``controllers/solution.py``; the kernel returns it as one packed row).
 The guarantee: with ``params.guarded``, for any finite ``q`` and target, every
 ``|solution.qdot[i]| <= velocity_caps[i]``.
 
-Steps 1-3 run in Python (Pinocchio, LAPACK); steps 4-6 run in one
-numba-compiled kernel, ``_law``, because numpy's per-call cost on 7-vectors
-would otherwise be most of the step. Parameters reach it as one vector
-(``ControllerParams.vector``) and the joint bounds as one table
+Step 1 runs in Python (Pinocchio); steps 2-6 run in one numba-compiled
+kernel, ``_law``, because numpy's per-call cost on 7-vectors would otherwise be
+most of the step. Parameters reach it as one vector (``ControllerParams.vector``),
+the target as one (``Target.vector``) and the joint bounds as one table
 (``Limits.table``), which keeps the call cheap. Near a singularity the guard
 needs dJ/dt along the demanded motion: the kernel then asks for it and is
 called a second time.
@@ -53,7 +55,26 @@ from controllers.params import (
     P_SINGULAR_SPEED,
     ControllerParams,
 )
-from controllers.svd import CONDITION_FLOOR, jacobian_svd, rank
+from controllers.solution import (
+    I_ACCELERATION,
+    I_BINDING,
+    I_CONDITION,
+    I_DAMPING,
+    I_LEAK,
+    I_MANIPULABILITY,
+    I_NEEDS_RATE,
+    I_ORIENTATION_ERROR,
+    I_POSITION,
+    I_POSITION_ERROR,
+    I_SINGULARITY,
+    I_VELOCITY,
+    INFO_SIZE,
+    NO_BINDING,
+    Solution,
+    row_layout,
+    unpack,
+)
+from controllers.svd import CONDITION_FLOOR, decompose, rank
 from controllers.task import TASK_SLICES, Target, twist_speed_scale
 from controllers.task import rotation_error as rotation_error_of
 from models.exceptions import InvalidInput, NonFiniteInput
@@ -62,8 +83,8 @@ from models.exceptions import InvalidInput, NonFiniteInput
 class KinematicsLike(Protocol):
     """What the law needs from a kinematics backend (``models.Kinematics``)."""
 
-    def update(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Return TCP position [m], rotation, and the (6, n) world-aligned Jacobian."""
+    def placement_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return the TCP placement (4, 4) [m] and the (6, n) world-aligned Jacobian."""
         ...
 
     def jacobian_time_variation(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
@@ -103,46 +124,6 @@ class Limits(NamedTuple):
         return Limits(*arrays, np.ascontiguousarray(np.vstack(arrays)))
 
 
-class Solution(NamedTuple):
-    """Everything one step of the law computed.
-
-    Attributes:
-        qdot: Final joint velocity command [rad/s].
-        qdot_demanded: The command before any guard [rad/s] (task + null space).
-        qdot_null: Null-space part of the command [rad/s].
-        leak: Task-space motion of the null-space part, ``|J q_dot_null|``.
-        twist: Desired masked twist, gain * error ([m/s], [rad/s]), before limits.
-        tcp_position: TCP position [m], world frame.
-        position_error: TCP position error norm [m].
-        orientation_error: TCP orientation error angle [rad] (0 when not controlled).
-        sigma: Singular values of the masked Jacobian, descending.
-        U: Left singular vectors (columns), task space.
-        Vt: Right singular vectors (rows), joint space.
-        manipulability: Product of the singular values.
-        condition: sigma_max / sigma_min (saturated, see ``controllers.svd``).
-        damping: Largest damping factor the inverse policy applied.
-        scales: Scale factor of each guard, in ``guards.GUARD_NAMES`` order.
-        binding: Name of the guard with the smallest scale below 1, or ``"none"``.
-    """
-
-    qdot: np.ndarray
-    qdot_demanded: np.ndarray
-    qdot_null: np.ndarray
-    leak: float
-    twist: np.ndarray
-    tcp_position: np.ndarray
-    position_error: float
-    orientation_error: float
-    sigma: np.ndarray
-    U: np.ndarray
-    Vt: np.ndarray
-    manipulability: float
-    condition: float
-    damping: float
-    scales: tuple[float, float, float, float]
-    binding: str
-
-
 def resolved_rate_step(kinematics: KinematicsLike, q: np.ndarray, target: Target,
                        qdot_prev: np.ndarray, mask: str, limits: Limits,
                        params: ControllerParams) -> Solution:
@@ -164,62 +145,44 @@ def resolved_rate_step(kinematics: KinematicsLike, q: np.ndarray, target: Target
         NonFiniteInput: ``q`` or ``qdot_prev`` holds NaN or inf.
         InvalidInput: Unknown mask, or a pose task without a target orientation.
     """
+    row = resolved_rate_row(kinematics, q, target, qdot_prev, mask, limits, params)
+    return unpack(row, row_layout(limits.table.shape[1], TASK_SLICES[mask].stop))
+
+
+def resolved_rate_row(kinematics: KinematicsLike, q: np.ndarray, target: Target,
+                      qdot_prev: np.ndarray, mask: str, limits: Limits,
+                      params: ControllerParams) -> np.ndarray:
+    """``resolved_rate_step`` as a packed row (``controllers/solution.py``): the loop's path."""
     rows = TASK_SLICES.get(mask)
     if rows is None:
         raise InvalidInput("mask", f"unknown {mask!r}; allowed: {', '.join(TASK_SLICES)}")
-
-    if type(q) is not np.ndarray or type(qdot_prev) is not np.ndarray:
+    if rows.stop > 3 and target.rotation is None:
+        raise InvalidInput("target", f"the {mask!r} task needs an orientation (rpy)")
+    n = limits.table.shape[1]
+    if type(q) is not np.ndarray or type(qdot_prev) is not np.ndarray or q.dtype != float:
         q, qdot_prev = np.asarray(q, dtype=float), np.asarray(qdot_prev, dtype=float)
-    if not _inputs_ok(q, qdot_prev, limits.table.shape[1]):
-        _raise_bad_input(q, qdot_prev, limits.table.shape[1])
+    if q.shape != (n,) or qdot_prev.shape != (n,):
+        _raise_bad_input(q, qdot_prev, n)
 
     # 1. Kinematics.
-    position, rotation, jacobian_full = kinematics.update(q)
-    orientation = rows.stop > 3  # the orientation is controlled
-    if orientation and target.rotation is None:
-        raise InvalidInput("target", f"the {mask!r} task needs an orientation (rpy)")
-    jacobian = jacobian_full[rows]
+    placement, jacobian = kinematics.placement_and_jacobian(q)
 
-    # 3. SVD every step, on the masked Jacobian.
-    U, sigma, Vt = jacobian_svd(jacobian)
-
-    # 2, 4-6. The compiled law (task error onward); near a singularity it asks for
-    # dJ/dt along its demand and is called again with it.
-    target_rotation = target.rotation if orientation else rotation
-    vector, table = params.vector, limits.table
-    out = _law(U, sigma, Vt, jacobian, target.position, position, target_rotation, rotation,
-               q, qdot_prev, vector, table, jacobian, False)
-    n = q.shape[0]
-    info = out[3 * n:3 * n + _INFO_SIZE].tolist()
-    if info[_I_NEEDS_RATE]:
-        jacobian_rate = kinematics.jacobian_time_variation(q, out[n:2 * n])[rows]
-        out = _law(U, sigma, Vt, jacobian, target.position, position, target_rotation,
-                   rotation, q, qdot_prev, vector, table, jacobian_rate, True)
-        info = out[3 * n:3 * n + _INFO_SIZE].tolist()
-    # ``out`` is [qdot | qdot_demanded | qdot_null | info | twist] (one array: cheaper).
-    (leak, damping, s_sing, s_pos, s_vel, s_acc, manip, condition, e_pos, e_rot, _,
-     binding) = info
-    return Solution(out[:n], out[n:2 * n], out[2 * n:3 * n], leak, out[3 * n + _INFO_SIZE:],
-                    position, e_pos, e_rot, sigma, U, Vt, manip, condition, damping,
-                    (s_sing, s_pos, s_vel, s_acc), _BINDING[int(binding)])
+    # 2-6. The compiled law (SVD onward) on the task rows; near a singularity it asks
+    # for dJ/dt along its demand and is called again with it.
+    row = _law(jacobian, rows.stop, placement, target.vector, q, qdot_prev, params.vector,
+               limits.table, jacobian, False)
+    needs_rate = row[3 * n + I_NEEDS_RATE]
+    if needs_rate:
+        if needs_rate < 0:  # q or qdot_prev not finite: the kernel checks before any math
+            _raise_bad_input(q, qdot_prev, n)
+        jacobian_rate = kinematics.jacobian_time_variation(q, row[n:2 * n])
+        row = _law(jacobian, rows.stop, placement, target.vector, q, qdot_prev,
+                   params.vector, limits.table, jacobian_rate, True)
+    return row
 
 
-#: Binding guard by the kernel's code: the guard names, then "none".
-_BINDING = (*guards.GUARD_NAMES, "none")
-_NO_BINDING = len(guards.GUARD_NAMES)
-# Layout of the kernel's ``info`` output.
-(_I_LEAK, _I_DAMPING, _I_SINGULARITY, _I_POSITION, _I_VELOCITY, _I_ACCELERATION,
- _I_MANIPULABILITY, _I_CONDITION, _I_POSITION_ERROR, _I_ORIENTATION_ERROR,
- _I_NEEDS_RATE, _I_BINDING) = range(12)
-_INFO_SIZE = 12
 # Rows of ``Limits.table``.
 _LOWER, _UPPER, _VELOCITY, _ACCELERATION, _POSTURE, _BRAKE = range(6)
-
-
-@njit(cache=True)
-def _inputs_ok(q, qdot_prev, n):
-    return (q.ndim == 1 and qdot_prev.ndim == 1 and q.shape[0] == n and qdot_prev.shape[0] == n
-            and np.isfinite(q).all() and np.isfinite(qdot_prev).all())
 
 
 def _raise_bad_input(q: np.ndarray, qdot_prev: np.ndarray, n: int) -> None:
@@ -232,13 +195,22 @@ def _raise_bad_input(q: np.ndarray, qdot_prev: np.ndarray, n: int) -> None:
 
 
 @njit(cache=True)
-def _law(U, sigma, Vt, jacobian, target_position, position, target_rotation, rotation, q,
-         qdot_prev, p, table, jacobian_rate, have_rate):
-    """Steps 2 and 4-6 of the law (see the module docstring); ``p`` is ``params.vector``.
+def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, jacobian_rate,
+         have_rate):
+    """Steps 2-6 of the law (see the module docstring) on ``jacobian_full[:task_rows]``.
 
-    Returns one array: the command, the demand, the null-space part (n each),
-    the scalars ``info`` (``_I_*`` layout, ``_INFO_SIZE``) and the desired twist (m).
+    ``placement`` is the TCP's (4, 4), ``target`` is ``Target.vector``, ``p`` is
+    ``params.vector``. Returns the packed row (``controllers/solution.py``); its
+    ``info[I_NEEDS_RATE]`` is 1 when dJ/dt is needed, -1 when ``q`` or
+    ``qdot_prev`` is not finite (nothing else is computed then).
     """
+    info = np.zeros(INFO_SIZE)
+    if not (np.isfinite(q).all() and np.isfinite(qdot_prev).all()):
+        info[I_NEEDS_RATE] = -1.0
+        return np.concatenate((q, q, q, info))
+    jacobian = jacobian_full[:task_rows]
+    # 2. SVD every step, on the masked Jacobian.
+    U, sigma, Vt = decompose(jacobian)
     k = sigma.shape[0]
     m = U.shape[0]
     n_linear = min(m, 3)
@@ -246,35 +218,39 @@ def _law(U, sigma, Vt, jacobian, target_position, position, target_rotation, rot
     Vt_k = Vt[:k]
     lower, upper, velocity = table[_LOWER], table[_UPPER], table[_VELOCITY]
     acceleration = table[_ACCELERATION]
-    info = np.zeros(_INFO_SIZE)
-    # 2. Task error -> desired twist, masked rows only.
-    position_error = target_position - position
-    rotation_error = rotation_error_of(target_rotation, rotation)  # 0 when not controlled
+    # 3. Task error -> desired twist, masked rows only.
+    position = placement[:3, 3]
+    position_error = target[:3] - position
+    rotation_error = np.zeros(3)  # 0 when not controlled
+    if m > 3:
+        rotation_error = rotation_error_of(target[3:].reshape((3, 3)),
+                                           np.ascontiguousarray(placement[:3, :3]))
     twist = np.zeros(m)
     for i in range(m):
         twist[i] = p[P_GAIN] * (position_error[i] if i < 3 else rotation_error[i - 3])
-    info[_I_POSITION_ERROR] = np.sqrt(np.sum(position_error ** 2))
-    info[_I_ORIENTATION_ERROR] = np.sqrt(np.sum(rotation_error ** 2))
-    info[_I_SINGULARITY] = info[_I_POSITION] = info[_I_VELOCITY] = 1.0
-    info[_I_ACCELERATION] = 1.0
+    info[I_POSITION_ERROR] = np.sqrt(np.sum(position_error ** 2))
+    info[I_ORIENTATION_ERROR] = np.sqrt(np.sum(rotation_error ** 2))
+    info[I_SINGULARITY] = info[I_POSITION] = info[I_VELOCITY] = 1.0
+    info[I_ACCELERATION] = 1.0
     product = 1.0
     for i in range(k):
         product *= sigma[i]
-    info[_I_MANIPULABILITY] = product
-    info[_I_CONDITION] = sigma[0] / max(sigma[k - 1], CONDITION_FLOOR)
+    info[I_MANIPULABILITY] = product
+    info[I_CONDITION] = sigma[0] / max(sigma[k - 1], CONDITION_FLOOR)
 
     # 4. Inverse policy. Task speed demanded along each singular direction; the speed
     #    limits scale the twist this command would produce (U diag(sigma g) c).
     gains, damping = inverse_gains(sigma, int(p[P_POLICY]), p[P_PINV_EPS], p[P_DAMPING],
                                    p[P_DAMPING_MAX], p[P_SIGMA_DAMPING])
-    info[_I_DAMPING] = damping
+    info[I_DAMPING] = damping
     coefficients = _tmul(U_k, twist)
     transmission = sigma * gains
     demanded = coefficients * twist_speed_scale(_mul(U_k, transmission * coefficients),
                                                 n_linear, p[P_MAX_LINEAR], p[P_MAX_ANGULAR])
     qdot_task = _tmul(Vt_k, gains * demanded)
     if p[P_GUARDED] == 0.0:  # textbook law: q_dot = J+ x_dot, nothing else.
-        return _pack(qdot_task, qdot_task, np.zeros_like(q), info, twist)
+        return _pack(qdot_task, qdot_task, np.zeros_like(q), info, twist, sigma, position, U,
+                     Vt)
 
     # 5. Null space: posture and limit avoidance, invisible to the task.
     z = posture_velocity(q, table[_POSTURE], p[P_NULL_GAIN])
@@ -282,51 +258,53 @@ def _law(U, sigma, Vt, jacobian, target_position, position, target_rotation, rot
     if clearance < p[P_LIMIT_MARGIN]:
         z += limit_avoidance_velocity(q, lower, upper, p[P_LIMIT_MARGIN], p[P_LIMIT_GAIN])
     qdot_null = project_null(Vt, rank(sigma, p[P_PINV_EPS]), z)
-    info[_I_LEAK] = np.sqrt(np.sum(_mul(jacobian, qdot_null) ** 2))
+    info[I_LEAK] = np.sqrt(np.sum(_mul(jacobian, qdot_null) ** 2))
     qdot_demanded = qdot_task + qdot_null
 
     # 6a. Singularity guard: slow the thin directions, approaching ones to a stop.
     qdot = qdot_demanded
     if sigma[k - 1] < p[P_SIGMA_GUARD]:
         if not have_rate:  # the caller computes dJ/dt along qdot_demanded and calls again
-            info[_I_NEEDS_RATE] = 1.0
-            return _pack(qdot_demanded, qdot_demanded, qdot_null, info, twist)
+            info[I_NEEDS_RATE] = 1.0
+            return _pack(qdot_demanded, qdot_demanded, qdot_null, info, twist, sigma,
+                         position, U, Vt)
         # d sigma_i / dt = u_i^T (dJ/dt) v_i: negative means approaching.
         sigma_rate = np.zeros(k)
         for i in range(k):
-            sigma_rate[i] = np.sum(U_k[:, i] * _mul(jacobian_rate, Vt[i]))
+            sigma_rate[i] = np.sum(U_k[:, i] * _mul(jacobian_rate[:task_rows], Vt[i]))
         speed = p[P_SINGULAR_SPEED] if p[P_SINGULAR_SPEED] > 0.0 else velocity.min()
         caps = guards.singularity_caps(sigma, gains, sigma_rate, p[P_SIGMA_GUARD], speed)
-        limited, info[_I_SINGULARITY] = guards.cap_coefficients(coefficients, caps, demanded)
+        limited, info[I_SINGULARITY] = guards.cap_coefficients(coefficients, caps, demanded)
         # The speed limits apply again to what the capped command produces.
         limited = limited * twist_speed_scale(_mul(U_k, transmission * limited), n_linear,
                                               p[P_MAX_LINEAR], p[P_MAX_ANGULAR])
         qdot = _tmul(Vt_k, gains * limited) + qdot_null
 
     # 6b. One direction-keeping scale for the velocity caps.
-    qdot, info[_I_VELOCITY] = guards.velocity_cap(qdot, velocity)
+    qdot, info[I_VELOCITY] = guards.velocity_cap(qdot, velocity)
     # 6c. Position-limit braking, only where a limit is within braking distance.
     if clearance < table[_BRAKE].max():
-        qdot, info[_I_POSITION] = guards.position_limit_brake(qdot, q, lower, upper,
+        qdot, info[I_POSITION] = guards.position_limit_brake(qdot, q, lower, upper,
                                                               acceleration)
     # 6d. Acceleration: move from the previous command by at most a_max dt.
     prev = np.minimum(np.maximum(qdot_prev, -velocity), velocity)
-    qdot, info[_I_ACCELERATION] = guards.acceleration_limit(qdot, prev, acceleration, p[P_DT])
+    qdot, info[I_ACCELERATION] = guards.acceleration_limit(qdot, prev, acceleration, p[P_DT])
     # Both ends of that segment lie inside the caps; clip the last rounding ulp.
     qdot = np.minimum(np.maximum(qdot, -velocity), velocity)
-    return _pack(qdot, qdot_demanded, qdot_null, info, twist)
+    return _pack(qdot, qdot_demanded, qdot_null, info, twist, sigma, position, U, Vt)
 
 
 @njit(cache=True)
-def _pack(qdot, qdot_demanded, qdot_null, info, twist):
-    """One output array; ``info[_I_BINDING]`` set from the guard scales."""
-    binding, smallest = _NO_BINDING, 1.0
-    for i, scale in enumerate((info[_I_SINGULARITY], info[_I_POSITION], info[_I_VELOCITY],
-                               info[_I_ACCELERATION])):
+def _pack(qdot, qdot_demanded, qdot_null, info, twist, sigma, position, U, Vt):
+    """The packed row; ``info[I_BINDING]`` set from the guard scales."""
+    binding, smallest = NO_BINDING, 1.0
+    for i, scale in enumerate((info[I_SINGULARITY], info[I_POSITION], info[I_VELOCITY],
+                               info[I_ACCELERATION])):
         if scale < smallest:
             binding, smallest = i, scale
-    info[_I_BINDING] = binding
-    return np.concatenate((qdot, qdot_demanded, qdot_null, info, twist))
+    info[I_BINDING] = binding
+    return np.concatenate((qdot, qdot_demanded, qdot_null, info, twist, sigma, position,
+                           U.ravel(), Vt.ravel()))
 
 
 @njit(cache=True)

@@ -1,15 +1,38 @@
-"""SVD of the masked Jacobian, J = U diag(sigma) V^T, and the metrics read from it."""
+"""SVD of the masked Jacobian, J = U diag(sigma) V^T, and the metrics read from it.
+
+The decomposition is LAPACK's one-sided Jacobi SVD, ``dgesvj``, called from
+compiled code (``decompose``): it runs inside the control step's kernel, so a
+step makes no Python call for it. Jacobi rotations compute small singular
+values to high *relative* accuracy (bidiagonalising ``dgesvd`` guarantees only
+accuracy relative to sigma_max), which is what a singularity guard reads; and
+on a 3 x 7 Jacobian the call costs about half of ``dgesvd``'s (measured in
+``scripts/bench.py``'s run-up, see the README).
+
+``dgesvj`` returns the thin factors of a tall matrix. The orthogonal
+complement (the null space rows of ``Vt`` for a wide Jacobian) and any vector
+of an exactly zero singular value (which ``dgesvj`` leaves zero) are completed
+by Gram-Schmidt against the unit vectors, so ``U`` and ``Vt`` are always square
+and orthogonal.
+"""
 
 from __future__ import annotations
 
 from typing import NamedTuple
 
+import llvmlite.binding as llvm
 import numpy as np
-from numba import njit
-from scipy.linalg import lapack
+from numba import njit, types
+from numba.extending import get_cython_function_address
 
 #: Condition numbers are reported as sigma_max / max(sigma_min, CONDITION_FLOOR).
 CONDITION_FLOOR = 1e-12
+
+# LAPACK's dgesvj from SciPy's bundled LAPACK, bound by symbol name so that the
+# compiled kernels stay cacheable (the address is resolved at load time).
+llvm.add_symbol("rrc_dgesvj", get_cython_function_address("scipy.linalg.cython_lapack",
+                                                          "dgesvj"))
+_dgesvj = types.ExternalFunction("rrc_dgesvj", types.void(*([types.voidptr] * 14)))
+_JOBS = (ord("G"), ord("U"), ord("V"))  # general matrix, left and right vectors
 
 
 class JacobianSvd(NamedTuple):
@@ -28,18 +51,93 @@ class JacobianSvd(NamedTuple):
 
 
 def jacobian_svd(jacobian: np.ndarray) -> JacobianSvd:
-    """Full SVD by LAPACK's dgesvd (called directly: numpy's wrapper costs ~4 us).
+    """Full SVD of a finite (m, n) Jacobian (``decompose``, from Python)."""
+    return JacobianSvd(*decompose(np.ascontiguousarray(jacobian, dtype=float)))
 
-    Args:
-        jacobian: (m, n) masked Jacobian, finite.
 
-    Returns:
-        The decomposition, with ``Vt`` square so that the null space is available.
+@njit(cache=True)
+def decompose(jacobian: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``U (m, m), sigma (k,), Vt (n, n)`` of a finite (m, n) matrix, k = min(m, n).
+
+    Runs ``dgesvj`` on the tall one of ``J`` and ``J^T`` (LAPACK needs rows >=
+    columns), then completes the thin factor to a square orthogonal matrix.
     """
-    u, s, vt, info = lapack.dgesvd(jacobian, compute_uv=1, full_matrices=1)
-    if info != 0:  # QR iteration did not converge (rare): try divide and conquer.
-        u, s, vt, info = lapack.dgesdd(jacobian, compute_uv=1, full_matrices=1)
-    return JacobianSvd(u, s, vt)
+    m, n = jacobian.shape
+    wide = m <= n
+    rows, cols = (n, m) if wide else (m, n)  # of the tall matrix A handed to LAPACK
+    # A in Fortran order is, in C order, the (cols, rows) array A^T: for a wide J
+    # that is J itself, for a tall J it is J^T.
+    a = np.empty((cols, rows))
+    for i in range(cols):
+        for j in range(rows):
+            a[i, j] = jacobian[i, j] if wide else jacobian[j, i]
+    sva = np.empty(cols)
+    v = np.empty((cols, cols))
+    work = np.empty(max(6, rows + cols))
+    ints = np.array([rows, cols, rows, cols, cols, work.shape[0], 0], dtype=np.int32)
+    jobs = np.array(_JOBS, dtype=np.uint8)
+    _dgesvj(jobs[0:].ctypes, jobs[1:].ctypes, jobs[2:].ctypes, ints[0:].ctypes,
+            ints[1:].ctypes, a.ctypes, ints[2:].ctypes, sva.ctypes, ints[3:].ctypes,
+            v.ctypes, ints[4:].ctypes, work.ctypes, ints[5:].ctypes, ints[6:].ctypes)
+    if ints[6] != 0:  # no convergence in 30 sweeps (not seen in practice): divide and conquer
+        u_ref, sigma_ref, vt_ref = np.linalg.svd(jacobian)
+        return np.ascontiguousarray(u_ref), sigma_ref, np.ascontiguousarray(vt_ref)
+    sigma = sva * work[0]  # work[0] is LAPACK's scale factor (1 unless over/underflow)
+    # Rows of ``a`` are the left vectors of A, rows of ``v`` (C order) its right vectors.
+    if wide:  # A = J^T: A's left vectors are J's right ones (thin), A's right are J's left.
+        return np.ascontiguousarray(v.T), sigma, _completed_rows(a)
+    return _completed_rows(a).T.copy(), sigma, v.copy()
+
+
+@njit(cache=True)
+def _completed_rows(thin: np.ndarray) -> np.ndarray:
+    """(d, d) orthogonal matrix whose first rows are ``thin``'s (k, d) orthonormal rows.
+
+    A row ``dgesvj`` left zero (an exactly zero singular value) and the rows
+    beyond k are filled in turn by the unit vector farthest from the rows so
+    far, Gram-Schmidt orthogonalised (twice, for orthogonality to rounding).
+    Plain loops: on 7-vectors numpy temporaries would cost more than the SVD.
+    """
+    k, d = thin.shape
+    out = np.zeros((d, d))
+    filled = np.zeros(d, dtype=np.bool_)
+    for i in range(k):
+        if _dot(thin[i], thin[i]) > 0.25:  # a unit vector; a zero one is filled below
+            out[i] = thin[i]
+            filled[i] = True
+    for i in range(d):
+        if filled[i]:
+            continue
+        # The unit vector e_j with the largest residual: 1 - sum of the filled rows' j-th squares.
+        best, best_residual = 0, -1.0
+        for j in range(d):
+            residual = 1.0
+            for r in range(d):
+                if filled[r]:
+                    residual -= out[r, j] * out[r, j]
+            if residual > best_residual:
+                best, best_residual = j, residual
+        row = out[i]
+        row[best] = 1.0
+        for _ in range(2):
+            for r in range(d):
+                if filled[r]:
+                    weight = _dot(out[r], row)
+                    for j in range(d):
+                        row[j] -= weight * out[r, j]
+        norm = np.sqrt(_dot(row, row))
+        for j in range(d):
+            row[j] /= norm
+        filled[i] = True
+    return out
+
+
+@njit(cache=True)
+def _dot(a: np.ndarray, b: np.ndarray) -> float:
+    total = 0.0
+    for i in range(a.shape[0]):
+        total += a[i] * b[i]
+    return total
 
 
 def manipulability(sigma: np.ndarray) -> float:

@@ -7,7 +7,7 @@ Twists are ordered ``[v_x, v_y, v_z, w_x, w_y, w_z]`` in the world frame
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
@@ -22,11 +22,11 @@ TASK_ROWS: dict[str, tuple[int, ...]] = {
     "pose": (0, 1, 2, 3, 4, 5),
 }
 
-#: The same rows as slices (each mask is a contiguous run of rows): views, not copies.
+#: The same rows as slices (each mask is a run of rows from the first): views, not copies.
 TASK_SLICES: dict[str, slice] = {
     name: slice(rows[0], rows[-1] + 1) for name, rows in TASK_ROWS.items()
 }
-assert all(rows == tuple(range(rows[0], rows[-1] + 1)) for rows in TASK_ROWS.values())
+assert all(rows == tuple(range(len(rows))) for rows in TASK_ROWS.values())
 
 
 @dataclass(frozen=True)
@@ -37,10 +37,13 @@ class Target:
         position: Target TCP position [m], shape (3,).
         rotation: Target TCP orientation (3x3 rotation matrix), or ``None`` when
             only the position is controlled.
+        vector: (12,) read-only ``[position, rotation row by row]`` as the compiled
+            law reads them (the identity stands in for a missing rotation).
     """
 
     position: np.ndarray
     rotation: np.ndarray | None = None
+    vector: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         # Own read-only copies: a target cannot change under a running reach, and the
@@ -58,6 +61,10 @@ class Target:
             if rotation.shape != (3, 3) or not np.all(np.isfinite(rotation)):
                 raise InvalidInput("--rpy", "must give a finite 3x3 rotation")
             object.__setattr__(self, "rotation", rotation)
+        vector = np.concatenate((position, (np.eye(3) if self.rotation is None
+                                            else self.rotation).reshape(-1)))
+        vector.setflags(write=False)
+        object.__setattr__(self, "vector", vector)
 
     @staticmethod
     def from_rpy(position: np.ndarray, rpy: np.ndarray | None) -> Target:

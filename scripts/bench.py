@@ -1,4 +1,8 @@
-"""Guarded controller step against mink.solve_ik on panda: medians and their ratio, one run."""
+"""Guarded controller step against mink.solve_ik on panda: medians and their ratio, one run.
+
+``guarded`` is the step the closed loop calls (the packed row); ``guarded.solve``
+also builds the ``Solution`` record.
+"""
 
 from __future__ import annotations
 
@@ -18,9 +22,10 @@ def main(argv: list[str] | None = None) -> int:
     for mask in ("position", "pose"):
         times = step_times("panda", mask, args.repeats, args.configurations)
         qp = times["mink.solve_ik"]
-        guarded = times["guarded"]
-        print(f"panda {mask:8s}: guarded {guarded:7.1f} us, mink.solve_ik {qp:7.1f} us, "
-              f"ratio {qp / guarded:4.1f}x faster")
+        guarded, record = times["guarded"], times["guarded.solve"]
+        print(f"panda {mask:8s}: guarded {guarded:5.1f} us ({qp / guarded:4.1f}x faster), "
+              f"guarded.solve {record:5.1f} us ({qp / record:4.1f}x), "
+              f"mink.solve_ik {qp:6.1f} us")
     return 0
 
 

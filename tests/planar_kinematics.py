@@ -16,11 +16,10 @@ class PlanarKinematics:
 
     def update(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         angles = np.cumsum(q)
-        c, s = np.cos(angles), np.sin(angles)
+        with np.errstate(invalid="ignore"):  # the law is asked to reject non-finite q
+            c, s = np.cos(angles), np.sin(angles)
         position = np.array([np.sum(self.lengths * c), np.sum(self.lengths * s), 0.0])
-        yaw = angles[-1]
-        rotation = np.array([[np.cos(yaw), -np.sin(yaw), 0.0],
-                             [np.sin(yaw), np.cos(yaw), 0.0], [0.0, 0.0, 1.0]])
+        rotation = np.array([[c[-1], -s[-1], 0.0], [s[-1], c[-1], 0.0], [0.0, 0.0, 1.0]])
         n = len(q)
         jacobian = np.zeros((6, n))
         for j in range(n):
@@ -28,6 +27,13 @@ class PlanarKinematics:
             jacobian[1, j] = np.sum(self.lengths[j:] * c[j:])
             jacobian[5, j] = 1.0
         return position, rotation, jacobian
+
+    def placement_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        position, rotation, jacobian = self.update(q)
+        placement = np.eye(4)
+        placement[:3, :3] = rotation
+        placement[:3, 3] = position
+        return placement, jacobian
 
     def jacobian_time_variation(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
         rates = np.cumsum(qdot)
