@@ -1,10 +1,11 @@
-"""Null-space motion: secondary goals moved through N = V_null V_null^T.
+"""Null-space motion: secondary goals moved through N = I - V_r V_r^T.
 
-With J = U S V^T, the rows of V^T whose singular value is below the rank
-threshold (and the rows beyond the number of task rows) span the null space, so
-``N = I - J+ J`` is ``V_null V_null^T``. A joint velocity ``N z`` produces no
-task motion: the leak ``|J N z|`` is zero up to rounding and the truncated
-singular values. Compiled with numba; callable from Python too.
+With J = U S V^T, the rows of V^T whose singular value is at or above the rank
+threshold span the row space; ``N = I - J+ J`` removes a joint velocity's
+components along them (``I - V_r V_r^T``), which leaves the part in the null
+space. A joint velocity ``N z`` produces no task motion: the leak ``|J N z|`` is
+zero up to rounding and the truncated singular values. Compiled with numba;
+callable from Python too.
 """
 
 from __future__ import annotations
@@ -34,13 +35,17 @@ def limit_avoidance_velocity(q: np.ndarray, lower: np.ndarray, upper: np.ndarray
 
 @njit(cache=True)
 def project_null(Vt: np.ndarray, rank: int, z: np.ndarray) -> np.ndarray:
-    """Project a joint velocity ``z`` [rad/s] onto the null space spanned by ``Vt[rank:]``."""
+    """Project a joint velocity ``z`` [rad/s] onto the null space of ``Vt[:rank]``'s rows.
+
+    ``Vt`` holds orthonormal rows (at least ``rank``); their components are
+    removed one after the other (modified Gram-Schmidt).
+    """
     n = z.shape[0]
-    out = np.zeros(n)
-    for r in range(rank, Vt.shape[0]):
+    out = z.copy()
+    for r in range(rank):
         weight = 0.0
         for j in range(n):
-            weight += Vt[r, j] * z[j]
+            weight += Vt[r, j] * out[j]
         for j in range(n):
-            out[j] += weight * Vt[r, j]
+            out[j] -= weight * Vt[r, j]
     return out

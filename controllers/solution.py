@@ -8,7 +8,7 @@ stores those rows as they come and cuts the trace's columns out at the end.
 field sits for n joints and m task rows:
 
     qdot (n) | qdot_demanded (n) | qdot_null (n) | info (INFO_SIZE) | twist (m)
-    | sigma (k) | tcp_position (3) | U (m * m) | Vt (n * n)
+    | sigma (k) | tcp_position (3) | U (m * m) | Vt (k * n)
 
 ``info`` holds the scalars in ``I_*`` order; the binding guard is stored as
 its index in ``guards.GUARD_NAMES`` (``len(GUARD_NAMES)`` for none).
@@ -37,8 +37,9 @@ class Solution(NamedTuple):
         position_error: TCP position error norm [m].
         orientation_error: TCP orientation error angle [rad] (0 when not controlled).
         sigma: Singular values of the masked Jacobian, descending.
-        U: Left singular vectors (columns), task space.
-        Vt: Right singular vectors (rows), joint space.
+        U: (m, m) left singular vectors (columns), task space.
+        Vt: (k, n) right singular vectors (rows) of the k singular values, joint
+            space (``controllers.svd.jacobian_svd`` adds the null-space rows).
         manipulability: Product of the singular values.
         condition: sigma_max / sigma_min (saturated, see ``controllers.svd``).
         damping: Largest damping factor the inverse policy applied.
@@ -116,7 +117,7 @@ def row_layout(n: int, m: int) -> RowLayout:
     tcp = sigma + k
     u = tcp + 3
     vt = u + m * m
-    return RowLayout(n, m, k, info, twist, sigma, tcp, u, vt, vt + n * n)
+    return RowLayout(n, m, k, info, twist, sigma, tcp, u, vt, vt + k * n)
 
 
 def pack(solution: Solution) -> np.ndarray:
@@ -132,16 +133,16 @@ def pack(solution: Solution) -> np.ndarray:
     info[I_BINDING] = BINDING_NAMES.index(solution.binding)
     return np.concatenate([np.asarray(part, dtype=float).reshape(-1) for part in (
         solution.qdot, solution.qdot_demanded, solution.qdot_null, info, solution.twist,
-        solution.sigma, solution.tcp_position, solution.U, solution.Vt)])
+        solution.sigma, solution.tcp_position, solution.U, solution.Vt[:len(solution.sigma)])])
 
 
 def unpack(row: np.ndarray, layout: RowLayout) -> Solution:
     """The ``Solution`` a packed row holds (its arrays are views of ``row``)."""
-    n, m = layout.n, layout.m
+    n, m, k = layout.n, layout.m, layout.k
     (leak, damping, s_sing, s_pos, s_vel, s_acc, manip, condition, e_pos, e_rot, _,
      binding) = row[layout.info:layout.twist].tolist()
     return Solution(row[:n], row[n:2 * n], row[2 * n:layout.info], leak,
                     row[layout.twist:layout.sigma], row[layout.tcp:layout.u], e_pos, e_rot,
                     row[layout.sigma:layout.tcp], row[layout.u:layout.vt].reshape(m, m),
-                    row[layout.vt:layout.size].reshape(n, n), manip, condition, damping,
+                    row[layout.vt:layout.size].reshape(k, n), manip, condition, damping,
                     (s_sing, s_pos, s_vel, s_acc), BINDING_NAMES[int(binding)])

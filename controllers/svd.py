@@ -8,11 +8,12 @@ accuracy relative to sigma_max), which is what a singularity guard reads; and
 on a 3 x 7 Jacobian the call costs about half of ``dgesvd``'s (measured in
 ``scripts/bench.py``'s run-up, see the README).
 
-``dgesvj`` returns the thin factors of a tall matrix. The orthogonal
-complement (the null space rows of ``Vt`` for a wide Jacobian) and any vector
-of an exactly zero singular value (which ``dgesvj`` leaves zero) are completed
-by Gram-Schmidt against the unit vectors, so ``U`` and ``Vt`` are always square
-and orthogonal.
+``dgesvj`` returns the thin factors of a tall matrix. The law needs only the
+thin ``Vt`` (k x n: the row space; the null-space projector is
+``I - Vt^T Vt`` over the rank), so ``decompose`` stops there; ``jacobian_svd``
+completes ``Vt`` to a square orthogonal matrix whose last rows span the null
+space. A vector of an exactly zero singular value (``dgesvj`` leaves it zero),
+and the complement, are completed by Gram-Schmidt against the unit vectors.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ _JOBS = (ord("G"), ord("U"), ord("V"))  # general matrix, left and right vectors
 
 
 class JacobianSvd(NamedTuple):
-    """The decomposition of an m x n masked Jacobian.
+    """The full decomposition of an m x n masked Jacobian.
 
     Attributes:
         U: (m, m) left singular vectors: task-space directions (columns).
@@ -51,16 +52,18 @@ class JacobianSvd(NamedTuple):
 
 
 def jacobian_svd(jacobian: np.ndarray) -> JacobianSvd:
-    """Full SVD of a finite (m, n) Jacobian (``decompose``, from Python)."""
-    return JacobianSvd(*decompose(np.ascontiguousarray(jacobian, dtype=float)))
+    """Full SVD of a finite (m, n) Jacobian: ``decompose`` with ``Vt`` made square."""
+    U, sigma, Vt = decompose(np.ascontiguousarray(jacobian, dtype=float))
+    return JacobianSvd(U, sigma, orthonormal_rows(Vt, Vt.shape[1]))
 
 
 @njit(cache=True)
 def decompose(jacobian: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``U (m, m), sigma (k,), Vt (n, n)`` of a finite (m, n) matrix, k = min(m, n).
+    """``U (m, m), sigma (k,), Vt (k, n)`` of a finite (m, n) matrix, k = min(m, n).
 
-    Runs ``dgesvj`` on the tall one of ``J`` and ``J^T`` (LAPACK needs rows >=
-    columns), then completes the thin factor to a square orthogonal matrix.
+    ``J = U[:, :k] diag(sigma) Vt``, sigma descending, ``U`` orthogonal and the
+    rows of ``Vt`` orthonormal. Runs ``dgesvj`` on the tall one of ``J`` and
+    ``J^T`` (LAPACK needs rows >= columns).
     """
     m, n = jacobian.shape
     wide = m <= n
@@ -81,38 +84,45 @@ def decompose(jacobian: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
             v.ctypes, ints[4:].ctypes, work.ctypes, ints[5:].ctypes, ints[6:].ctypes)
     if ints[6] != 0:  # no convergence in 30 sweeps (not seen in practice): divide and conquer
         u_ref, sigma_ref, vt_ref = np.linalg.svd(jacobian)
-        return np.ascontiguousarray(u_ref), sigma_ref, np.ascontiguousarray(vt_ref)
+        return np.ascontiguousarray(u_ref), sigma_ref, np.ascontiguousarray(vt_ref[:cols])
     sigma = sva * work[0]  # work[0] is LAPACK's scale factor (1 unless over/underflow)
     # Rows of ``a`` are the left vectors of A, rows of ``v`` (C order) its right vectors.
     if wide:  # A = J^T: A's left vectors are J's right ones (thin), A's right are J's left.
-        return np.ascontiguousarray(v.T), sigma, _completed_rows(a)
-    return _completed_rows(a).T.copy(), sigma, v.copy()
+        return np.ascontiguousarray(v.T), sigma, orthonormal_rows(a, cols)
+    return orthonormal_rows(a, rows).T.copy(), sigma, v.copy()
 
 
 @njit(cache=True)
-def _completed_rows(thin: np.ndarray) -> np.ndarray:
-    """(d, d) orthogonal matrix whose first rows are ``thin``'s (k, d) orthonormal rows.
+def orthonormal_rows(thin: np.ndarray, count: int) -> np.ndarray:
+    """(count, d) orthonormal rows: ``thin``'s (k, d) rows, then completed (count >= k).
 
-    A row ``dgesvj`` left zero (an exactly zero singular value) and the rows
-    beyond k are filled in turn by the unit vector farthest from the rows so
-    far, Gram-Schmidt orthogonalised (twice, for orthogonality to rounding).
-    Plain loops: on 7-vectors numpy temporaries would cost more than the SVD.
+    A row of ``thin`` that is zero (``dgesvj``'s vector of an exactly zero
+    singular value) and the rows beyond k are filled in turn by the unit vector
+    farthest from the rows so far, Gram-Schmidt orthogonalised (twice, for
+    orthogonality to rounding). Plain loops: on 7-vectors numpy temporaries
+    would cost more than the SVD.
     """
     k, d = thin.shape
-    out = np.zeros((d, d))
-    filled = np.zeros(d, dtype=np.bool_)
+    out = np.zeros((count, d))
+    missing = count - k
     for i in range(k):
         if _dot(thin[i], thin[i]) > 0.25:  # a unit vector; a zero one is filled below
             out[i] = thin[i]
-            filled[i] = True
-    for i in range(d):
+        else:
+            missing += 1
+    if missing == 0:
+        return out
+    filled = np.zeros(count, dtype=np.bool_)
+    for i in range(k):
+        filled[i] = _dot(out[i], out[i]) > 0.0
+    for i in range(count):
         if filled[i]:
             continue
         # The unit vector e_j with the largest residual: 1 - sum of the filled rows' j-th squares.
         best, best_residual = 0, -1.0
         for j in range(d):
             residual = 1.0
-            for r in range(d):
+            for r in range(count):
                 if filled[r]:
                     residual -= out[r, j] * out[r, j]
             if residual > best_residual:
@@ -120,7 +130,7 @@ def _completed_rows(thin: np.ndarray) -> np.ndarray:
         row = out[i]
         row[best] = 1.0
         for _ in range(2):
-            for r in range(d):
+            for r in range(count):
                 if filled[r]:
                     weight = _dot(out[r], row)
                     for j in range(d):

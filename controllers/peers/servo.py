@@ -270,7 +270,7 @@ class ServoController:
             twist=twist, tcp_position=position,
             position_error=math.sqrt(position_error @ position_error),
             orientation_error=math.sqrt(orientation_error @ orientation_error),
-            sigma=sigma, U=svd.U, Vt=svd.Vt, manipulability=math.prod(values),
+            sigma=sigma, U=svd.U, Vt=svd.Vt[:k], manipulability=math.prod(values),
             condition=values[0] / max(values[-1], CONDITION_FLOOR), damping=0.0,
             scales=scales, binding=binding,
         )

@@ -1,0 +1,76 @@
+"""The SVD the law runs on (LAPACK's dgesvj + completion) against numpy's, as properties."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from controllers.svd import decompose, jacobian_svd
+from models import Kinematics, get_robot
+
+SHAPES = st.tuples(st.integers(1, 7), st.integers(1, 8))
+ENTRIES = st.floats(-10.0, 10.0, allow_nan=False, allow_infinity=False)
+
+
+@st.composite
+def matrices(draw) -> np.ndarray:
+    """Dense, low-rank, or with exact zero / repeated rows and columns."""
+    m, n = draw(SHAPES)
+    kind = draw(st.sampled_from(("dense", "low_rank", "zero_row", "repeated_row", "zero_col")))
+    a = draw(arrays(float, (m, n), elements=ENTRIES))
+    if kind == "low_rank":
+        r = draw(st.integers(0, min(m, n)))
+        a = a[:, :r] @ draw(arrays(float, (r, n), elements=ENTRIES)) if r else np.zeros((m, n))
+    elif kind == "zero_row":
+        a[draw(st.integers(0, m - 1))] = 0.0
+    elif kind == "repeated_row" and m > 1:
+        a[-1] = a[0]
+    elif kind == "zero_col":
+        a[:, draw(st.integers(0, n - 1))] = 0.0
+    return a
+
+
+def assert_decomposition(a: np.ndarray, U: np.ndarray, sigma: np.ndarray, Vt: np.ndarray,
+                         rows_of_vt: int) -> None:
+    m, n = a.shape
+    k = min(m, n)
+    scale = max(1.0, np.abs(a).max())
+    assert U.shape == (m, m) and sigma.shape == (k,) and Vt.shape == (rows_of_vt, n)
+    assert np.all(np.diff(sigma) <= 0.0) and np.all(sigma >= 0.0)
+    assert np.allclose(sigma, np.linalg.svd(a, compute_uv=False), rtol=0, atol=1e-12 * scale)
+    assert np.allclose(U.T @ U, np.eye(m), atol=1e-12)
+    assert np.allclose(Vt @ Vt.T, np.eye(rows_of_vt), atol=1e-12)
+    assert np.allclose(U[:, :k] @ np.diag(sigma) @ Vt[:k], a, rtol=0, atol=1e-12 * scale)
+
+
+@settings(max_examples=300, deadline=None)
+@given(matrices())
+def test_decompose_is_an_svd_with_thin_vt(a):
+    U, sigma, Vt = decompose(np.ascontiguousarray(a))
+    assert_decomposition(a, U, sigma, Vt, min(a.shape))
+
+
+@settings(max_examples=300, deadline=None)
+@given(matrices())
+def test_jacobian_svd_is_square_and_spans_the_null_space(a):
+    svd = jacobian_svd(a)
+    assert_decomposition(a, svd.U, svd.sigma, svd.Vt, a.shape[1])
+    rank = int(np.sum(svd.sigma > 1e-9 * max(1.0, np.abs(a).max())))
+    null = svd.Vt[rank:]
+    assert np.allclose(a @ null.T, 0.0, atol=1e-8 * max(1.0, np.abs(a).max()))
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5"])
+def test_singular_values_at_named_singularities_are_tiny_and_relative(name):
+    # At an exact singularity dgesvj's smallest singular value is at rounding level
+    # (never a spurious 1e-8 from squaring), and the vectors stay orthonormal.
+    robot = get_robot(name)
+    kinematics = Kinematics(robot)
+    for q in robot.named_configurations.values():
+        jacobian = kinematics.update(q)[2]
+        for rows in (slice(0, 3), slice(0, 6)):
+            U, sigma, Vt = decompose(np.ascontiguousarray(jacobian[rows]))
+            assert_decomposition(jacobian[rows], U, sigma, Vt, sigma.shape[0])
