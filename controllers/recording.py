@@ -15,6 +15,7 @@ footer whatever happens (a failed run, Ctrl-C), since the stream is closed in
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import subprocess
@@ -25,8 +26,9 @@ from pathlib import Path
 from typing import TextIO
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
-import rerun.blueprint as rrb
+from rerun.chunk import Chunk
 
 from controllers import blueprint as paths
 from controllers.closed_loop import ReachRun, ReachSettings, run_reach
@@ -94,7 +96,7 @@ def open_recording(path: Path, recording_id_: str, velocity_cap_max: float | Non
     stream.set_log_time_enabled(False)  # no wall-clock timeline: smaller, reproducible files
     stream.set_log_tick_enabled(False)
     try:
-        _save_with_blueprint(stream, path, paths.reach_blueprint(velocity_cap_max))
+        _save_with_blueprint(stream, path, velocity_cap_max)
     except RuntimeError as error:  # rerun's file errors
         del stream
         release_threads()
@@ -102,29 +104,50 @@ def open_recording(path: Path, recording_id_: str, velocity_cap_max: float | Non
     return stream
 
 
-def _save_with_blueprint(stream: rr.RecordingStream, path: Path, blueprint: rrb.Blueprint
+def _save_with_blueprint(stream: rr.RecordingStream, path: Path, velocity_cap_max: float | None
                          ) -> None:
-    """``stream.save(path, default_blueprint=blueprint)``, without leaking two threads.
+    """``stream.save(path, default_blueprint=...)``, cheaper and without leaking two threads.
 
-    ``save`` logs the blueprint through a temporary blueprint stream it never
-    closes: its two threads outlive everything (measured: 5 recordings, 10
-    threads, which ``release_threads`` does not free). This does what ``save``
-    does (rerun 0.41) and then closes that stream; with another rerun it falls
-    back to ``save``.
+    ``save`` builds the blueprint's archetypes anew for every file (~2 ms) and
+    logs them through a temporary blueprint stream it never closes (its two
+    threads outlive everything: 5 recordings, 10 threads, which
+    ``release_threads`` does not free). Here the blueprint's chunks are built
+    once per process (``_blueprint_chunks``), sent to a fresh blueprint stream,
+    stored with the file as ``save`` does (rerun 0.41), and that stream is
+    closed. With another rerun it falls back to ``save``.
     """
     try:
+        chunks = _blueprint_chunks(velocity_cap_max)
         blueprint_stream = rr.RecordingStream._from_native(rr.bindings.new_blueprint(
             application_id=APP_ID, make_default=False, make_thread_default=False,
             default_enabled=True))
-        blueprint_stream.set_time("blueprint", sequence=0)
-        blueprint.to_blueprint()._log_to_stream(blueprint_stream)
+        rr.send_chunks(chunks, recording=blueprint_stream)
         storage = blueprint_stream.memory_recording().storage
     except (AttributeError, TypeError):  # rerun's internals moved: the public call
-        stream.save(path, default_blueprint=blueprint)
+        stream.save(path, default_blueprint=paths.reach_blueprint(velocity_cap_max))
         return
     rr.bindings.save(path=str(path), default_blueprint=storage, recording=stream.to_native(),
                      write_footer=True)
     blueprint_stream.disconnect()
+
+
+class _ChunkCapture:
+    """Stands in for a blueprint stream: turns each ``log`` into a chunk, kept for reuse."""
+
+    def __init__(self) -> None:
+        self.chunks: list[Chunk] = []
+
+    def log(self, entity_path: str, entity, static: bool = False) -> None:
+        indexes = [] if static else [rr.TimeColumn("blueprint", sequence=[0])]
+        self.chunks.append(Chunk.from_columns(entity_path, indexes, _row(entity)))
+
+
+@functools.lru_cache(maxsize=16)
+def _blueprint_chunks(velocity_cap_max: float | None) -> tuple[Chunk, ...]:
+    """The reach blueprint's chunks (``paths.reach_blueprint``), built once per cap."""
+    capture = _ChunkCapture()
+    paths.reach_blueprint(velocity_cap_max).to_blueprint()._log_to_stream(capture)
+    return tuple(capture.chunks)
 
 
 def close_recording(stream: rr.RecordingStream) -> None:
@@ -184,39 +207,54 @@ def record_reach(path: Path, controller: Controller, target: Target,
 
 
 def log_setup(stream: rr.RecordingStream, controller: Controller, target: Target) -> None:
-    """Log what is known before the run: series names and colours, 3D styles, the target.
+    """Log what is known before the run: series names and colours, the world frame, the target.
 
     ``record_reach`` logs it before starting the loop, so a run that fails still
-    leaves a recording that opens with its layout and target.
+    leaves a recording that opens with its layout and target. The styles depend
+    only on the robot and the mask: their chunks are built once per process
+    (``_setup_chunks``) and sent with the target in one call.
     """
-    names = list(controller.robot.joint_names)
     k = min(len(TASK_ROWS[controller.mask]), controller.robot.nq)
-    for path, width, alpha in ((paths.QDOT, 2.0, 255), (paths.QDOT_DEMANDED, 1.0, 150),
-                               (paths.QDOT_MEASURED, 1.0, 150)):
-        suffix = path.rsplit("/", 1)[1]
-        _style_lines(stream, path, [f"{name} {suffix}" for name in names], width, alpha)
-    _style_lines(stream, paths.CAP_UPPER, [f"{name} +cap" for name in names], 1.0, 90)
-    _style_lines(stream, paths.CAP_LOWER, [f"{name} -cap" for name in names], 1.0, 90)
-    _style_lines(stream, paths.SIGMA, [f"sigma_{j + 1}" for j in range(k)], 2.0)
-    _style_lines(stream, paths.GUARD_SCALES, list(GUARD_NAMES), 1.5)
-    _style_lines(stream, paths.QDOT_NULL, [f"{name} null" for name in names], 1.5)
+    target_chunk = _static_chunk(paths.TARGET, rr.Points3D(
+        [target.position], radii=[0.03], colors=[(44, 160, 44)], labels=["target"]))
+    rr.send_chunks([*_setup_chunks(tuple(controller.robot.joint_names), k), target_chunk],
+                   recording=stream)
 
-    stream.log(paths.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    stream.log(paths.TARGET, rr.Points3D([target.position], radii=[0.03],
-                                         colors=[(44, 160, 44)], labels=["target"]),
-               static=True)
-    for path, archetype in (
-            (paths.LINKS, rr.LineStrips3D.from_fields(radii=[LINK_RADIUS],
-                                                      colors=[(70, 110, 200)])),
-            (paths.JOINTS, rr.Points3D.from_fields(radii=[LINK_RADIUS * 1.3],
-                                                   colors=[(40, 40, 40)])),
-            (paths.TCP, rr.Points3D.from_fields(radii=[0.02], colors=[(255, 127, 14)])),
-            (paths.ELLIPSOID, rr.Ellipsoids3D.from_fields(colors=[(148, 103, 189, 160)])),
-            (paths.NULL_SELF_MOTION, rr.Arrows3D.from_fields(radii=[0.008],
-                                                             colors=[(23, 190, 207)])),
-            (paths.NULL_UNPROJECTED, rr.Arrows3D.from_fields(radii=[0.008],
-                                                             colors=[(227, 119, 194)]))):
-        stream.log(path, archetype, static=True)
+
+@functools.lru_cache(maxsize=16)
+def _setup_chunks(joint_names: tuple[str, ...], k: int) -> tuple[Chunk, ...]:
+    """Static chunks: each per-step series' names, colours and widths; the world frame (z up)."""
+    styles = [(paths.QDOT, [f"{name} commanded" for name in joint_names], 2.0, 255),
+              (paths.QDOT_DEMANDED, [f"{name} demanded" for name in joint_names], 1.0, 150),
+              (paths.QDOT_MEASURED, [f"{name} measured" for name in joint_names], 1.0, 150),
+              (paths.SIGMA, [f"sigma_{j + 1}" for j in range(k)], 2.0, 255),
+              (paths.GUARD_SCALES, list(GUARD_NAMES), 1.5, 255),
+              (paths.QDOT_NULL, [f"{name} null" for name in joint_names], 1.5, 255)]
+    chunks = [Chunk.from_columns(path, [], _series_lines(names, width, alpha))
+              for path, names, width, alpha in styles]
+    chunks.append(_static_chunk(paths.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP))
+    return tuple(chunks)
+
+
+def _static_chunk(path: str, entity) -> Chunk:
+    """``entity`` as one static row, what ``log(path, entity, static=True)`` sends."""
+    return Chunk.from_columns(path, [], _row(entity))
+
+
+def _row(entity) -> list[rr.ComponentColumn]:
+    """An archetype (or component batches) as the columns of a single row."""
+    batches = (entity.as_component_batches() if hasattr(entity, "as_component_batches")
+               else list(entity))
+    return [batch.partition([len(batch.as_arrow_array())]) for batch in batches]
+
+
+def _series_lines(names: list[str], width: float, alpha: int = 255, rows: int = 1
+                  ) -> rr.ComponentColumnList:
+    """``SeriesLines`` columns: the same names, widths and colours (by index) on ``rows`` rows."""
+    count = len(names)
+    return rr.SeriesLines.columns(names=names * rows, widths=[width] * (count * rows),
+                                  colors=np.tile(_colors(count, alpha), (rows, 1))
+                                  ).partition([count] * rows)
 
 
 def log_reach(stream: rr.RecordingStream, run: ReachRun, controller: Controller,
@@ -252,8 +290,11 @@ def log_reach(stream: rr.RecordingStream, run: ReachRun, controller: Controller,
             (paths.NULL_LEAK, trace.leak), (paths.POSITION_ERROR, trace.position_error),
             (paths.ORIENTATION_ERROR, trace.orientation_error)):
         _send_scalars(stream, path, indexes, values)
-    _send_scalars(stream, paths.CAP_UPPER, ends, np.tile(caps, (2, 1)))
-    _send_scalars(stream, paths.CAP_LOWER, ends, np.tile(-caps, (2, 1)))
+    # The caps as lines: +cap_i then -cap_i on the first and last step, styled on both rows.
+    names = [f"{name} {sign}cap" for sign in "+-" for name in controller.robot.joint_names]
+    stream.send_columns(paths.CAPS, indexes=ends, columns=[
+        _scalar_column(np.tile(np.concatenate([caps, -caps]), (2, 1))),
+        *_series_lines(names, 1.0, 90, rows=2)])
     _send_scalars(stream, paths.SIGMA_GUARD, ends, np.full(2, controller.params.sigma_guard))
 
     events = detect_events(trace, caps, controller.params.sigma_guard,
@@ -296,7 +337,36 @@ def _indexes(steps: np.ndarray, t: np.ndarray) -> list[rr.TimeColumn]:
 
 def _send_scalars(stream: rr.RecordingStream, path: str, indexes: list[rr.TimeColumn],
                   values: np.ndarray) -> None:
-    stream.send_columns(path, indexes=indexes, columns=rr.Scalars.columns(scalars=values))
+    stream.send_columns(path, indexes=indexes, columns=[_scalar_column(values)])
+
+
+_SCALARS = rr.Scalars.descriptor_scalars()
+
+
+class _ArrowColumn:
+    """A component column already in Arrow form (what ``send_columns`` reads of a column)."""
+
+    def __init__(self, descriptor: rr.ComponentDescriptor, array: pa.Array) -> None:
+        self._descriptor, self._array = descriptor, array
+
+    def component_descriptor(self) -> rr.ComponentDescriptor:
+        return self._descriptor
+
+    def as_arrow_array(self) -> pa.Array:
+        return self._array
+
+
+def _scalar_column(values: np.ndarray) -> _ArrowColumn:
+    """``Scalars:scalars``, one row per step of ``values`` (N,) or (N, k), float64 as is.
+
+    The list array is built straight from the buffer: ``rr.Scalars.columns``
+    converts and checks the same data for ~0.1 ms a signal.
+    """
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    width = int(np.prod(values.shape[1:], dtype=int))
+    offsets = np.arange(0, values.size + 1, max(width, 1), dtype=np.int32)
+    return _ArrowColumn(_SCALARS, pa.ListArray.from_arrays(pa.array(offsets),
+                                                           pa.array(values.reshape(-1))))
 
 
 def _colors(count: int, alpha: int = 255) -> np.ndarray:
@@ -304,12 +374,6 @@ def _colors(count: int, alpha: int = 255) -> np.ndarray:
     colors[:, :3] = _PALETTE[np.arange(count) % len(_PALETTE)]
     colors[:, 3] = alpha
     return colors
-
-
-def _style_lines(stream: rr.RecordingStream, path: str, names: list[str], width: float,
-                 alpha: int = 255) -> None:
-    stream.log(path, rr.SeriesLines(names=names, widths=[width] * len(names),
-                                    colors=_colors(len(names), alpha)), static=True)
 
 
 _MARKERS = {  # kind -> (entity, marker shape, colour)
@@ -337,14 +401,18 @@ def _log_events(stream: rr.RecordingStream, events: list[Event], t: np.ndarray) 
             by_path.setdefault(_MARKERS[event.kind][0], []).append(event)
     for path, group in by_path.items():
         kinds = sorted({event.kind for event in group}, key=list(_MARKERS).index)
-        shape, color = _MARKERS[kinds[0]][1:]
-        stream.log(path, rr.SeriesPoints(names=[" / ".join(kinds)], markers=[shape],
-                                         marker_sizes=[6.0], colors=[color]), static=True)
         marker_steps = np.array([event.step for event in group])
         # Two events at one step would collide on the index: keep the last.
         keep = np.append(marker_steps[1:] != marker_steps[:-1], True)
-        _send_scalars(stream, path, _indexes(marker_steps[keep], t[marker_steps[keep]]),
-                      np.array([event.value for event in group])[keep])
+        kept = [event for event, kept in zip(group, keep, strict=True) if kept]
+        # Each marker row carries its style (the shape and colour of its own kind).
+        stream.send_columns(path, indexes=_indexes(marker_steps[keep], t[marker_steps[keep]]),
+                            columns=[_scalar_column(np.array([event.value for event in kept])),
+                                     *rr.SeriesPoints.columns(
+                                         names=[" / ".join(kinds)] * len(kept),
+                                         markers=[_MARKERS[event.kind][1] for event in kept],
+                                         marker_sizes=[6.0] * len(kept),
+                                         colors=[_MARKERS[event.kind][2] for event in kept])])
 
 
 def _log_frames(stream: rr.RecordingStream, run: ReachRun, controller: Controller,
@@ -356,21 +424,31 @@ def _log_frames(stream: rr.RecordingStream, run: ReachRun, controller: Controlle
     indexes = _indexes(frames.steps, run.trace.t[frames.steps])
     stream.log(paths.TCP_TRAIL, rr.LineStrips3D([run.trace.tcp_position], radii=[0.004],
                                                 colors=[(255, 127, 14)]), static=True)
-    stream.send_columns(paths.LINKS, indexes=indexes,
-                        columns=rr.LineStrips3D.columns(strips=frames.points))
+    # Each row carries its radius and colour (one chunk an entity, no separate style chunk).
+    joints = count * n
+    stream.send_columns(paths.LINKS, indexes=indexes, columns=rr.LineStrips3D.columns(
+        strips=frames.points, radii=np.full(count, LINK_RADIUS, np.float32),
+        colors=np.tile(np.array([70, 110, 200], np.uint8), (count, 1))))
     stream.send_columns(paths.JOINTS, indexes=indexes, columns=rr.Points3D.columns(
-        positions=frames.points[:, 1:n + 1].reshape(-1, 3)).partition([n] * count))
-    stream.send_columns(paths.TCP, indexes=indexes,
-                        columns=rr.Points3D.columns(positions=frames.tcp))
+        positions=frames.points[:, 1:n + 1].reshape(-1, 3),
+        radii=np.full(joints, LINK_RADIUS * 1.3, np.float32),
+        colors=np.tile(np.array([40, 40, 40], np.uint8), (joints, 1))).partition([n] * count))
+    stream.send_columns(paths.TCP, indexes=indexes, columns=rr.Points3D.columns(
+        positions=frames.tcp, radii=np.full(count, 0.02, np.float32),
+        colors=np.tile(np.array([255, 127, 14], np.uint8), (count, 1))))
     stream.send_columns(paths.ELLIPSOID, indexes=indexes, columns=rr.Ellipsoids3D.columns(
         centers=frames.tcp, half_sizes=frames.ellipsoid_half_sizes,
-        quaternions=frames.ellipsoid_quaternions))
+        quaternions=frames.ellipsoid_quaternions,
+        colors=np.tile(np.array([148, 103, 189, 160], np.uint8), (count, 1))))
     stream.send_columns(paths.NULL_SELF_MOTION, indexes=indexes, columns=rr.Arrows3D.columns(
         origins=frames.points[:, 1:n + 1].reshape(-1, 3),
-        vectors=frames.self_motion.reshape(-1, 3)).partition([n] * count))
+        vectors=frames.self_motion.reshape(-1, 3), radii=np.full(joints, 0.008, np.float32),
+        colors=np.tile(np.array([23, 190, 207], np.uint8), (joints, 1))).partition([n] * count))
     if controller.params.guarded:  # the unguarded laws have no null-space objective
         stream.send_columns(paths.NULL_UNPROJECTED, indexes=indexes, columns=rr.Arrows3D.columns(
-            origins=frames.tcp, vectors=frames.unprojected))
+            origins=frames.tcp, vectors=frames.unprojected,
+            radii=np.full(count, 0.008, np.float32),
+            colors=np.tile(np.array([227, 119, 194], np.uint8), (count, 1))))
 
 
 def _log_failure(stream: rr.RecordingStream, error: BaseException, run: ReachRun | None

@@ -119,10 +119,12 @@ def test_recorded_series_equal_the_trace_step_for_step(which, request):
 
 def test_caps_and_threshold_lines_span_the_run(singular_guarded):
     path, run, law = singular_guarded
-    for entity, sign in ((paths.CAP_UPPER, 1.0), (paths.CAP_LOWER, -1.0)):
-        steps, values = _scalars(path, entity)
-        assert steps.tolist() == [0, run.steps - 1]
-        assert np.array_equal(values, np.tile(sign * run.velocity_caps, (2, 1)))
+    steps, values = _scalars(path, paths.CAPS)  # +cap_i, then -cap_i
+    assert steps.tolist() == [0, run.steps - 1]
+    caps = run.velocity_caps
+    assert np.array_equal(values, np.tile(np.concatenate([caps, -caps]), (2, 1)))
+    names = _series(path, paths.CAPS, "SeriesLines:names")[2]
+    assert names == [[f"{name} {sign}cap" for sign in "+-" for name in law.robot.joint_names]] * 2
     steps, values = _scalars(path, paths.SIGMA_GUARD)
     assert values.ravel().tolist() == [law.params.sigma_guard] * 2
 
