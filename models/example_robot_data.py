@@ -8,6 +8,7 @@ folder is found at run time from the installed distribution's file list.
 from __future__ import annotations
 
 import functools
+import xml.etree.ElementTree as ElementTree
 from importlib import metadata
 from pathlib import Path
 
@@ -57,3 +58,24 @@ def robot_file(relative: str) -> Path:
     if not path.is_file():
         raise ModelError(f"{path} not found in the installed {DISTRIBUTION}")
     return path
+
+
+def disabled_collisions(relative: str) -> tuple[tuple[str, str], ...]:
+    """The link pairs an SRDF's collision matrix disables (``<disable_collisions>``).
+
+    These are the pairs MoveIt's setup assistant found adjacent, never in
+    collision over its sampled configurations, or always overlapping ("Default").
+
+    Args:
+        relative: Path below ``robots/``, e.g. ``"panda_description/srdf/panda.srdf"``.
+
+    Raises:
+        ModelError: The file is missing or is not valid XML.
+    """
+    path = robot_file(relative)
+    try:
+        root = ElementTree.parse(path).getroot()
+    except ElementTree.ParseError as error:
+        raise ModelError(f"{path} is not valid SRDF: {error}") from error
+    return tuple((element.get("link1", ""), element.get("link2", ""))
+                 for element in root.iter("disable_collisions"))

@@ -114,6 +114,8 @@ def _panda() -> Robot:
         },
         locked_joints=fingers,
         package_dir=example_robot_data.share_dir(),
+        disabled_collisions=example_robot_data.disabled_collisions(
+            "panda_description/srdf/panda.srdf"),
     )
 
 
@@ -149,6 +151,8 @@ def _ur5() -> Robot:
             "shoulder_singular": _with(home, q2=UR5_SHOULDER_Q2),
         },
         package_dir=example_robot_data.share_dir(),
+        disabled_collisions=example_robot_data.disabled_collisions(
+            "ur_description/srdf/ur5.srdf"),
     )
 
 

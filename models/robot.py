@@ -50,6 +50,9 @@ class Robot:
             locked at 0 in Pinocchio and deleted (bodies kept) in MuJoCo.
         package_dir: Folder that ``package://<package>/...`` mesh URIs resolve
             against, or None when the source has no such URIs.
+        disabled_collisions: Link pairs whose mutual collisions are not checked
+            (the maker's SRDF collision matrix, as MoveIt uses it); MuJoCo
+            already skips parent and child.
     """
 
     name: str
@@ -66,6 +69,7 @@ class Robot:
     named_configurations: Mapping[str, np.ndarray]
     locked_joints: tuple[str, ...] = ()
     package_dir: Path | None = field(default=None)
+    disabled_collisions: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         n = len(self.joint_names)

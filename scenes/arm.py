@@ -27,7 +27,10 @@ TCP_SITE = "tcp"
 def arm_spec(robot: Robot) -> mujoco.MjSpec:
     """The robot alone, gravity compensated, with a ``tcp`` site and velocity servos.
 
-    Actuators are named after their joints, in `robot.joint_names` order.
+    Actuators are named after their joints, in `robot.joint_names` order. The
+    link pairs of ``robot.disabled_collisions`` are excluded from collision
+    (the SRDF collision matrix: the same self-collisions MoveIt ignores); this
+    also skips their narrow phase, about 40 % of a panda step.
 
     Args:
         robot: The robot to prepare.
@@ -41,6 +44,10 @@ def arm_spec(robot: Robot) -> mujoco.MjSpec:
     spec.body(robot.tcp_frame).add_site(
         name=TCP_SITE, size=[0.01, 0.01, 0.01], rgba=[1.0, 0.5, 0.0, 0.6], group=1
     )
+    bodies = {body.name for body in spec.bodies}
+    for link1, link2 in robot.disabled_collisions:
+        if link1 in bodies and link2 in bodies:
+            spec.add_exclude(bodyname1=link1, bodyname2=link2)
     kp, kv = servo_gains(spec, robot.home)
     for i, name in enumerate(robot.joint_names):
         actuator = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)

@@ -129,3 +129,46 @@ def test_build_scene_is_fresh(robot):
     first = build_scene(robot)
     first.delete(first.key("home"))
     assert build_scene(robot).key("home") is not None
+
+
+SRDFS = {"panda": "panda_description/srdf/panda.srdf", "ur5": "ur_description/srdf/ur5.srdf"}
+
+
+@pytest.mark.parametrize("name", sorted(SRDFS))
+def test_scene_excludes_exactly_the_srdf_collision_matrix(name):
+    robot = get_robot(name)
+    model = compile_scene(robot)
+    pairs = {frozenset((PREFIX + a, PREFIX + b)) for a, b in robot.disabled_collisions}
+    assert len(pairs) == len(robot.disabled_collisions) > 0
+    excluded = {frozenset((model.body(s >> 16).name, model.body(s & 0xFFFF).name))
+                for s in model.exclude_signature}
+    assert excluded == pairs
+
+
+def test_panda_never_pairs_never_touch_so_excluding_them_changes_no_contact():
+    # The SRDF's "Never" pairs, checked on MuJoCo's own collision geometry at seeded random
+    # configurations with every exclusion removed: none of them ever touches.
+    import xml.etree.ElementTree as ElementTree
+
+    from models import example_robot_data
+
+    robot = get_robot("panda")
+    root = ElementTree.parse(example_robot_data.robot_file(SRDFS["panda"])).getroot()
+    never = {frozenset((PREFIX + e.get("link1"), PREFIX + e.get("link2")))
+             for e in root.iter("disable_collisions") if e.get("reason") == "Never"}
+    assert len(never) >= 20
+    spec = build_scene(robot)
+    for exclude in list(spec.excludes):
+        spec.delete(exclude)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(7)
+    touched = set()
+    for _ in range(400):
+        data.qpos[:robot.nq] = rng.uniform(robot.lower, robot.upper)
+        mujoco.mj_forward(model, data)
+        for contact in data.contact[:data.ncon]:
+            touched.add(frozenset((model.body(model.geom_bodyid[contact.geom1]).name,
+                                   model.body(model.geom_bodyid[contact.geom2]).name)))
+    assert len(touched) > 5  # the check can see contacts at all
+    assert not touched & never
