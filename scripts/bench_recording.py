@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import rerun as rr
 
 from controllers.closed_loop import ReachRun, ReachSettings, run_reach
 from controllers.controller import make_controller
@@ -65,10 +66,14 @@ def main(argv: list[str] | None = None) -> int:
         # its steps (a timeout): two lengths split it into a fixed and a per-step part.
         short = run_reach(law, target, start,
                           ReachSettings(duration=max(run.steps // 4, 1) * law.params.dt))
-        full_phases, short_phases = [], []
+        # And rerun's own floor per file, interleaved with those: an empty recording (stream,
+        # file sink, footer) and the same with our blueprint (open_recording + close_recording).
+        full_phases, short_phases, empty, blueprint_only = [], [], [], []
         for _ in range(args.repeats):
             full_phases.append(_phases(path, law, target, start, settings, run))
             short_phases.append(_phases(path, law, target, start, settings, short))
+            empty.append(_empty_recording(path))
+            blueprint_only.append(_blueprint_only(path, law, target, start, settings))
 
     steps = run.steps
     wall_without, wall_with = statistics.median(without), statistics.median(with_recording)
@@ -90,7 +95,35 @@ def main(argv: list[str] | None = None) -> int:
     print("  its phases (medians): " + ", ".join(
         f"{name} {statistics.median(p[i] for p in full_phases) * 1e3:.2f} ms"
         for i, name in enumerate(PHASES)))
+    print(f"  rerun's floor per file: empty recording (stream, file, footer) "
+          f"{statistics.median(empty) * 1e3:.2f} ms; with the blueprint (open + close, "
+          f"nothing logged) {statistics.median(blueprint_only) * 1e3:.2f} ms")
     return 0
+
+
+def _empty_recording(path: Path) -> float:
+    """Time [s] of a recording with nothing in it: a stream saved to ``path``, closed."""
+    begin = time.perf_counter()
+    stream = rr.RecordingStream("bench", recording_id="00000000-0000-4000-8000-000000000000")
+    stream.set_log_time_enabled(False)
+    stream.set_log_tick_enabled(False)
+    stream.save(path)
+    stream.disconnect()
+    del stream
+    release_threads()
+    return time.perf_counter() - begin
+
+
+def _blueprint_only(path: Path, law, target: Target, start: np.ndarray,
+                    settings: ReachSettings) -> float:
+    """Time [s] of ``open_recording`` (stream, file, blueprint) and ``close_recording``."""
+    begin = time.perf_counter()
+    stream = open_recording(path, recording_id(law, target, start, settings),
+                            float(np.max(law.limits.velocity)))
+    close_recording(stream)
+    del stream
+    release_threads()
+    return time.perf_counter() - begin
 
 
 def _phases(path: Path, law, target: Target, start: np.ndarray, settings: ReachSettings,
