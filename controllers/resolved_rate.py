@@ -9,7 +9,7 @@ command:
 3. Task: error -> desired twist (gain [1/s]); keep the masked rows.
 4. Inverse policy: gains ``g_i`` so that ``q_dot = V diag(g) U^T x_dot``; the
    task-space speed limits apply to the twist this command produces.
-5. Null space: posture and joint-limit avoidance moved through ``V_null V_null^T``.
+5. Null space: posture and joint-limit avoidance moved through ``I - V_r V_r^T``.
 6. Guards (when guarded): singularity, velocity caps, position limits,
    acceleration caps, in that order (``controllers/guards.py``).
 
@@ -209,13 +209,12 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
         info[I_NEEDS_RATE] = -1.0
         return np.concatenate((q, q, q, info))
     jacobian = jacobian_full[:task_rows]
-    # 2. SVD every step, on the masked Jacobian.
+    # 2. SVD every step, on the masked Jacobian: U (m, m), sigma (k,), Vt (k, n).
     U, sigma, Vt = decompose(jacobian)
     k = sigma.shape[0]
     m = U.shape[0]
     n_linear = min(m, 3)
     U_k = U[:, :k]
-    Vt_k = Vt[:k]
     lower, upper, velocity = table[_LOWER], table[_UPPER], table[_VELOCITY]
     acceleration = table[_ACCELERATION]
     # 3. Task error -> desired twist, masked rows only.
@@ -247,7 +246,7 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
     transmission = sigma * gains
     demanded = coefficients * twist_speed_scale(_mul(U_k, transmission * coefficients),
                                                 n_linear, p[P_MAX_LINEAR], p[P_MAX_ANGULAR])
-    qdot_task = _tmul(Vt_k, gains * demanded)
+    qdot_task = _tmul(Vt, gains * demanded)
     if p[P_GUARDED] == 0.0:  # textbook law: q_dot = J+ x_dot, nothing else.
         return _pack(qdot_task, qdot_task, np.zeros_like(q), info, twist, sigma, position, U,
                      Vt)
@@ -278,7 +277,7 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
         # The speed limits apply again to what the capped command produces.
         limited = limited * twist_speed_scale(_mul(U_k, transmission * limited), n_linear,
                                               p[P_MAX_LINEAR], p[P_MAX_ANGULAR])
-        qdot = _tmul(Vt_k, gains * limited) + qdot_null
+        qdot = _tmul(Vt, gains * limited) + qdot_null
 
     # 6b. One direction-keeping scale for the velocity caps.
     qdot, info[I_VELOCITY] = guards.velocity_cap(qdot, velocity)
