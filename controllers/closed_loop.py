@@ -264,7 +264,8 @@ def _loop(controller: Controller, simulation: Simulation, target: Target, steps:
     solve = row_solver(controller)
     rows, qs, measured = steps.rows, steps.q, steps.qdot_measured
     n = layout.n
-    errors = slice(layout.info + I_POSITION_ERROR, layout.info + I_ORIENTATION_ERROR + 1)
+    position_errors = rows[:, layout.info + I_POSITION_ERROR]  # column views
+    orientation_errors = rows[:, layout.info + I_ORIENTATION_ERROR]
     position_tolerance = settings.position_tolerance
     orientation_tolerance = settings.orientation_tolerance
     within = 0
@@ -281,23 +282,22 @@ def _loop(controller: Controller, simulation: Simulation, target: Target, steps:
         done[0] = i + 1
 
         # End conditions: settled inside tolerance, or stalled outside it.
-        position_error, orientation_error = row[errors].tolist()
-        inside = (position_error <= position_tolerance
-                  and orientation_error <= orientation_tolerance)
+        inside = (position_errors[i] <= position_tolerance
+                  and orientation_errors[i] <= orientation_tolerance)
         within = within + 1 if inside else 0
         if within >= settle_steps:
             return "reached"
-        if not inside and i >= stall_steps and _stalled(rows, layout, i, stall_steps, settings):
+        if not inside and i >= stall_steps and _stalled(position_errors, orientation_errors, i,
+                                                        stall_steps, settings):
             return "stalled"
     return "timeout"
 
 
-def _stalled(rows: np.ndarray, layout: RowLayout, i: int, window: int,
+def _stalled(position_errors: np.ndarray, orientation_errors: np.ndarray, i: int, window: int,
              settings: ReachSettings) -> bool:
     """True when neither error has improved enough over the last ``window`` steps."""
-    position, orientation = layout.info + I_POSITION_ERROR, layout.info + I_ORIENTATION_ERROR
-    progress = rows[i - window, position] - rows[i, position]
-    turned = rows[i - window, orientation] - rows[i, orientation]
+    progress = position_errors[i - window] - position_errors[i]
+    turned = orientation_errors[i - window] - orientation_errors[i]
     return progress < settings.stall_progress and turned < 10 * settings.stall_progress
 
 
