@@ -22,7 +22,6 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from controllers.batch_kinematics import BatchKinematics
 from controllers.closed_loop import ReachRun
@@ -93,6 +92,34 @@ def ellipsoid_axes(jacobian_linear: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return rotations, padded
 
 
+def quaternions_xyzw(rotations: np.ndarray) -> np.ndarray:
+    """Unit quaternions ``xyzw`` of a stack of rotation matrices (F, 3, 3), det = +1.
+
+    The method scipy's ``Rotation.from_matrix`` uses (from the largest of the
+    trace and the diagonal: no cancellation), vectorised without its set-up cost.
+    """
+    count = rotations.shape[0]
+    diagonal = np.einsum("fii->fi", rotations)
+    decision = np.concatenate([diagonal, diagonal.sum(axis=1, keepdims=True)], axis=1)
+    choice = decision.argmax(axis=1)
+    quaternions = np.empty((count, 4))
+    rows = np.arange(count)
+    axis = choice < 3  # a diagonal entry is the largest: start from that axis
+    i = choice[axis]
+    j, k = (i + 1) % 3, (i + 2) % 3
+    r = rotations[axis]
+    f = rows[axis]
+    sub = np.arange(f.shape[0])
+    quaternions[f, i] = 1.0 - decision[f, 3] + 2.0 * r[sub, i, i]
+    quaternions[f, j] = r[sub, j, i] + r[sub, i, j]
+    quaternions[f, k] = r[sub, k, i] + r[sub, i, k]
+    quaternions[f, 3] = r[sub, k, j] - r[sub, j, k]
+    r = rotations[~axis]  # the trace is the largest
+    quaternions[~axis] = np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0],
+                                   r[:, 1, 0] - r[:, 0, 1], 1.0 + decision[~axis, 3]], axis=1)
+    return quaternions / np.linalg.norm(quaternions, axis=1, keepdims=True)
+
+
 def compute_frames(run: ReachRun, kinematics: Kinematics, every: int = 10,
                    limits: Limits | None = None, params: ControllerParams | None = None
                    ) -> ReachFrames:
@@ -129,7 +156,7 @@ def compute_frames(run: ReachRun, kinematics: Kinematics, every: int = 10,
     half_sizes = ELLIPSOID_JOINT_STEP * sigma
     if len(linear_rows) == 2:
         half_sizes[:, 2] = PLANAR_THICKNESS
-    quaternions = Rotation.from_matrix(rotations).as_quat()
+    quaternions = quaternions_xyzw(rotations)
     self_motion = np.einsum("fpij,fj->fpi", jacobians[:, :n], trace.qdot_null[steps])
     self_motion *= ARROW_HORIZON
     unprojected = np.zeros((steps.shape[0], 3))

@@ -275,8 +275,9 @@ def log_reach(stream: rr.RecordingStream, run: ReachRun, controller: Controller,
     """
     trace = run.trace
     steps = np.arange(run.steps)
-    indexes = _indexes(steps, trace.t)
-    ends = _indexes(steps[[0, -1]], trace.t[[0, -1]])  # constant lines: first and last step
+    nanoseconds = _nanoseconds(trace.t)
+    indexes = _indexes(steps, nanoseconds)
+    ends = _indexes(steps[[0, -1]], nanoseconds[[0, -1]])  # constant lines: first and last step
     caps = run.velocity_caps
     for path, values in (
             # Joint rates: commanded, demanded (before the guards), measured.
@@ -299,8 +300,8 @@ def log_reach(stream: rr.RecordingStream, run: ReachRun, controller: Controller,
 
     events = detect_events(trace, caps, controller.params.sigma_guard,
                            tuple(controller.robot.joint_names), run.end_reason)
-    _log_events(stream, events, trace.t)
-    _log_frames(stream, run, controller, frame_every)
+    _log_events(stream, events, nanoseconds)
+    _log_frames(stream, run, controller, frame_every, nanoseconds)
     return events
 
 
@@ -328,9 +329,13 @@ def spawn_viewer(path: Path, stderr: TextIO | None = None) -> subprocess.Popen |
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
-def _indexes(steps: np.ndarray, t: np.ndarray) -> list[rr.TimeColumn]:
-    """Both timelines; ``t`` [s] to the nearest nanosecond (rerun would truncate)."""
-    nanoseconds = np.round(np.asarray(t) * 1e9).astype("timedelta64[ns]")
+def _nanoseconds(t: np.ndarray) -> np.ndarray:
+    """Times ``t`` [s] to the nearest nanosecond (rerun would truncate)."""
+    return np.round(np.asarray(t) * 1e9).astype("timedelta64[ns]")
+
+
+def _indexes(steps: np.ndarray, nanoseconds: np.ndarray) -> list[rr.TimeColumn]:
+    """Both timelines: ``step`` and ``sim_time`` (``_nanoseconds``)."""
     return [rr.TimeColumn(paths.STEP_TIMELINE, sequence=steps),
             rr.TimeColumn(paths.SIM_TIME_TIMELINE, duration=nanoseconds)]
 
@@ -387,12 +392,13 @@ _MARKERS = {  # kind -> (entity, marker shape, colour)
 }
 
 
-def _log_events(stream: rr.RecordingStream, events: list[Event], t: np.ndarray) -> None:
+def _log_events(stream: rr.RecordingStream, events: list[Event], nanoseconds: np.ndarray
+                ) -> None:
     """The text log at ``/events`` and one marker series per marker entity."""
     if not events:
         return
     steps = np.array([event.step for event in events])
-    stream.send_columns(paths.EVENTS, indexes=_indexes(steps, t[steps]),
+    stream.send_columns(paths.EVENTS, indexes=_indexes(steps, nanoseconds[steps]),
                         columns=rr.TextLog.columns(text=[event.text for event in events],
                                                    level=[event.level for event in events]))
     by_path: dict[str, list[Event]] = {}
@@ -406,49 +412,62 @@ def _log_events(stream: rr.RecordingStream, events: list[Event], t: np.ndarray) 
         keep = np.append(marker_steps[1:] != marker_steps[:-1], True)
         kept = [event for event, kept in zip(group, keep, strict=True) if kept]
         # Each marker row carries its style (the shape and colour of its own kind).
-        stream.send_columns(path, indexes=_indexes(marker_steps[keep], t[marker_steps[keep]]),
+        styles = [_marker_style(" / ".join(kinds), event.kind) for event in kept]
+        style_columns = [_ArrowColumn(descriptor, pa.concat_arrays([row[i][1] for row in styles]))
+                         for i, (descriptor, _) in enumerate(styles[0])]
+        stream.send_columns(path, indexes=_indexes(marker_steps[keep],
+                                                   nanoseconds[marker_steps[keep]]),
                             columns=[_scalar_column(np.array([event.value for event in kept])),
-                                     *rr.SeriesPoints.columns(
-                                         names=[" / ".join(kinds)] * len(kept),
-                                         markers=[_MARKERS[event.kind][1] for event in kept],
-                                         marker_sizes=[6.0] * len(kept),
-                                         colors=[_MARKERS[event.kind][2] for event in kept])])
+                                     *style_columns])
+
+
+@functools.lru_cache(maxsize=64)
+def _marker_style(name: str, kind: str) -> tuple[tuple[rr.ComponentDescriptor, pa.Array], ...]:
+    """One row of ``SeriesPoints`` for a marker of ``kind`` in the series ``name``, in Arrow."""
+    shape, color = _MARKERS[kind][1:]
+    return tuple((column.component_descriptor(), column.as_arrow_array())
+                 for column in rr.SeriesPoints.columns(names=[name], markers=[shape],
+                                                      marker_sizes=[6.0], colors=[color]))
 
 
 def _log_frames(stream: rr.RecordingStream, run: ReachRun, controller: Controller,
-                frame_every: int) -> None:
+                frame_every: int, nanoseconds: np.ndarray) -> None:
     """The decimated 3D frames (arm, TCP, ellipsoid, null-space arrows) and the TCP trail."""
     kinematics = getattr(controller, "kinematics", None) or Kinematics(controller.robot)
     frames = compute_frames(run, kinematics, frame_every, controller.limits, controller.params)
     count, n = frames.self_motion.shape[:2]
-    indexes = _indexes(frames.steps, run.trace.t[frames.steps])
+    indexes = _indexes(frames.steps, nanoseconds[frames.steps])
     stream.log(paths.TCP_TRAIL, rr.LineStrips3D([run.trace.tcp_position], radii=[0.004],
                                                 colors=[(255, 127, 14)]), static=True)
     # Each row carries its radius and colour (one chunk an entity, no separate style chunk).
     joints = count * n
+
+    def rgba(red: int, green: int, blue: int, alpha: int = 255, rows: int = count) -> np.ndarray:
+        return np.full(rows, (red << 24) | (green << 16) | (blue << 8) | alpha, np.uint32)
+
     stream.send_columns(paths.LINKS, indexes=indexes, columns=rr.LineStrips3D.columns(
         strips=frames.points, radii=np.full(count, LINK_RADIUS, np.float32),
-        colors=np.tile(np.array([70, 110, 200], np.uint8), (count, 1))))
+        colors=rgba(70, 110, 200)))
     stream.send_columns(paths.JOINTS, indexes=indexes, columns=rr.Points3D.columns(
         positions=frames.points[:, 1:n + 1].reshape(-1, 3),
         radii=np.full(joints, LINK_RADIUS * 1.3, np.float32),
-        colors=np.tile(np.array([40, 40, 40], np.uint8), (joints, 1))).partition([n] * count))
+        colors=rgba(40, 40, 40, rows=joints)).partition([n] * count))
     stream.send_columns(paths.TCP, indexes=indexes, columns=rr.Points3D.columns(
         positions=frames.tcp, radii=np.full(count, 0.02, np.float32),
-        colors=np.tile(np.array([255, 127, 14], np.uint8), (count, 1))))
+        colors=rgba(255, 127, 14)))
     stream.send_columns(paths.ELLIPSOID, indexes=indexes, columns=rr.Ellipsoids3D.columns(
         centers=frames.tcp, half_sizes=frames.ellipsoid_half_sizes,
         quaternions=frames.ellipsoid_quaternions,
-        colors=np.tile(np.array([148, 103, 189, 160], np.uint8), (count, 1))))
+        colors=rgba(148, 103, 189, 160)))
     stream.send_columns(paths.NULL_SELF_MOTION, indexes=indexes, columns=rr.Arrows3D.columns(
         origins=frames.points[:, 1:n + 1].reshape(-1, 3),
         vectors=frames.self_motion.reshape(-1, 3), radii=np.full(joints, 0.008, np.float32),
-        colors=np.tile(np.array([23, 190, 207], np.uint8), (joints, 1))).partition([n] * count))
+        colors=rgba(23, 190, 207, rows=joints)).partition([n] * count))
     if controller.params.guarded:  # the unguarded laws have no null-space objective
         stream.send_columns(paths.NULL_UNPROJECTED, indexes=indexes, columns=rr.Arrows3D.columns(
             origins=frames.tcp, vectors=frames.unprojected,
             radii=np.full(count, 0.008, np.float32),
-            colors=np.tile(np.array([227, 119, 194], np.uint8), (count, 1))))
+            colors=rgba(227, 119, 194)))
 
 
 def _log_failure(stream: rr.RecordingStream, error: BaseException, run: ReachRun | None
@@ -456,7 +475,8 @@ def _log_failure(stream: rr.RecordingStream, error: BaseException, run: ReachRun
     """An ERROR event saying why the recording is incomplete, at the last step run."""
     step, t = (run.steps - 1, float(run.trace.t[-1])) if run is not None else (0, 0.0)
     reason = "interrupted (Ctrl-C)" if isinstance(error, KeyboardInterrupt) else "failed"
-    stream.send_columns(paths.EVENTS, indexes=_indexes(np.array([step]), np.array([t])),
+    stream.send_columns(paths.EVENTS, indexes=_indexes(np.array([step]),
+                                                            _nanoseconds(np.array([t]))),
                         columns=rr.TextLog.columns(
                             text=[f"recording {reason}: {type(error).__name__}: {error}"],
                             level=["ERROR"]))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
+from scipy.spatial.transform import Rotation
 
 from controllers.batch_kinematics import BatchKinematics
 from controllers.closed_loop import ReachTrace, run_reach
@@ -16,6 +17,7 @@ from controllers.reach_frames import (
     compute_frames,
     ellipsoid_axes,
     frame_steps,
+    quaternions_xyzw,
 )
 from controllers.task import Target
 from models import Kinematics, get_robot
@@ -112,3 +114,11 @@ def test_detect_events_on_a_made_up_trace():
     spike, prevented = events[0], events[2]
     assert "1.5x its cap" in spike.text and spike.value == 3.0
     assert "2x its cap" in prevented.text and prevented.value == 4.0
+
+
+def test_quaternions_equal_scipys():
+    rotations = np.concatenate([Rotation.random(500, random_state=3).as_matrix(),
+                                np.eye(3)[None], np.diag([1.0, -1.0, -1.0])[None],
+                                np.diag([-1.0, 1.0, -1.0])[None], np.diag([-1.0, -1.0, 1.0])[None]])
+    np.testing.assert_allclose(quaternions_xyzw(rotations),
+                               Rotation.from_matrix(rotations).as_quat(), atol=1e-15)
