@@ -14,35 +14,43 @@ import rerun.blueprint as rrb
 STEP_TIMELINE = "step"
 SIM_TIME_TIMELINE = "sim_time"
 
-# Joint rates [rad/s], one series per joint (named after the joint).
-QDOT = "/joints/qdot/commanded"
-QDOT_DEMANDED = "/joints/qdot/demanded"
-QDOT_MEASURED = "/joints/qdot/measured"
+# Every per-step signal is a column block of one entity per panel (``STEP_SERIES``): each
+# entity costs its own row ids and timelines in the file (~0.2 ms a recording at 1879 steps),
+# so the signals of a panel share one, told apart by their series names.
+
+# Joint rates [rad/s]: commanded, demanded (before the guards), measured, n series each.
+QDOT = "/joints/qdot/rates"
 #: The joints' velocity caps, +cap_i then -cap_i: 2 n series, on the first and last step.
 CAPS = "/joints/qdot/caps"
 SPIKE_MARKERS = "/joints/qdot/spike"
 SPIKE_PREVENTED_MARKERS = "/joints/qdot/spike_prevented"
 HALT_MARKERS = "/joints/qdot/halt"
 
-# SVD of the masked Jacobian.
-SIGMA = "/svd/sigma"
+# SVD of the masked Jacobian: the singular values, the manipulability, the damping applied.
+SVD_VALUES = "/svd/values"
 SIGMA_GUARD = "/svd/sigma_guard"
 SIGMA_CROSSING_MARKERS = "/svd/sigma_crossing"
-MANIPULABILITY = "/svd/manipulability"
-DAMPING = "/svd/damping"
 CONDITION = "/svd/condition"
 
 # Guards: one scale per guard, in ``GUARD_NAMES`` order.
 GUARD_SCALES = "/guards/scale"
 GUARD_MARKERS = "/guards/singularity_events"
 
-# Null space.
-QDOT_NULL = "/null_space/qdot"
-NULL_LEAK = "/null_space/leak"
+# Null space: q_dot_null per joint, then the leak |J q_dot_null|.
+NULL_SPACE = "/null_space/motion"
 
-# Task error.
-POSITION_ERROR = "/task/position_error"
-ORIENTATION_ERROR = "/task/orientation_error"
+# Task error: position [m], orientation [rad].
+TASK_ERROR = "/task/error"
+
+#: Each per-step entity and the ``ReachTrace`` fields it holds, in column order.
+STEP_SERIES = {
+    QDOT: ("qdot", "qdot_demanded", "qdot_measured"),
+    SVD_VALUES: ("sigma", "manipulability", "damping"),
+    CONDITION: ("condition",),
+    GUARD_SCALES: ("scales",),
+    NULL_SPACE: ("qdot_null", "leak"),
+    TASK_ERROR: ("position_error", "orientation_error"),
+}
 
 # Event log (rr.TextLog).
 EVENTS = "/events"

@@ -1,8 +1,11 @@
 """Rerun recordings of a reach: every control step's signals, the 3D arm, the events.
 
 Nothing is logged inside the control loop: the loop fills its ``ReachTrace``
-arrays and, once the run is over, each signal goes out as one column
-(``send_columns``) on the ``step`` and ``sim_time`` timelines. The 3D frames
+arrays and, once the run is over, each signal goes out as one column block
+(``send_columns``, the signals of one panel in one entity) on the ``step`` and
+``sim_time`` timelines. Per file, rerun's cost is mostly per chunk (an entity's
+row ids, timelines and footer entry), so the styles travel with the data where
+they can and the blueprint's and setup's chunks are built once per process. The 3D frames
 are recomputed from the recorded ``q`` every ``frame_every`` steps
 (``controllers/reach_frames.py``); events are found in the trace
 (``controllers/events.py``); entity paths and the viewer layout stored in the
@@ -223,15 +226,28 @@ def log_setup(stream: rr.RecordingStream, controller: Controller, target: Target
 
 @functools.lru_cache(maxsize=16)
 def _setup_chunks(joint_names: tuple[str, ...], k: int) -> tuple[Chunk, ...]:
-    """Static chunks: each per-step series' names, colours and widths; the world frame (z up)."""
-    styles = [(paths.QDOT, [f"{name} commanded" for name in joint_names], 2.0, 255),
-              (paths.QDOT_DEMANDED, [f"{name} demanded" for name in joint_names], 1.0, 150),
-              (paths.QDOT_MEASURED, [f"{name} measured" for name in joint_names], 1.0, 150),
-              (paths.SIGMA, [f"sigma_{j + 1}" for j in range(k)], 2.0, 255),
-              (paths.GUARD_SCALES, list(GUARD_NAMES), 1.5, 255),
-              (paths.QDOT_NULL, [f"{name} null" for name in joint_names], 1.5, 255)]
-    chunks = [Chunk.from_columns(path, [], _series_lines(names, width, alpha))
-              for path, names, width, alpha in styles]
+    """Static chunks: the per-step series' names, colours and widths; the world frame (z up).
+
+    Series of the same joint share its colour (commanded thick, demanded and
+    measured thin and lighter); the other series take the palette in order.
+    """
+    n = len(joint_names)
+    joints = _colors(n)
+    light = _colors(n, 150)
+    others = _colors(k + 2)
+    styles = {  # entity -> (names, widths, colours), in the columns' order (``STEP_SERIES``)
+        paths.QDOT: ([f"{name} {kind}" for kind in ("commanded", "demanded", "measured")
+                      for name in joint_names],
+                     [2.0] * n + [1.0] * (2 * n), np.concatenate([joints, light, light])),
+        paths.SVD_VALUES: ([f"sigma_{j + 1}" for j in range(k)] + ["manipulability", "damping"],
+                           [2.0] * k + [1.5, 1.5], others),
+        paths.GUARD_SCALES: (list(GUARD_NAMES), [1.5] * len(GUARD_NAMES),
+                             _colors(len(GUARD_NAMES))),
+        paths.NULL_SPACE: ([f"{name} null" for name in joint_names] + ["leak |J qdot_null|"],
+                           [1.5] * (n + 1), _colors(n + 1)),
+        paths.TASK_ERROR: (["position [m]", "orientation [rad]"], [1.5, 1.5], _colors(2)),
+    }
+    chunks = [Chunk.from_columns(path, [], _series_lines(*style)) for path, style in styles.items()]
     chunks.append(_static_chunk(paths.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP))
     return tuple(chunks)
 
@@ -248,20 +264,20 @@ def _row(entity) -> list[rr.ComponentColumn]:
     return [batch.partition([len(batch.as_arrow_array())]) for batch in batches]
 
 
-def _series_lines(names: list[str], width: float, alpha: int = 255, rows: int = 1
+def _series_lines(names: list[str], widths: list[float], colors: np.ndarray, rows: int = 1
                   ) -> rr.ComponentColumnList:
-    """``SeriesLines`` columns: the same names, widths and colours (by index) on ``rows`` rows."""
+    """``SeriesLines`` columns: one name, width [px] and RGBA colour a series, on ``rows`` rows."""
     count = len(names)
-    return rr.SeriesLines.columns(names=names * rows, widths=[width] * (count * rows),
-                                  colors=np.tile(_colors(count, alpha), (rows, 1))
-                                  ).partition([count] * rows)
+    return rr.SeriesLines.columns(names=list(names) * rows, widths=list(widths) * rows,
+                                  colors=np.tile(colors, (rows, 1))).partition([count] * rows)
 
 
 def log_reach(stream: rr.RecordingStream, run: ReachRun, controller: Controller,
               frame_every: int = FRAME_EVERY) -> list[Event]:
     """Log a finished run: every per-step signal, the events and the 3D frames.
 
-    One ``send_columns`` per signal; call ``log_setup`` first for the names and styles.
+    One ``send_columns`` per panel's signals (``paths.STEP_SERIES``); call ``log_setup``
+    first for the names and styles.
 
     Args:
         stream: An open recording.
@@ -279,23 +295,16 @@ def log_reach(stream: rr.RecordingStream, run: ReachRun, controller: Controller,
     indexes = _indexes(steps, nanoseconds)
     ends = _indexes(steps[[0, -1]], nanoseconds[[0, -1]])  # constant lines: first and last step
     caps = run.velocity_caps
-    for path, values in (
-            # Joint rates: commanded, demanded (before the guards), measured.
-            (paths.QDOT, trace.qdot), (paths.QDOT_DEMANDED, trace.qdot_demanded),
-            (paths.QDOT_MEASURED, trace.qdot_measured),
-            # SVD of the masked Jacobian and what the inverse policy did with it.
-            (paths.SIGMA, trace.sigma), (paths.MANIPULABILITY, trace.manipulability),
-            (paths.DAMPING, trace.damping), (paths.CONDITION, trace.condition),
-            # Guards, null space, task error.
-            (paths.GUARD_SCALES, trace.scales), (paths.QDOT_NULL, trace.qdot_null),
-            (paths.NULL_LEAK, trace.leak), (paths.POSITION_ERROR, trace.position_error),
-            (paths.ORIENTATION_ERROR, trace.orientation_error)):
-        _send_scalars(stream, path, indexes, values)
+    # One column block a signal, one entity a panel (``paths.STEP_SERIES``).
+    for path, fields in paths.STEP_SERIES.items():
+        _send_scalars(stream, path, indexes, np.column_stack([getattr(trace, field)
+                                                              for field in fields]))
     # The caps as lines: +cap_i then -cap_i on the first and last step, styled on both rows.
     names = [f"{name} {sign}cap" for sign in "+-" for name in controller.robot.joint_names]
     stream.send_columns(paths.CAPS, indexes=ends, columns=[
         _scalar_column(np.tile(np.concatenate([caps, -caps]), (2, 1))),
-        *_series_lines(names, 1.0, 90, rows=2)])
+        *_series_lines(names, [1.0] * len(names), np.tile(_colors(len(caps), 90), (2, 1)),
+                       rows=2)])
     _send_scalars(stream, paths.SIGMA_GUARD, ends, np.full(2, controller.params.sigma_guard))
 
     events = detect_events(trace, caps, controller.params.sigma_guard,
@@ -440,34 +449,62 @@ def _log_frames(stream: rr.RecordingStream, run: ReachRun, controller: Controlle
     stream.log(paths.TCP_TRAIL, rr.LineStrips3D([run.trace.tcp_position], radii=[0.004],
                                                 colors=[(255, 127, 14)]), static=True)
     # Each row carries its radius and colour (one chunk an entity, no separate style chunk).
-    joints = count * n
+    joints = frames.points[:, 1:n + 1].reshape(-1, 3)
+    per_joint = [n] * count
 
-    def rgba(red: int, green: int, blue: int, alpha: int = 255, rows: int = count) -> np.ndarray:
-        return np.full(rows, (red << 24) | (green << 16) | (blue << 8) | alpha, np.uint32)
+    def style(archetype: type, radius: float | None, rgba: tuple[int, ...], rows: int = count,
+              lengths: list[int] | None = None) -> list[rr.ComponentColumn]:
+        red, green, blue, alpha = (*rgba, 255)[:4]
+        color = np.full(rows, (red << 24) | (green << 16) | (blue << 8) | alpha, np.uint32)
+        columns = [_component_column(archetype, "colors", color, lengths)]
+        if radius is not None:
+            columns.append(_component_column(archetype, "radii",
+                                             np.full(rows, radius, np.float32), lengths))
+        return columns
 
-    stream.send_columns(paths.LINKS, indexes=indexes, columns=rr.LineStrips3D.columns(
-        strips=frames.points, radii=np.full(count, LINK_RADIUS, np.float32),
-        colors=rgba(70, 110, 200)))
-    stream.send_columns(paths.JOINTS, indexes=indexes, columns=rr.Points3D.columns(
-        positions=frames.points[:, 1:n + 1].reshape(-1, 3),
-        radii=np.full(joints, LINK_RADIUS * 1.3, np.float32),
-        colors=rgba(40, 40, 40, rows=joints)).partition([n] * count))
-    stream.send_columns(paths.TCP, indexes=indexes, columns=rr.Points3D.columns(
-        positions=frames.tcp, radii=np.full(count, 0.02, np.float32),
-        colors=rgba(255, 127, 14)))
-    stream.send_columns(paths.ELLIPSOID, indexes=indexes, columns=rr.Ellipsoids3D.columns(
-        centers=frames.tcp, half_sizes=frames.ellipsoid_half_sizes,
-        quaternions=frames.ellipsoid_quaternions,
-        colors=rgba(148, 103, 189, 160)))
-    stream.send_columns(paths.NULL_SELF_MOTION, indexes=indexes, columns=rr.Arrows3D.columns(
-        origins=frames.points[:, 1:n + 1].reshape(-1, 3),
-        vectors=frames.self_motion.reshape(-1, 3), radii=np.full(joints, 0.008, np.float32),
-        colors=rgba(23, 190, 207, rows=joints)).partition([n] * count))
+    lines, points, arrows = rr.LineStrips3D, rr.Points3D, rr.Arrows3D
+    stream.send_columns(paths.LINKS, indexes=indexes, columns=[
+        _component_column(lines, "strips", frames.points),
+        *style(lines, LINK_RADIUS, (70, 110, 200))])
+    stream.send_columns(paths.JOINTS, indexes=indexes, columns=[
+        _component_column(points, "positions", joints, per_joint),
+        *style(points, LINK_RADIUS * 1.3, (40, 40, 40), count * n, per_joint)])
+    stream.send_columns(paths.TCP, indexes=indexes, columns=[
+        _component_column(points, "positions", frames.tcp),
+        *style(points, 0.02, (255, 127, 14))])
+    stream.send_columns(paths.ELLIPSOID, indexes=indexes, columns=[
+        _component_column(rr.Ellipsoids3D, "centers", frames.tcp),
+        _component_column(rr.Ellipsoids3D, "half_sizes", frames.ellipsoid_half_sizes),
+        _component_column(rr.Ellipsoids3D, "quaternions", frames.ellipsoid_quaternions),
+        *style(rr.Ellipsoids3D, None, (148, 103, 189, 160))])
+    stream.send_columns(paths.NULL_SELF_MOTION, indexes=indexes, columns=[
+        _component_column(arrows, "origins", joints, per_joint),
+        _component_column(arrows, "vectors", frames.self_motion.reshape(-1, 3), per_joint),
+        *style(arrows, 0.008, (23, 190, 207), count * n, per_joint)])
     if controller.params.guarded:  # the unguarded laws have no null-space objective
-        stream.send_columns(paths.NULL_UNPROJECTED, indexes=indexes, columns=rr.Arrows3D.columns(
-            origins=frames.tcp, vectors=frames.unprojected,
-            radii=np.full(count, 0.008, np.float32),
-            colors=rgba(227, 119, 194)))
+        stream.send_columns(paths.NULL_UNPROJECTED, indexes=indexes, columns=[
+            _component_column(arrows, "origins", frames.tcp),
+            _component_column(arrows, "vectors", frames.unprojected),
+            *style(arrows, 0.008, (227, 119, 194))])
+
+
+@functools.lru_cache(maxsize=64)
+def _component_type(archetype: type, field: str) -> tuple[rr.ComponentDescriptor, type]:
+    """The descriptor of ``archetype``'s ``field`` and its component batch class."""
+    descriptor = getattr(archetype, f"descriptor_{field}")()
+    name = descriptor.component_type.rsplit(".", 1)[-1]
+    return descriptor, getattr(rr.components, f"{name}Batch")
+
+
+def _component_column(archetype: type, field: str, values: np.ndarray,
+                      lengths: list[int] | None = None) -> rr.ComponentColumn:
+    """One component of ``archetype`` as a column: one value a row, or ``lengths`` a row.
+
+    What ``archetype.columns(field=values)`` builds, without validating every
+    other field of the archetype (~50 us an entity).
+    """
+    descriptor, batch = _component_type(archetype, field)
+    return rr.ComponentColumn(descriptor, batch(values), lengths=lengths)
 
 
 def _log_failure(stream: rr.RecordingStream, error: BaseException, run: ReachRun | None

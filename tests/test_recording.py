@@ -96,25 +96,44 @@ def far_guarded(tmp_path_factory):
     return _record(tmp_path_factory.mktemp("far"), "guarded", None, robot.demo_target[:2])
 
 
-SERIES = {  # entity -> trace field
-    paths.QDOT: "qdot", paths.QDOT_DEMANDED: "qdot_demanded", paths.QDOT_MEASURED: "qdot_measured",
-    paths.SIGMA: "sigma", paths.GUARD_SCALES: "scales", paths.QDOT_NULL: "qdot_null",
-    paths.NULL_LEAK: "leak", paths.MANIPULABILITY: "manipulability",
-    paths.CONDITION: "condition", paths.DAMPING: "damping",
-    paths.POSITION_ERROR: "position_error", paths.ORIENTATION_ERROR: "orientation_error",
-}
+def _blocks(run, fields) -> list[tuple[str, slice]]:
+    """Each trace field of an entity's columns and where it sits in them."""
+    blocks, start = [], 0
+    for field in fields:
+        array = getattr(run.trace, field)
+        width = 1 if array.ndim == 1 else array.shape[1]
+        blocks.append((field, slice(start, start + width)))
+        start += width
+    return blocks
 
 
 @pytest.mark.parametrize("which", ["singular_pinv", "singular_guarded"])
 def test_recorded_series_equal_the_trace_step_for_step(which, request):
     path, run, _ = request.getfixturevalue(which)
-    for entity, field in SERIES.items():
+    for entity, fields in paths.STEP_SERIES.items():
         steps, times, values = _series(path, entity)
-        expected = getattr(run.trace, field)
         np.testing.assert_array_equal(steps, np.arange(run.steps), err_msg=entity)
         np.testing.assert_array_equal(times, np.round(run.trace.t * 1e9).astype(int))
-        got = np.array(values, dtype=float).reshape(expected.shape)
-        assert np.array_equal(got, expected), entity  # exact, float64 round trip
+        got = np.array(values, dtype=float)
+        blocks = _blocks(run, fields)
+        assert got.shape == (run.steps, blocks[-1][1].stop), entity
+        for field, columns in blocks:
+            expected = getattr(run.trace, field)
+            assert np.array_equal(got[:, columns].reshape(expected.shape), expected), field
+
+
+def test_every_series_is_named(singular_guarded):
+    path, run, law = singular_guarded
+    static = {chunk.entity_path: chunk.to_record_batch() for chunk in RrdReader(path).stream()
+              if chunk.is_static}
+    for entity in paths.STEP_SERIES:
+        if entity == paths.CONDITION:  # one series, named after its entity
+            continue
+        names = static[entity].column("SeriesLines:names").to_pylist()[0]
+        assert len(names) == len(_series(path, entity)[2][0]), entity
+    names = static[paths.QDOT].column("SeriesLines:names").to_pylist()[0]
+    assert names[:2] == [f"{name} commanded" for name in law.robot.joint_names]
+    assert names[-1] == f"{law.robot.joint_names[-1]} measured"
 
 
 def test_caps_and_threshold_lines_span_the_run(singular_guarded):
@@ -231,8 +250,9 @@ def test_recording_does_not_change_the_numbers(tmp_path, monkeypatch):
     without, with_recording = runs
     for field in ReachTrace._fields:
         assert np.array_equal(getattr(without.trace, field), getattr(with_recording.trace, field))
-    steps, values = _scalars(tmp_path / "r.rrd", paths.QDOT)
-    assert np.array_equal(values, with_recording.trace.qdot)
+    steps, values = _scalars(tmp_path / "r.rrd", paths.QDOT)  # commanded, demanded, measured
+    assert np.array_equal(values[:, :with_recording.trace.qdot.shape[1]],
+                          with_recording.trace.qdot)
 
 
 class _FailAt:
