@@ -218,8 +218,11 @@ def log_setup(stream: rr.RecordingStream, controller: Controller, target: Target
     (``_setup_chunks``) and sent with the target in one call.
     """
     k = min(len(TASK_ROWS[controller.mask]), controller.robot.nq)
-    target_chunk = _static_chunk(paths.TARGET, rr.Points3D(
-        [target.position], radii=[0.03], colors=[(44, 160, 44)], labels=["target"]))
+    target_chunk = Chunk.from_columns(paths.TARGET, [], [
+        _component_column(rr.Points3D, "positions", np.reshape(target.position, (1, 3)), [1]),
+        _component_column(rr.Points3D, "radii", np.array([0.03], np.float32), [1]),
+        _component_column(rr.Points3D, "colors", np.array([0x2CA02CFF], np.uint32), [1]),
+        _component_column(rr.Points3D, "labels", ["target"], [1])])
     rr.send_chunks([*_setup_chunks(tuple(controller.robot.joint_names), k), target_chunk],
                    recording=stream)
 
@@ -446,8 +449,10 @@ def _log_frames(stream: rr.RecordingStream, run: ReachRun, controller: Controlle
     frames = compute_frames(run, kinematics, frame_every, controller.limits, controller.params)
     count, n = frames.self_motion.shape[:2]
     indexes = _indexes(frames.steps, nanoseconds[frames.steps])
-    stream.log(paths.TCP_TRAIL, rr.LineStrips3D([run.trace.tcp_position], radii=[0.004],
-                                                colors=[(255, 127, 14)]), static=True)
+    stream.send_columns(paths.TCP_TRAIL, indexes=[], columns=[  # static: the whole path
+        _component_column(rr.LineStrips3D, "strips", [run.trace.tcp_position], [1]),
+        _component_column(rr.LineStrips3D, "radii", np.array([0.004], np.float32), [1]),
+        _component_column(rr.LineStrips3D, "colors", np.array([0xFF7F0EFF], np.uint32), [1])])
     # Each row carries its radius and colour (one chunk an entity, no separate style chunk).
     joints = frames.points[:, 1:n + 1].reshape(-1, 3)
     per_joint = [n] * count
