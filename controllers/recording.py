@@ -23,6 +23,7 @@ import hashlib
 import os
 import subprocess
 import sys
+import threading
 import uuid
 from collections.abc import Mapping
 from pathlib import Path
@@ -109,29 +110,44 @@ def open_recording(path: Path, recording_id_: str, velocity_cap_max: float | Non
 
 def _save_with_blueprint(stream: rr.RecordingStream, path: Path, velocity_cap_max: float | None
                          ) -> None:
-    """``stream.save(path, default_blueprint=...)``, cheaper and without leaking two threads.
+    """``stream.save(path, default_blueprint=...)``, cheaper and without leaking threads.
 
     ``save`` builds the blueprint's archetypes anew for every file (~2 ms) and
-    logs them through a temporary blueprint stream it never closes (its two
-    threads outlive everything: 5 recordings, 10 threads, which
-    ``release_threads`` does not free). Here the blueprint's chunks are built
-    once per process (``_blueprint_chunks``), sent to a fresh blueprint stream,
-    stored with the file as ``save`` does (rerun 0.41), and that stream is
-    closed. With another rerun it falls back to ``save``.
+    logs them through a new blueprint stream it never closes (its two threads
+    outlive everything: 5 recordings, 10 threads, which ``release_threads``
+    does not free). Here one blueprint stream per process and cap
+    (``_blueprint_source``) keeps the blueprint's chunks, built once: each file
+    gets a fresh memory sink on it (rerun re-sends the store's info to a new
+    sink), the chunks, and ``save`` stores them with the file as ``rr.save``
+    does (rerun 0.41). With another rerun it falls back to ``save``.
     """
     try:
-        chunks = _blueprint_chunks(velocity_cap_max)
-        blueprint_stream = rr.RecordingStream._from_native(rr.bindings.new_blueprint(
-            application_id=APP_ID, make_default=False, make_thread_default=False,
-            default_enabled=True))
-        rr.send_chunks(chunks, recording=blueprint_stream)
-        storage = blueprint_stream.memory_recording().storage
+        with _BLUEPRINT_LOCK:  # one file at a time on the shared blueprint stream
+            blueprint_stream, chunks = _blueprint_source(velocity_cap_max)
+            storage = blueprint_stream.memory_recording().storage
+            rr.send_chunks(chunks, recording=blueprint_stream)
+            rr.bindings.save(path=str(path), default_blueprint=storage,
+                             recording=stream.to_native(), write_footer=True)
     except (AttributeError, TypeError):  # rerun's internals moved: the public call
         stream.save(path, default_blueprint=paths.reach_blueprint(velocity_cap_max))
-        return
-    rr.bindings.save(path=str(path), default_blueprint=storage, recording=stream.to_native(),
-                     write_footer=True)
-    blueprint_stream.disconnect()
+
+
+_BLUEPRINT_LOCK = threading.Lock()
+
+
+@functools.lru_cache(maxsize=16)
+def _blueprint_source(velocity_cap_max: float | None
+                      ) -> tuple[rr.RecordingStream, tuple[Chunk, ...]]:
+    """The blueprint stream for ``velocity_cap_max`` and the blueprint's chunks (built once).
+
+    The stream lives as long as the process (two threads, once); files of the
+    same cap share its blueprint store id, with identical contents.
+    """
+    chunks = _blueprint_chunks(velocity_cap_max)
+    stream = rr.RecordingStream._from_native(rr.bindings.new_blueprint(
+        application_id=APP_ID, make_default=False, make_thread_default=False,
+        default_enabled=True))
+    return stream, chunks
 
 
 class _ChunkCapture:
