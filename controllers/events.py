@@ -100,8 +100,8 @@ def _dt(trace: ReachTrace) -> float:
 def _spikes(trace: ReachTrace, caps: np.ndarray, names: tuple[str, ...]) -> list[Event]:
     commanded = np.abs(trace.qdot) / caps
     demanded = np.abs(trace.qdot_demanded) / caps
-    over = commanded.max(axis=1) > 1.0 + CAP_TOLERANCE
-    prevented = (demanded.max(axis=1) > 1.0 + CAP_TOLERANCE) & ~over
+    over = _row_max(commanded) > 1.0 + CAP_TOLERANCE
+    prevented = (_row_max(demanded) > 1.0 + CAP_TOLERANCE) & ~over
     events = []
     for first, last in episodes(over):
         step, joint = _peak(commanded, first, last)
@@ -119,6 +119,17 @@ def _spikes(trace: ReachTrace, caps: np.ndarray, names: tuple[str, ...]) -> list
                             f"commanded {trace.qdot[step, joint]:.4g} rad/s"
                             f"{_span(first, last)}", value))
     return events
+
+
+def _row_max(values: np.ndarray) -> np.ndarray:
+    """The largest entry of each row of (N, n): n - 1 elementwise maxima, for a few columns.
+
+    ``values.max(axis=1)`` reduces along the short axis ~10x slower (~50 us at 1879 x 2).
+    """
+    largest = values[:, 0].copy()
+    for column in range(1, values.shape[1]):
+        np.maximum(largest, values[:, column], out=largest)
+    return largest
 
 
 def _peak(ratios: np.ndarray, first: int, last: int) -> tuple[int, int]:
@@ -168,8 +179,8 @@ def _sigma_crossings(sigma: np.ndarray, sigma_guard: float) -> list[Event]:
 
 
 def _halts(trace: ReachTrace) -> list[Event]:
-    commanded = np.max(np.abs(trace.qdot), axis=1)
-    demanded = np.max(np.abs(trace.qdot_demanded), axis=1)
+    commanded = _row_max(np.abs(trace.qdot))
+    demanded = _row_max(np.abs(trace.qdot_demanded))
     halted = (commanded < HALT_COMMAND) & (demanded > HALT_DEMAND)
     return [Event(first, "halt", "WARN",
                   f"halted: command below {HALT_COMMAND:g} rad/s while "
