@@ -17,6 +17,7 @@ import numpy as np
 
 from controllers.controller import Controller, row_solver
 from controllers.guards import GUARD_NAMES
+from controllers.params import ControllerParams
 from controllers.solution import (
     I_ACCELERATION,
     I_BINDING,
@@ -144,6 +145,7 @@ class ReachRun:
         velocity_caps: Caps the ratios are measured against [rad/s].
         acceleration_caps: [rad/s^2].
         wall_time_s: Wall-clock time of the loop [s] (not deterministic).
+        params: The controller's law parameters (e.g. ``sigma_guard`` for plots).
     """
 
     controller: str
@@ -160,6 +162,7 @@ class ReachRun:
     velocity_caps: np.ndarray
     acceleration_caps: np.ndarray
     wall_time_s: float
+    params: ControllerParams
 
     @property
     def steps(self) -> int:
@@ -237,6 +240,7 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
         time_to_reach_s=(steps - settle_steps) * dt if reached else None,
         dt=dt, velocity_caps=controller.limits.velocity,
         acceleration_caps=controller.limits.acceleration, wall_time_s=wall_time,
+        params=controller.params,
     )
 
 

@@ -13,6 +13,7 @@ import numpy as np
 
 from controllers.closed_loop import ReachRun
 from controllers.gate import Bounds, Violation
+from controllers.peers import PEER_NAMES
 from models import Robot
 
 CLIP = 50.0  # the rate panels stop at this ratio; the peak is printed on the panel
@@ -24,8 +25,9 @@ def plot_reach(run: ReachRun, robot: Robot, title: str, violations: Sequence[Vio
 
     Three panels sharing the time axis [s]: commanded ``|q_dot_i| / cap_i``
     against 1; MuJoCo-measured ``|q_dot_i| / cap_i`` against ``1 + tolerance``;
-    the singular values of the masked Jacobian (log scale). The worst step of
-    each violation is marked with a red line.
+    the singular values of the masked Jacobian (log scale), with the guarded
+    law's ``sigma_guard``. The worst step of each violation is marked with a red
+    line.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -58,6 +60,9 @@ def plot_reach(run: ReachRun, robot: Robot, title: str, violations: Sequence[Vio
     sigma = np.maximum(trace.sigma, 1e-12)
     for i in range(sigma.shape[1]):
         axes[2].semilogy(t, sigma[:, i], lw=1.0, label=rf"$\sigma_{i + 1}$")
+    if run.params.guarded and run.controller not in PEER_NAMES:  # the guard acts below it
+        axes[2].axhline(run.params.sigma_guard, color="k", ls="--", lw=1.0,
+                        label=f"sigma_guard {run.params.sigma_guard:.3g}")
     axes[2].set_ylabel("singular values")
     axes[2].set_xlabel("t [s]")
     axes[2].legend(fontsize=7, ncols=3, loc="lower right")

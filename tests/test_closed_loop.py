@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from controllers.closed_loop import ReachSettings, run_reach
 from controllers.controller import make_controller
+from controllers.guards import GUARD_NAMES
 from controllers.metrics import summarize
 from controllers.task import Target
 from models import get_robot
@@ -91,6 +92,34 @@ def test_same_reach_twice_gives_the_same_numbers():
     one, two = summarize(first), summarize(second)
     one.pop("wall_time_s"), two.pop("wall_time_s")
     assert one == two
+
+
+@pytest.mark.parametrize("controller_name", ["guarded", "servo"])
+def test_trace_columns_are_the_solutions_fields_step_by_step(controller_name):
+    # The loop keeps packed rows (guarded: the kernel's; a peer: pack(solve())) and cuts
+    # the trace's columns out afterwards; solving again at the recorded states must give
+    # the same fields, exactly.
+    robot = get_robot("ur5")
+    controller = make_controller(controller_name, robot, "pose")
+    target = Target.from_rpy(robot.demo_target, np.array([np.pi, 0.0, 0.3]))
+    run = run_reach(controller, target, robot.named_configurations["wrist_singular"])
+    assert run.params is controller.params
+    trace = run.trace
+    previous = np.vstack([np.zeros(robot.nq), trace.qdot[:-1]])
+    for i in range(0, run.steps, 7):
+        solution = controller.solve(trace.q[i], target, previous[i])
+        assert np.array_equal(solution.qdot, trace.qdot[i])
+        assert np.array_equal(solution.qdot_demanded, trace.qdot_demanded[i])
+        assert np.array_equal(solution.qdot_null, trace.qdot_null[i])
+        assert np.array_equal(solution.sigma, trace.sigma[i])
+        assert np.array_equal(solution.tcp_position, trace.tcp_position[i])
+        assert solution.scales == tuple(trace.scales[i])
+        assert (solution.leak, solution.damping, solution.manipulability, solution.condition,
+                solution.position_error, solution.orientation_error) == (
+            trace.leak[i], trace.damping[i], trace.manipulability[i], trace.condition[i],
+            trace.position_error[i], trace.orientation_error[i])
+        binding = trace.binding[i]
+        assert solution.binding == ("none" if binding < 0 else GUARD_NAMES[binding])
 
 
 @settings(max_examples=25, deadline=None, derandomize=True)

@@ -181,7 +181,6 @@ def test_plots_one_png_per_reach(tmp_path):
 
 
 def test_rerun_recording_per_reach(tmp_path):
-    pytest.importorskip("controllers.recording")
     folder = tmp_path / "rrd"
     text = ('robot = "planar2"\n[[reach]]\nname = "demo"\ntarget = [1.2, 0.9]\n'
             '[[reach]]\nname = "still"\nexpect = "hold"\nduration = 0.2\n')
