@@ -8,9 +8,9 @@ folder is found at run time from the installed distribution's file list.
 from __future__ import annotations
 
 import functools
-import xml.etree.ElementTree as ElementTree
 from importlib import metadata
 from pathlib import Path
+from xml.etree import ElementTree
 
 from models.exceptions import ModelError
 
