@@ -39,6 +39,7 @@ from controllers.closed_loop import run_reach
 from controllers.controller import CONTROLLER_NAMES, make_controller, row_solver
 from controllers.task import Target
 from models import get_robot
+from scenes.simulation import Simulation
 
 #: Robots and task masks measured, in table order.
 CASES = (("planar2", "planar_xy"), ("ur5", "position"), ("ur5", "pose"),
@@ -145,25 +146,36 @@ GAUNTLET = ("singular_planar2.toml", "singular_panda.toml", "singular_ur5.toml")
 def loop_rate(robot_name: str = "panda", repeats: int = 5) -> dict[str, float]:
     """Closed-loop control steps per second, recording off and on (median of demo reaches).
 
-    With recording on, the time counted is the whole ``record_reach`` call: the
-    loop plus logging the trace to a ``.rrd`` file.
+    The reaches without recording run first, each followed by MuJoCo's step
+    alone over as many steps (``mujoco_step_us``, the reference that tells a
+    slow machine from a slow loop); then the recorded ones, where the time
+    counted is the whole ``record_reach`` call: the loop plus logging the trace
+    to a ``.rrd`` file. (Interleaving them would let rerun's background threads
+    from one recording slow the next unrecorded loop.)
     """
     from controllers.recording import record_reach, release_threads
 
     robot = get_robot(robot_name)
     controller = make_controller("guarded", robot, "position")
     target = Target(robot.demo_target)
-    off, on = [], []
+    simulation = Simulation(robot, control_dt=controller.params.dt)
+    off, mujoco_step, on = [], [], []
+    for _ in range(repeats):
+        run = run_reach(controller, target)
+        off.append(run.steps / run.wall_time_s)
+        simulation.reset(robot.home)
+        start = time.perf_counter()
+        for _ in range(run.steps):
+            simulation.step()
+        mujoco_step.append((time.perf_counter() - start) / run.steps * 1e6)
     with tempfile.TemporaryDirectory() as folder:
         for i in range(repeats):
-            run = run_reach(controller, target)
-            off.append(run.steps / run.wall_time_s)
             start = time.perf_counter()
             recorded = record_reach(Path(folder) / f"{i}.rrd", controller, target)
             on.append(recorded.steps / (time.perf_counter() - start))
     release_threads()
     return {"steps_per_s": statistics.median(off), "steps_per_s_recording": statistics.median(on),
-            "steps": float(run.steps)}
+            "mujoco_step_us": statistics.median(mujoco_step), "steps": float(run.steps)}
 
 
 def suite_wall_time(jobs: int = 2) -> dict[str, float]:
@@ -234,7 +246,7 @@ def run_bench(repeats: int = 15, configurations: int = 200, jobs: int = 2,
     steps = {f"{robot}/{mask}": step_times(robot, mask, repeats, configurations)
              for robot, mask in CASES}
     result: dict[str, Any] = {"machine": machine(), "step_us": steps,
-                              "loop": loop_rate(repeats=max(1, repeats // 3))}
+                              "loop": loop_rate(repeats=max(3, repeats))}
     if gauntlet:
         result["suite"] = suite_wall_time(jobs)
         result["behaviour"] = behaviour(jobs=jobs)
@@ -259,7 +271,9 @@ def markdown(result: dict[str, Any]) -> str:
         lines.append(f"| {case} | " + " | ".join(cells) + " |")
     loop = result["loop"]
     lines += ["", f"Closed loop (panda, guarded, position task; MuJoCo step + controller + "
-                  f"trace): {loop['steps_per_s']:,.0f} control steps/s with recording off, "
+                  f"trace): {loop['steps_per_s']:,.0f} control steps/s with recording off "
+                  f"({1e6 / loop['steps_per_s']:.1f} us a step, of which MuJoCo's step alone "
+                  f"takes {loop.get('mujoco_step_us', float('nan')):.1f} us in the same run), "
                   f"{loop['steps_per_s_recording']:,.0f} with the rerun recording on."]
     if "suite" in result:
         suite = result["suite"]

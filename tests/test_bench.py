@@ -33,6 +33,7 @@ def test_rrc_bench_writes_json_and_markdown(tmp_path, monkeypatch, capsys):
     assert all(value > 0 for value in times.values())
     assert result["loop"]["steps_per_s"] > 0
     assert result["loop"]["steps_per_s_recording"] > 0
+    assert result["loop"]["mujoco_step_us"] > 0
     assert "| planar2/planar_xy |" in md.read_text()
     assert result["machine"]["cores"] >= 1
 
