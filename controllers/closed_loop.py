@@ -139,7 +139,9 @@ class ReachRun:
         trace: Per-step arrays.
         reached: True when the target was reached and settled.
         end_reason: ``"reached"``, ``"stalled"``, ``"timeout"`` or ``"interrupted"``
-            (Ctrl-C: the trace holds the steps run until then).
+            (Ctrl-C: the trace holds the steps run until then). When the loop
+            raises, the exception carries the steps run as ``error.reach_run``,
+            with ``"failed"``.
         time_to_reach_s: Time the settled window began [s], or None.
         dt: Control period [s].
         velocity_caps: Caps the ratios are measured against [rad/s].
@@ -217,10 +219,22 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
     max_steps = max(1, round(settings.duration / dt))
     settle_steps = max(1, round(settings.settle_time / dt))
     layout = row_layout(robot.nq, len(TASK_ROWS[controller.mask]))
-    steps = _Steps(t=np.arange(max_steps) * dt, q=np.empty((max_steps, robot.nq)),
-                   qdot_measured=np.empty((max_steps, robot.nq)),
-                   rows=np.empty((max_steps, layout.size)))
+    steps = _Steps.allocate(max_steps, dt, layout, start)
     done = [0]  # steps completed, kept up to date so an interrupt knows where it stopped
+
+    def run(end_reason: str) -> ReachRun:
+        trace = _trace(steps, layout, max(done[0], 1))
+        count = trace.t.shape[0]
+        reached = end_reason == "reached"
+        return ReachRun(
+            controller=controller.name, robot=robot.name, mask=controller.mask, target=target,
+            start=start, settings=settings, trace=trace, reached=reached,
+            end_reason=end_reason,
+            time_to_reach_s=(count - settle_steps) * dt if reached else None,
+            dt=dt, velocity_caps=controller.limits.velocity,
+            acceleration_caps=controller.limits.acceleration,
+            wall_time_s=time.perf_counter() - wall_start, params=controller.params,
+        )
 
     wall_start = time.perf_counter()
     try:
@@ -228,20 +242,12 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
                            qdot_prev)
     except KeyboardInterrupt:  # keep what was run: the caller still writes its reports
         end_reason = "interrupted"
-    wall_time = time.perf_counter() - wall_start
-    trace = _trace(steps, layout, max(done[0], 1))
-    steps = trace.t.shape[0]
-
-    reached = end_reason == "reached"
-    return ReachRun(
-        controller=controller.name, robot=robot.name, mask=controller.mask, target=target,
-        start=start, settings=settings, trace=trace, reached=reached,
-        end_reason=end_reason,
-        time_to_reach_s=(steps - settle_steps) * dt if reached else None,
-        dt=dt, velocity_caps=controller.limits.velocity,
-        acceleration_caps=controller.limits.acceleration, wall_time_s=wall_time,
-        params=controller.params,
-    )
+    except Exception as error:
+        # The steps run until the failure travel with it, for whoever reports it
+        # (a recording logs them before the error).
+        error.reach_run = run("failed")
+        raise
+    return run(end_reason)
 
 
 class _Steps(NamedTuple):
@@ -251,6 +257,20 @@ class _Steps(NamedTuple):
     q: np.ndarray
     qdot_measured: np.ndarray
     rows: np.ndarray
+
+    @staticmethod
+    def allocate(count: int, dt: float, layout: RowLayout, start: np.ndarray) -> _Steps:
+        """Zeroed buffers for ``count`` steps, the first row "at start, no guard acting".
+
+        The first step overwrites that row; a run stopped before it keeps it.
+        """
+        steps = _Steps(t=np.arange(count) * dt, q=np.zeros((count, layout.n)),
+                       qdot_measured=np.zeros((count, layout.n)),
+                       rows=np.zeros((count, layout.size)))
+        steps.q[0] = start
+        steps.rows[0, layout.info + I_SINGULARITY:layout.info + I_ACCELERATION + 1] = 1.0
+        steps.rows[0, layout.info + I_BINDING] = NO_BINDING
+        return steps
 
 
 def _loop(controller: Controller, simulation: Simulation, target: Target, steps: _Steps,

@@ -194,7 +194,8 @@ def record_reach(path: Path, controller: Controller, target: Target,
     The recording is closed (footer written) also when the run or the logging
     fails or is interrupted; a failure is logged as an ERROR event first and
     then re-raised. Ctrl-C inside the loop ends the run as ``"interrupted"``
-    (``run_reach``) and the steps run are recorded.
+    (``run_reach``) and the steps run are recorded; so are the steps run before
+    an exception in the loop (``error.reach_run``), the ERROR event at the last.
 
     Args:
         path: The ``.rrd`` file to write.
@@ -217,7 +218,13 @@ def record_reach(path: Path, controller: Controller, target: Target,
         log_reach(stream, run, controller, frame_every=frame_every)
         return run
     except BaseException as error:
-        _log_failure(stream, error, run)
+        partial = getattr(error, "reach_run", None)  # the steps run before the loop failed
+        if run is None and partial is not None:
+            try:
+                log_reach(stream, partial, controller, frame_every=frame_every)
+            except Exception:  # noqa: BLE001 - the loop's error is the one to report
+                pass
+        _log_failure(stream, error, run or partial)
         raise
     finally:
         close_recording(stream)

@@ -292,9 +292,11 @@ def test_exception_mid_run_leaves_a_complete_recording(tmp_path, monkeypatch):
     with pytest.raises(RuntimeError, match="step 300"):
         main([*SINGULAR_REACH, "--rerun", str(path)])
     RrdReader(path).store()
-    assert _events(path) == [(0, "ERROR", "recording failed: RuntimeError: simulated at step 300")]
     assert paths.TARGET in _static_entities(path)  # the setup logged before the run
-    assert _series(path, paths.QDOT)[0].size == 0
+    steps, _ = _scalars(path, paths.QDOT)  # the 300 steps run before the failure
+    assert np.array_equal(steps, np.arange(300))
+    assert _events(path)[-1] == (299, "ERROR",
+                                 "recording failed: RuntimeError: simulated at step 300")
 
 
 @pytest.mark.parametrize("error", [RuntimeError, KeyboardInterrupt])
