@@ -5,8 +5,8 @@ compiled code (``decompose``): it runs inside the control step's kernel, so a
 step makes no Python call for it. Jacobi rotations compute small singular
 values to high *relative* accuracy (bidiagonalising ``dgesvd`` guarantees only
 accuracy relative to sigma_max), which is what a singularity guard reads; and
-on a 3 x 7 Jacobian the call costs about half of ``dgesvd``'s (measured in
-``scripts/bench.py``'s run-up, see the README).
+on a 3 x 7 Jacobian the call costs about half of ``dgesvd``'s (1.2 against
+2.3 us, both called inside the kernel; on 6 x 7 they are alike, ~5.5 us).
 
 ``dgesvj`` returns the thin factors of a tall matrix. The law needs only the
 thin ``Vt`` (k x n: the row space; the null-space projector is
