@@ -8,7 +8,7 @@ would still load its old machine code from the cache: a silent stale law.
 ``refresh`` hashes every kernel source (``KERNEL_MODULES``) and compares the
 digest with the one the cache was built from (``__pycache__/kernels.sha256``);
 on a difference it deletes the cached kernels, which then compile afresh
-(once, about 10 s). ``controllers`` calls it on import.
+(once, 15-20 s). ``controllers`` calls it on import.
 """
 
 from __future__ import annotations

@@ -28,12 +28,14 @@ from numba.extending import get_cython_function_address
 #: Condition numbers are reported as sigma_max / max(sigma_min, CONDITION_FLOOR).
 CONDITION_FLOOR = 1e-12
 
-# LAPACK's dgesvj from SciPy's bundled LAPACK, bound by symbol name so that the
-# compiled kernels stay cacheable (the address is resolved at load time).
-llvm.add_symbol("rrc_dgesvj", get_cython_function_address("scipy.linalg.cython_lapack",
-                                                          "dgesvj"))
+# LAPACK's dgesvj and dgesvd from SciPy's bundled LAPACK, bound by symbol name so
+# that the compiled kernels stay cacheable (the addresses are resolved at load time).
+for _name in ("dgesvj", "dgesvd"):
+    llvm.add_symbol(f"rrc_{_name}", get_cython_function_address("scipy.linalg.cython_lapack",
+                                                                _name))
 _dgesvj = types.ExternalFunction("rrc_dgesvj", types.void(*([types.voidptr] * 14)))
-_JOBS = (ord("G"), ord("U"), ord("V"))  # general matrix, left and right vectors
+_dgesvd = types.ExternalFunction("rrc_dgesvd", types.void(*([types.voidptr] * 14)))
+_JOBS = (ord("G"), ord("U"), ord("V"))  # dgesvj: general matrix, left and right vectors
 
 
 class JacobianSvd(NamedTuple):
@@ -82,14 +84,44 @@ def decompose(jacobian: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     _dgesvj(jobs[0:].ctypes, jobs[1:].ctypes, jobs[2:].ctypes, ints[0:].ctypes,
             ints[1:].ctypes, a.ctypes, ints[2:].ctypes, sva.ctypes, ints[3:].ctypes,
             v.ctypes, ints[4:].ctypes, work.ctypes, ints[5:].ctypes, ints[6:].ctypes)
-    if ints[6] != 0:  # no convergence in 30 sweeps (not seen in practice): divide and conquer
-        u_ref, sigma_ref, vt_ref = np.linalg.svd(jacobian)
-        return np.ascontiguousarray(u_ref), sigma_ref, np.ascontiguousarray(vt_ref[:cols])
+    if ints[6] != 0:  # no convergence in 30 sweeps (not seen in practice)
+        return bidiagonal_svd(jacobian)
     sigma = sva * work[0]  # work[0] is LAPACK's scale factor (1 unless over/underflow)
     # Rows of ``a`` are the left vectors of A, rows of ``v`` (C order) its right vectors.
     if wide:  # A = J^T: A's left vectors are J's right ones (thin), A's right are J's left.
         return np.ascontiguousarray(v.T), sigma, orthonormal_rows(a, cols)
     return orthonormal_rows(a, rows).T.copy(), sigma, v.copy()
+
+
+@njit(cache=True)
+def bidiagonal_svd(jacobian: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``decompose``'s factors by LAPACK's ``dgesvd`` (QR iteration): the fallback.
+
+    Runs on the tall one of ``J`` and ``J^T`` like ``decompose``: A = U_A S VT_A
+    with the thin U_A (rows x cols) and the square VT_A (cols x cols).
+    """
+    m, n = jacobian.shape
+    wide = m <= n
+    rows, cols = (n, m) if wide else (m, n)
+    a = np.empty((cols, rows))  # A in Fortran order, as in ``decompose``
+    for i in range(cols):
+        for j in range(rows):
+            a[i, j] = jacobian[i, j] if wide else jacobian[j, i]
+    sigma = np.empty(cols)
+    u_a = np.empty((cols, rows))  # Fortran (rows, cols): its C rows are U_A's columns
+    vt_a = np.empty((cols, cols))  # Fortran (cols, cols): its C rows are VT_A's columns
+    work = np.empty(max(5 * cols + rows, 64))
+    ints = np.array([rows, cols, rows, rows, cols, work.shape[0], 0], dtype=np.int32)
+    jobs = np.array((ord("S"), ord("A")), dtype=np.uint8)
+    _dgesvd(jobs[0:].ctypes, jobs[1:].ctypes, ints[0:].ctypes, ints[1:].ctypes, a.ctypes,
+            ints[2:].ctypes, sigma.ctypes, u_a.ctypes, ints[3:].ctypes, vt_a.ctypes,
+            ints[4:].ctypes, work.ctypes, ints[5:].ctypes, ints[6:].ctypes)
+    if ints[6] != 0:
+        raise ValueError("SVD did not converge (dgesvj and dgesvd)")
+    if wide:  # J = A^T = VT_A^T S U_A^T: U = VT_A^T, Vt = U_A^T (rows of u_a)
+        return vt_a.copy(), sigma, orthonormal_rows(u_a, cols)
+    # J = A: U = U_A completed to square, Vt = VT_A.
+    return orthonormal_rows(u_a, rows).T.copy(), sigma, np.ascontiguousarray(vt_a.T)
 
 
 @njit(cache=True)
@@ -107,7 +139,8 @@ def orthonormal_rows(thin: np.ndarray, count: int) -> np.ndarray:
     missing = count - k
     for i in range(k):
         if _dot(thin[i], thin[i]) > 0.25:  # a unit vector; a zero one is filled below
-            out[i] = thin[i]
+            for j in range(d):
+                out[i, j] = thin[i, j]
         else:
             missing += 1
     if missing == 0:

@@ -99,7 +99,12 @@ def rotation_error(target_rotation: np.ndarray, rotation: np.ndarray) -> np.ndar
     Returns:
         (3,) axis * angle [rad], angle in [0, pi]; equal to Pinocchio's ``log3``.
     """
-    R = target_rotation @ rotation.T
+    R = np.empty((3, 3))  # target_rotation @ rotation.T, as loops (numba's '@' is slow to compile)
+    for i in range(3):
+        for j in range(3):
+            R[i, j] = (target_rotation[i, 0] * rotation[j, 0]
+                       + target_rotation[i, 1] * rotation[j, 1]
+                       + target_rotation[i, 2] * rotation[j, 2])
     cos_angle = min(max(0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0), -1.0), 1.0)
     angle = math.acos(cos_angle)
     skew = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])  # 2 sin(a) axis

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from controllers.svd import decompose, jacobian_svd
+from controllers.svd import bidiagonal_svd, decompose, jacobian_svd
 from models import Kinematics, get_robot
 
 SHAPES = st.tuples(st.integers(1, 7), st.integers(1, 8))
@@ -50,6 +50,14 @@ def assert_decomposition(a: np.ndarray, U: np.ndarray, sigma: np.ndarray, Vt: np
 @given(matrices())
 def test_decompose_is_an_svd_with_thin_vt(a):
     U, sigma, Vt = decompose(np.ascontiguousarray(a))
+    assert_decomposition(a, U, sigma, Vt, min(a.shape))
+
+
+@settings(max_examples=200, deadline=None)
+@given(matrices())
+def test_the_fallback_dgesvd_gives_the_same_factors(a):
+    # decompose falls back to it when dgesvj does not converge (not seen in practice).
+    U, sigma, Vt = bidiagonal_svd(np.ascontiguousarray(a))
     assert_decomposition(a, U, sigma, Vt, min(a.shape))
 
 
