@@ -3,7 +3,8 @@
 A reach around obstacles is planned by one of three planners and then run
 waypoint by waypoint on one ``Simulation``: each waypoint is a ``run_reach`` that
 continues from where the previous one stopped (``reset=False``), the
-intermediate ones to a looser tolerance (``WAYPOINT_TOLERANCE``, 1 cm), the last
+intermediate ones with higher tracking gains (``WAYPOINT_GAIN_FACTOR``) to a looser
+tolerance (``WAYPOINT_TOLERANCE``, 1 cm), the last with the controller's own gains
 to the usual ``ReachSettings`` (1 mm). The segment traces are joined into one
 ``ReachRun``, so ``controllers.metrics.summarize`` reports the whole reach; the
 contacts between the arm and the obstacles are counted at every control step.
@@ -73,6 +74,13 @@ PLANNER_NAMES = ("visibility", "vcd", "prm")
 WAYPOINT_TOLERANCE = 0.01
 #: ... and, for pose waypoints, this angle [rad].
 WAYPOINT_ORIENTATION_TOLERANCE = 0.05
+#: Intermediate waypoints are tracked with this many times the controller's task gain
+#: (and null-space gain, where it has them). The proportional law slows to
+#: ``gain * WAYPOINT_TOLERANCE`` at every waypoint, so a dense PRM path crawled; on the
+#: committed obstacle suites 3x made the reaches 1.2-2.6x shorter, with the executed
+#: joint path closer to the checked one and still no contact. The guards bound the
+#: rates and accelerations as ever; the final waypoint keeps the controller's gains.
+WAYPOINT_GAIN_FACTOR = 3.0
 #: A PRM path is resampled so consecutive waypoints differ by at most this per joint [rad].
 PRM_WAYPOINT_STEP = 0.1
 #: PRM configurations whose TCP Jacobian (pose rows; planar2: x, y) has a smaller
@@ -237,9 +245,10 @@ def run_plan(plan: ReachPlan, robot: Robot, start: ArrayLike | None = None,
     """Follow ``plan``'s waypoints with a controller, on one MuJoCo simulation.
 
     Each waypoint is a ``run_reach`` continuing from the previous state; the
-    intermediate ones end within ``WAYPOINT_TOLERANCE`` (no settling), the final
-    one by ``settings``. Every segment has ``settings.duration`` as its timeout.
-    The run stops at the first waypoint not reached.
+    intermediate ones are tracked with ``WAYPOINT_GAIN_FACTOR`` times the gains and
+    end within ``WAYPOINT_TOLERANCE`` (no settling), the final one by ``settings``.
+    Every segment has ``settings.duration`` as its timeout. The run stops at the
+    first waypoint not reached.
 
     Args:
         plan: A successful plan (a failed one gives a ``PlannedRun`` without run).
@@ -262,8 +271,11 @@ def run_plan(plan: ReachPlan, robot: Robot, start: ArrayLike | None = None,
     settings = settings or ReachSettings()
     start_q = _start(robot, start)
     final_mask = mask or _default_mask(robot, plan.waypoints[-1].target)
-    takes_posture = controller in PRESETS or "posture" in USED_PARAMS.get(controller, ())
+    used = USED_PARAMS.get(controller, ())
+    takes_posture = controller in PRESETS or "posture" in used
     probe = make_controller(controller, robot, final_mask, **overrides)
+    tracking = {name: getattr(probe.params, name) * WAYPOINT_GAIN_FACTOR
+                for name in ("gain", "null_gain") if controller in PRESETS or name in used}
     dt = probe.params.dt
     simulation = Simulation(robot, control_dt=dt, table=table, obstacles=tuple(obstacles))
     watch = _ContactWatch(simulation)
@@ -278,6 +290,8 @@ def run_plan(plan: ReachPlan, robot: Robot, start: ArrayLike | None = None,
         segment_overrides = dict(overrides)
         if waypoint.posture is not None and takes_posture:
             segment_overrides["posture"] = waypoint.posture
+        if not waypoint.final:
+            segment_overrides.update(tracking)
         segment = make_controller(controller, robot, segment_mask, **segment_overrides)
         run = run_reach(watch.wrap(segment), waypoint.target,
                         start_q if k == 0 else None,

@@ -22,11 +22,13 @@ from controllers.metrics import summarize
 from controllers.task import Target
 from models import get_robot
 from models.exceptions import InvalidInput
+from planners import execution
 from planners.execution import (
     WAYPOINT_TOLERANCE,
     plan_fields,
     plan_reach,
     resample_path,
+    run_plan,
     run_planned_reach,
 )
 from planners.path import NoPathReason
@@ -115,6 +117,31 @@ def test_prm_waypoints_are_the_planned_configurations():
     assert np.allclose(plan.waypoints[-1].posture, plan.goal_configuration)
     assert all(w.target.rotation is not None for w in plan.waypoints[:-1])  # pose waypoints
     assert plan.waypoints[-1].target.rotation is None  # the user's position target
+
+
+def _deviation(q: np.ndarray, path: np.ndarray) -> float:
+    """Largest distance [rad] from an executed configuration to the polyline ``path``."""
+    a, d = path[:-1], np.diff(path, axis=0)  # segments (s, n)
+    offsets = q[:, None, :] - a[None]  # (steps, s, n)
+    t = np.clip(np.einsum("ksn,sn->ks", offsets, d) / np.maximum((d * d).sum(1), 1e-18), 0, 1)
+    gaps = np.linalg.norm(offsets - t[..., None] * d[None], axis=2)
+    return float(gaps.min(axis=1).max())
+
+
+@pytest.mark.parametrize("scene", ["panda_wall", "ur5_wall"])
+def test_waypoint_tracking_gain_shortens_prm_reaches_and_tracks_closer(scene, monkeypatch):
+    robot, start, target, obstacles = _task(scene)
+    plan = plan_reach(robot, target, start, obstacles, "prm")
+    path = np.vstack([start] + [w.posture for w in plan.waypoints])
+    tracked = run_plan(plan, robot, start, obstacles, settings=SETTINGS)
+    monkeypatch.setattr(execution, "WAYPOINT_GAIN_FACTOR", 1.0)
+    plain = run_plan(plan, robot, start, obstacles, settings=SETTINGS)
+    assert tracked.run.reached and plain.run.reached
+    assert tracked.arm_obstacle_contacts == plain.arm_obstacle_contacts == 0
+    assert tracked.run.time_to_reach_s < 0.6 * plain.run.time_to_reach_s
+    assert _deviation(tracked.run.trace.q, path) <= _deviation(plain.run.trace.q, path)
+    peak = np.abs(tracked.run.trace.qdot / tracked.run.velocity_caps).max()
+    assert peak <= 1.0  # the guards bound the faster tracking as ever
 
 
 def test_same_seed_same_plan():
