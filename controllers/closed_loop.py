@@ -295,14 +295,13 @@ def _loop(controller: Controller, simulation: Simulation, target: Target, steps:
     within = 0
     for i in range(max_steps):
         # Read the plant, solve, command, step, record.
-        q = simulation.q
+        q = simulation.read_q(qs[i])
         row = solve(q, target, qdot_prev)
         qdot_prev = row[:n]
         simulation.set_velocity_command(qdot_prev)
         simulation.step()
         rows[i] = row
-        qs[i] = q
-        measured[i] = simulation.qvel
+        simulation.read_qvel(measured[i])
         done[0] = i + 1
 
         # End conditions: settled inside tolerance, or stalled outside it.

@@ -95,6 +95,16 @@ class Simulation:
         """Measured arm joint velocities (n,) [rad/s], same order (a copy)."""
         return self._qvel[self._dof_index].copy()
 
+    def read_q(self, out: np.ndarray) -> np.ndarray:
+        """Write the arm joint positions (n,) [rad] into ``out`` and return it (no allocation)."""
+        out[:] = self._qpos[self._qpos_index]
+        return out
+
+    def read_qvel(self, out: np.ndarray) -> np.ndarray:
+        """Write the measured arm joint velocities (n,) [rad/s] into ``out`` and return it."""
+        out[:] = self._qvel[self._dof_index]
+        return out
+
     def set_velocity_command(self, qdot: ArrayLike) -> None:
         """Command joint velocities (n,) [rad/s], held until the next command."""
         self._ctrl[self._ctrl_index] = qdot
