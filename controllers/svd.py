@@ -18,6 +18,7 @@ and the complement, are completed by Gram-Schmidt against the unit vectors.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import llvmlite.binding as llvm
@@ -27,6 +28,8 @@ from numba.extending import get_cython_function_address
 
 #: Condition numbers are reported as sigma_max / max(sigma_min, CONDITION_FLOOR).
 CONDITION_FLOOR = 1e-12
+# ``decompose`` rescales a matrix whose largest entry lies outside this range.
+_SAFE_LOW, _SAFE_HIGH = 2.0 ** -200, 2.0 ** 200
 
 # LAPACK's dgesvj and dgesvd from SciPy's bundled LAPACK, bound by symbol name so
 # that the compiled kernels stay cacheable (the addresses are resolved at load time).
@@ -68,6 +71,15 @@ def decompose(jacobian: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     ``J^T`` (LAPACK needs rows >= columns).
     """
     m, n = jacobian.shape
+    # Entries far from 1 (denormal, near overflow: never a real Jacobian) are scaled by a
+    # power of two first, exactly, and sigma scaled back: LAPACK's vectors degrade there.
+    exponent = 0
+    largest = np.abs(jacobian).max() if jacobian.size else 0.0
+    if largest > 0.0 and not _SAFE_LOW < largest < _SAFE_HIGH:
+        exponent = math.frexp(largest)[1]
+    # 2^-exponent as two factors (each in range even for a denormal's exponent); 1 and 1
+    # for every real Jacobian.
+    half, rest = math.ldexp(1.0, -(exponent // 2)), math.ldexp(1.0, exponent // 2 - exponent)
     wide = m <= n
     rows, cols = (n, m) if wide else (m, n)  # of the tall matrix A handed to LAPACK
     # A in Fortran order is, in C order, the (cols, rows) array A^T: for a wide J
@@ -75,7 +87,7 @@ def decompose(jacobian: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     a = np.empty((cols, rows))
     for i in range(cols):
         for j in range(rows):
-            a[i, j] = jacobian[i, j] if wide else jacobian[j, i]
+            a[i, j] = (jacobian[i, j] if wide else jacobian[j, i]) * half * rest
     sva = np.empty(cols)
     v = np.empty((cols, cols))
     work = np.empty(max(6, rows + cols))
@@ -85,8 +97,10 @@ def decompose(jacobian: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
             ints[1:].ctypes, a.ctypes, ints[2:].ctypes, sva.ctypes, ints[3:].ctypes,
             v.ctypes, ints[4:].ctypes, work.ctypes, ints[5:].ctypes, ints[6:].ctypes)
     if ints[6] != 0:  # no convergence in 30 sweeps (not seen in practice)
-        return bidiagonal_svd(jacobian)
-    sigma = sva * work[0]  # work[0] is LAPACK's scale factor (1 unless over/underflow)
+        U, sigma, Vt = bidiagonal_svd(jacobian * half * rest)
+        return U, sigma / half / rest, Vt
+    # work[0] is LAPACK's own scale factor (1 unless over/underflow); then undo ours.
+    sigma = sva * work[0] / half / rest
     # Rows of ``a`` are the left vectors of A, rows of ``v`` (C order) its right vectors.
     if wide:  # A = J^T: A's left vectors are J's right ones (thin), A's right are J's left.
         return np.ascontiguousarray(v.T), sigma, orthonormal_rows(a, cols)

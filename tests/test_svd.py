@@ -82,3 +82,18 @@ def test_singular_values_at_named_singularities_are_tiny_and_relative(name):
         for rows in (slice(0, 3), slice(0, 6)):
             U, sigma, Vt = decompose(np.ascontiguousarray(jacobian[rows]))
             assert_decomposition(jacobian[rows], U, sigma, Vt, sigma.shape[0])
+
+
+@pytest.mark.parametrize("magnitude", [1e-310, 1e-250, 1e250, 1e300])
+def test_entries_far_from_one_are_rescaled_exactly(magnitude):
+    # Denormal or near-overflow entries (never a real Jacobian) degrade LAPACK's vectors;
+    # decompose scales by a power of two first and the singular values back.
+    a = np.random.default_rng(3).normal(size=(3, 7))
+    U, sigma, Vt = decompose(a * magnitude)
+    reference_U, reference_sigma, reference_Vt = decompose(a)
+    assert np.allclose(sigma / magnitude, reference_sigma, rtol=1e-9 if magnitude > 1e-300
+                       else 1e-5)  # a denormal input has lost digits already
+    assert np.allclose(U.T @ U, np.eye(3), atol=1e-12)
+    assert np.allclose(Vt @ Vt.T, np.eye(3), atol=1e-12)
+    assert np.allclose(np.abs(U), np.abs(reference_U), atol=1e-5)
+    assert np.allclose(np.abs(Vt), np.abs(reference_Vt), atol=1e-5)
