@@ -30,8 +30,10 @@ What each planner guarantees:
   and each configuration becomes a waypoint: its TCP pose (position only for
   planar2) as the target and the configuration itself as the controller's
   null-space posture. The checked path is collision free at the stated
-  resolution with ``CLEARANCE``; the executed motion tracks it closely but not
-  exactly, which the clearance absorbs. The contact count measures it.
+  resolution with ``CLEARANCE``; the executed motion follows it through the TCP
+  waypoints, not exactly (on the committed Panda scene up to 0.2 rad from the
+  checked joint path, 0.1 rad at single joints: more than the clearance covers in
+  general). The contact count, taken at every control step, measures it.
 
 In every case the run reports the arm-obstacle contacts it actually had.
 """
