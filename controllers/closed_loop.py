@@ -120,10 +120,6 @@ class ReachTrace(NamedTuple):
             tcp_position=np.zeros((steps, 3)),
         )
 
-    def truncated(self, steps: int) -> ReachTrace:
-        """The first ``steps`` rows of every array."""
-        return ReachTrace(*(array[:steps] for array in self))
-
 
 @dataclass(frozen=True)
 class ReachRun:

@@ -23,8 +23,8 @@ import numpy as np
 
 from controllers.params import ControllerParams
 from controllers.peers import PEER_NAMES, make_peer
-from controllers.resolved_rate import Limits, Solution, resolved_rate_row, resolved_rate_step
-from controllers.solution import pack
+from controllers.resolved_rate import Limits, resolved_rate_row, resolved_rate_step
+from controllers.solution import Solution, pack
 from controllers.task import Target
 from models import Kinematics, Robot
 from models.exceptions import InvalidInput, UnknownName

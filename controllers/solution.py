@@ -101,11 +101,6 @@ class RowLayout(NamedTuple):
     vt: int
     size: int
 
-    @property
-    def trace_size(self) -> int:
-        """Length of the prefix the closed loop keeps per step (everything but U, Vt)."""
-        return self.u
-
 
 @cache
 def row_layout(n: int, m: int) -> RowLayout:

@@ -70,7 +70,6 @@ def decompose(jacobian: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     rows of ``Vt`` orthonormal. Runs ``dgesvj`` on the tall one of ``J`` and
     ``J^T`` (LAPACK needs rows >= columns).
     """
-    m, n = jacobian.shape
     # Entries far from 1 (denormal, near overflow: never a real Jacobian) are scaled by a
     # power of two first, exactly, and sigma scaled back: LAPACK's vectors degrade there.
     exponent = 0
@@ -80,14 +79,8 @@ def decompose(jacobian: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     # 2^-exponent as two factors (each in range even for a denormal's exponent); 1 and 1
     # for every real Jacobian.
     half, rest = math.ldexp(1.0, -(exponent // 2)), math.ldexp(1.0, exponent // 2 - exponent)
-    wide = m <= n
-    rows, cols = (n, m) if wide else (m, n)  # of the tall matrix A handed to LAPACK
-    # A in Fortran order is, in C order, the (cols, rows) array A^T: for a wide J
-    # that is J itself, for a tall J it is J^T.
-    a = np.empty((cols, rows))
-    for i in range(cols):
-        for j in range(rows):
-            a[i, j] = (jacobian[i, j] if wide else jacobian[j, i]) * half * rest
+    a, wide = _tall(jacobian, half, rest)
+    cols, rows = a.shape
     sva = np.empty(cols)
     v = np.empty((cols, cols))
     work = np.empty(max(6, rows + cols))
@@ -108,19 +101,33 @@ def decompose(jacobian: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
 @njit(cache=True)
+def _tall(jacobian: np.ndarray, half: float, rest: float) -> tuple[np.ndarray, bool]:
+    """The tall one of ``J`` and ``J^T`` times ``half * rest``, as LAPACK reads it.
+
+    LAPACK needs rows >= columns; also returns whether ``J`` is wide. The two
+    factors are applied one after the other (their product may overflow). A
+    (rows x cols) in Fortran order is, in C order, the (cols, rows) array A^T:
+    for a wide J that is J itself, for a tall J it is J^T.
+    """
+    m, n = jacobian.shape
+    wide = m <= n
+    rows, cols = (n, m) if wide else (m, n)
+    a = np.empty((cols, rows))
+    for i in range(cols):
+        for j in range(rows):
+            a[i, j] = (jacobian[i, j] if wide else jacobian[j, i]) * half * rest
+    return a, wide
+
+
+@njit(cache=True)
 def bidiagonal_svd(jacobian: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``decompose``'s factors by LAPACK's ``dgesvd`` (QR iteration): the fallback.
 
     Runs on the tall one of ``J`` and ``J^T`` like ``decompose``: A = U_A S VT_A
     with the thin U_A (rows x cols) and the square VT_A (cols x cols).
     """
-    m, n = jacobian.shape
-    wide = m <= n
-    rows, cols = (n, m) if wide else (m, n)
-    a = np.empty((cols, rows))  # A in Fortran order, as in ``decompose``
-    for i in range(cols):
-        for j in range(rows):
-            a[i, j] = jacobian[i, j] if wide else jacobian[j, i]
+    a, wide = _tall(jacobian, 1.0, 1.0)
+    cols, rows = a.shape
     sigma = np.empty(cols)
     u_a = np.empty((cols, rows))  # Fortran (rows, cols): its C rows are U_A's columns
     vt_a = np.empty((cols, cols))  # Fortran (cols, cols): its C rows are VT_A's columns
@@ -150,18 +157,12 @@ def orthonormal_rows(thin: np.ndarray, count: int) -> np.ndarray:
     """
     k, d = thin.shape
     out = np.zeros((count, d))
-    missing = count - k
+    filled = np.zeros(count, dtype=np.bool_)
     for i in range(k):
         if _dot(thin[i], thin[i]) > 0.25:  # a unit vector; a zero one is filled below
             for j in range(d):
                 out[i, j] = thin[i, j]
-        else:
-            missing += 1
-    if missing == 0:
-        return out
-    filled = np.zeros(count, dtype=np.bool_)
-    for i in range(k):
-        filled[i] = _dot(out[i], out[i]) > 0.0
+            filled[i] = True
     for i in range(count):
         if filled[i]:
             continue

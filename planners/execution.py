@@ -57,7 +57,7 @@ from shapely.geometry import box as shapely_box
 from controllers.closed_loop import ReachRun, ReachSettings, ReachTrace, run_reach
 from controllers.controller import PRESETS, Controller, make_controller
 from controllers.peers import USED_PARAMS
-from controllers.resolved_rate import Solution
+from controllers.solution import Solution
 from controllers.task import TASK_ROWS, Target
 from models import Kinematics, Robot
 from models.exceptions import InvalidInput, UnknownName

@@ -64,7 +64,7 @@ import numpy as np
 from controllers.controller import ResolvedRateController
 from controllers.params import ControllerParams
 from controllers.peers import check_step_inputs, peer_limits
-from controllers.resolved_rate import Solution
+from controllers.solution import Solution
 from controllers.task import Target, speed_limit_scale
 from models import Robot
 from models.exceptions import InvalidInput, UnknownName

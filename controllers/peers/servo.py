@@ -50,7 +50,7 @@ from scipy.linalg import lapack
 from controllers import guards
 from controllers.params import ControllerParams
 from controllers.peers import check_step_inputs, peer_limits
-from controllers.resolved_rate import Solution
+from controllers.solution import Solution
 from controllers.svd import CONDITION_FLOOR, JacobianSvd, jacobian_svd
 from controllers.task import TASK_ROWS, Target, speed_limit_scale, task_error
 from models import Kinematics, Robot
