@@ -13,6 +13,7 @@ from controllers.guards import GUARD_NAMES
 from controllers.metrics import summarize
 from controllers.task import Target
 from models import get_robot
+from tests.failing_controller import FailAt
 
 MEASURED_TOLERANCE = 0.05  # MuJoCo's qvel may exceed the commanded cap by 5% (servo lag)
 
@@ -151,25 +152,13 @@ def test_target_behind_a_joint_limit_brakes_at_the_limit():
     assert summary["peak_accel_ratio"] <= 1.0 + 1e-9
 
 
-class _RaisesAt:
-    """A guarded controller whose ``step``-th solve (0-based) raises ``error``."""
-
-    def __init__(self, step: int, error: BaseException):
-        self.inner = make_controller("guarded", get_robot("planar2"), "planar_xy")
-        self.name, self.robot, self.mask = "guarded", self.inner.robot, self.inner.mask
-        self.limits, self.params = self.inner.limits, self.inner.params
-        self.step, self.error, self.calls = step, error, 0
-
-    def solve(self, q, target, qdot_prev):
-        if self.calls == self.step:
-            raise self.error
-        self.calls += 1
-        return self.inner.solve(q, target, qdot_prev)
+def _planar2_failing_at(step: int, error: type[BaseException]) -> FailAt:
+    return FailAt(make_controller("guarded", get_robot("planar2"), "planar_xy"), step, error)
 
 
 def test_an_exception_in_the_loop_carries_the_steps_run():
-    controller = _RaisesAt(40, RuntimeError("boom"))
-    with pytest.raises(RuntimeError, match="boom") as caught:
+    controller = _planar2_failing_at(40, RuntimeError)
+    with pytest.raises(RuntimeError, match="at step 40") as caught:
         run_reach(controller, Target([1.2, 0.9, 0.0]))
     run = caught.value.reach_run
     assert run.end_reason == "failed" and not run.reached and run.steps == 40
@@ -178,7 +167,7 @@ def test_an_exception_in_the_loop_carries_the_steps_run():
 
 def test_a_run_stopped_before_its_first_step_has_one_neutral_row():
     robot = get_robot("planar2")
-    run = run_reach(_RaisesAt(0, KeyboardInterrupt()), Target([1.2, 0.9, 0.0]))
+    run = run_reach(_planar2_failing_at(0, KeyboardInterrupt), Target([1.2, 0.9, 0.0]))
     assert run.end_reason == "interrupted" and run.steps == 1
     assert np.array_equal(run.trace.q[0], robot.home)
     assert np.all(run.trace.qdot == 0) and np.all(run.trace.scales == 1)

@@ -22,6 +22,7 @@ from controllers.events import detect_events
 from controllers.reach_frames import frame_steps
 from controllers.task import Target
 from models import get_robot
+from tests.failing_controller import FailAt
 
 ROOT = Path(__file__).resolve().parents[1]
 SINGULAR_REACH = ["reach", "--robot", "planar2", "--start-name", "stretched", "--target", "1",
@@ -255,25 +256,10 @@ def test_recording_does_not_change_the_numbers(tmp_path, monkeypatch):
                           with_recording.trace.qdot)
 
 
-class _FailAt:
-    """A controller that raises ``error`` on its ``step``-th solve (0-based)."""
-
-    def __init__(self, inner, step: int, error: type[BaseException]):
-        self.inner, self.step, self.error, self.calls = inner, step, error, 0
-        self.name, self.robot, self.mask = inner.name, inner.robot, inner.mask
-        self.limits, self.params, self.kinematics = inner.limits, inner.params, inner.kinematics
-
-    def solve(self, q, target, qdot_prev):
-        if self.calls == self.step:
-            raise self.error("simulated at step 300")
-        self.calls += 1
-        return self.inner.solve(q, target, qdot_prev)
-
-
 def _failing_cli(monkeypatch, error: type[BaseException]) -> None:
     real = controller.make_controller
     monkeypatch.setattr(controller, "make_controller",
-                        lambda *a, **k: _FailAt(real(*a, **k), 300, error))
+                        lambda *a, **k: FailAt(real(*a, **k), 300, error))
 
 
 def test_ctrl_c_mid_run_leaves_a_complete_recording(tmp_path, monkeypatch):
