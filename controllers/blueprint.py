@@ -57,7 +57,9 @@ EVENTS = "/events"
 
 # 3D, world frame (z up), decimated.
 WORLD = "/world"
-LINKS = "/world/robot/links"
+#: One entity per link under it: the link's simulated geometry (static, link frame), moved by
+#: its world pose (``Transform3D``, every frame): ``link_entity``.
+ROBOT_GEOMETRY = "/world/robot/geometry"
 JOINTS = "/world/robot/joints"
 TCP = "/world/tcp/position"
 TCP_TRAIL = "/world/tcp/trail"
@@ -65,6 +67,11 @@ TARGET = "/world/target"
 ELLIPSOID = "/world/tcp/manipulability"
 NULL_SELF_MOTION = "/world/null_space/self_motion"
 NULL_UNPROJECTED = "/world/null_space/unprojected"
+
+
+def link_entity(body: str) -> str:
+    """The entity of one link's geometry (``body``: the MuJoCo body, i.e. the URDF link)."""
+    return f"{ROBOT_GEOMETRY}/{body}"
 
 
 def reach_blueprint(velocity_cap_max: float | None = None) -> rrb.Blueprint:

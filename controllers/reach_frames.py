@@ -2,9 +2,9 @@
 
 What the recording's 3D view draws, per frame (world frame, [m]):
 
-- the arm as a skeleton: a line strip through the base, every joint origin and
-  the TCP (forward kinematics of the Pinocchio model at the recorded ``q``, all
-  frames at once: ``controllers/batch_kinematics.py``);
+- the joint origins and the TCP (forward kinematics of the Pinocchio model at
+  the recorded ``q``, all frames at once: ``controllers/batch_kinematics.py``;
+  the arm's geometry itself is ``controllers/arm_geometry.py``'s);
 - the translational manipulability ellipsoid at the TCP: the SVD of the
   linear rows of the task mask (``TASK_ROWS[mask]`` rows 0-2; a planar arm's
   2 rows are padded to 3-D with a thin z axis), axes from ``U`` with

@@ -7,9 +7,9 @@ arrays and, once the run is over, each signal goes out as one column block
 row ids, timelines and footer entry), so the styles travel with the data where
 they can and the blueprint's and setup's chunks are built once per process. The 3D frames
 are recomputed from the recorded ``q`` every ``frame_every`` steps
-(``controllers/reach_frames.py``); events are found in the trace
-(``controllers/events.py``); entity paths and the viewer layout stored in the
-file are in ``controllers/blueprint.py``.
+(``controllers/reach_frames.py``; the arm's links: ``controllers/arm_geometry.py``);
+events are found in the trace (``controllers/events.py``); entity paths and the
+viewer layout stored in the file are in ``controllers/blueprint.py``.
 
 ``record_reach`` is what ``rrc reach --rerun PATH`` runs: the file gets its
 footer whatever happens (a failed run, Ctrl-C), since the stream is closed in
@@ -35,6 +35,7 @@ import rerun as rr
 from rerun.chunk import Chunk
 
 from controllers import blueprint as paths
+from controllers.arm_geometry import Primitives, arm_geometry, link_poses
 from controllers.closed_loop import ReachRun, ReachSettings, run_reach
 from controllers.controller import Controller
 from controllers.events import Event, detect_events
@@ -43,13 +44,14 @@ from controllers.reach_frames import compute_frames
 from controllers.task import TASK_ROWS, Target
 from models import Kinematics
 from models.exceptions import InvalidInput
+from models.robot import Robot
 from scenes.simulation import Simulation
 
 APP_ID = "rrc"
 #: 3D frames every this many control steps (50 Hz at the default 500 Hz).
 FRAME_EVERY = 10
-#: Radius of the drawn arm skeleton [m] (planar2's capsules).
-LINK_RADIUS = 0.04
+#: Radius of the joint-origin markers [m] (the null-space arrows start there).
+JOINT_RADIUS = 0.015
 
 _LEVELS = {"INFO": rr.TextLogLevel.INFO, "WARN": rr.TextLogLevel.WARN,
            "ERROR": rr.TextLogLevel.ERROR}
@@ -465,6 +467,72 @@ def _marker_style(name: str, kind: str) -> tuple[tuple[rr.ComponentDescriptor, p
                                                       marker_sizes=[6.0], colors=[color]))
 
 
+def _log_arm(stream: rr.RecordingStream, robot: Robot, q: np.ndarray,
+             indexes: list[rr.TimeColumn]) -> None:
+    """The arm's simulated geometry: each link's shapes (static) and its pose at every frame.
+
+    A link is a rigid group of bodies (``controllers/arm_geometry.py``): its entity
+    (``paths.link_entity``) is named after the first body.
+    """
+    geometry = arm_geometry(robot)
+    rr.send_chunks(_geometry_chunks(robot), recording=stream)
+    positions, quaternions = link_poses(geometry, q)
+    for i, link in enumerate(geometry.links):
+        if link.fixed:  # the base: its static chunk holds its pose
+            continue
+        stream.send_columns(paths.link_entity(link.body), indexes=indexes, columns=[
+            _component_column(rr.Transform3D, "translation", positions[:, i]),
+            _component_column(rr.Transform3D, "quaternion", quaternions[:, i])])
+
+
+@functools.lru_cache(maxsize=8)
+def _geometry_chunks(robot: Robot) -> tuple[Chunk, ...]:
+    """One static chunk per link: its shapes in the link frame (``arm_geometry``), built once.
+
+    The base's (a fixed link) also holds its pose, which no configuration changes.
+    """
+    geometry = arm_geometry(robot)
+    positions, quaternions = link_poses(geometry, robot.home[None])
+    chunks = []
+    for i, link in enumerate(geometry.links):
+        columns = []
+        if link.fixed:
+            columns += _row(rr.Transform3D(translation=positions[0, i],
+                                           quaternion=quaternions[0, i]))
+        if link.mesh is not None:
+            mesh = link.mesh
+            columns += _row(rr.Mesh3D(vertex_positions=mesh.vertices,
+                                      triangle_indices=mesh.triangles.astype(np.uint32),
+                                      vertex_normals=mesh.normals, vertex_colors=mesh.colors))
+        for kind, shapes in link.primitives.items():
+            columns += _row(_primitive_archetype(kind, shapes))
+        chunks.append(Chunk.from_columns(paths.link_entity(link.body), [], columns))
+    return tuple(chunks)
+
+
+def _primitive_archetype(kind: str, shapes: Primitives):
+    """Shapes of one kind (``arm_geometry``'s, MuJoCo's sizes) as the rerun archetype, solid."""
+    common = {"quaternions": shapes.quaternions, "colors": shapes.colors, "fill_mode": "solid"}
+    if kind == "box":
+        return rr.Boxes3D(centers=shapes.centers, half_sizes=shapes.sizes, **common)
+    if kind == "ellipsoid":
+        return rr.Ellipsoids3D(centers=shapes.centers, half_sizes=shapes.sizes, **common)
+    radii, half_lengths = shapes.sizes[:, 0], shapes.sizes[:, 1]
+    if kind == "cylinder":
+        return rr.Cylinders3D(centers=shapes.centers, lengths=2.0 * half_lengths, radii=radii,
+                              **common)
+    # A rerun capsule runs from its origin along +z; MuJoCo's is centred on the geom.
+    axes = np.array([_quaternion_z_axis(quaternion) for quaternion in shapes.quaternions])
+    return rr.Capsules3D(translations=shapes.centers - axes * half_lengths[:, None],
+                         lengths=2.0 * half_lengths, radii=radii, **common)
+
+
+def _quaternion_z_axis(xyzw: np.ndarray) -> np.ndarray:
+    """The rotated z axis of a unit quaternion ``xyzw``."""
+    x, y, z, w = xyzw
+    return np.array([2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)])
+
+
 def _log_frames(stream: rr.RecordingStream, run: ReachRun, controller: Controller,
                 frame_every: int, nanoseconds: np.ndarray) -> None:
     """The decimated 3D frames (arm, TCP, ellipsoid, null-space arrows) and the TCP trail."""
@@ -490,13 +558,11 @@ def _log_frames(stream: rr.RecordingStream, run: ReachRun, controller: Controlle
                                              np.full(rows, radius, np.float32), lengths))
         return columns
 
-    lines, points, arrows = rr.LineStrips3D, rr.Points3D, rr.Arrows3D
-    stream.send_columns(paths.LINKS, indexes=indexes, columns=[
-        _component_column(lines, "strips", frames.points),
-        *style(lines, LINK_RADIUS, (70, 110, 200))])
+    points, arrows = rr.Points3D, rr.Arrows3D
+    _log_arm(stream, controller.robot, run.trace.q[frames.steps], indexes)
     stream.send_columns(paths.JOINTS, indexes=indexes, columns=[
         _component_column(points, "positions", joints, per_joint),
-        *style(points, LINK_RADIUS * 1.3, (40, 40, 40), count * n, per_joint)])
+        *style(points, JOINT_RADIUS, (40, 40, 40), count * n, per_joint)])
     stream.send_columns(paths.TCP, indexes=indexes, columns=[
         _component_column(points, "positions", frames.tcp),
         *style(points, 0.02, (255, 127, 14))])

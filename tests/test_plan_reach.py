@@ -273,7 +273,7 @@ def test_rerun_recording_holds_the_run_and_the_plan(tmp_path, planner):
     assert {plan_recording.OBSTACLES, plan_recording.TCP_PATH, plan_recording.WAYPOINTS,
             plan_recording.ROADMAP_NODES, plan_recording.ROADMAP_EDGES} <= static
     assert (plan_recording.ROADMAP_CELLS in static) == (planner == "vcd")  # VCD's 2-cells
-    assert {paths.QDOT, paths.LINKS} <= temporal
+    assert {paths.QDOT, paths.JOINTS} <= temporal
 
 
 def test_rerun_recording_of_a_failed_plan_still_has_the_obstacles(tmp_path):

@@ -15,6 +15,7 @@ from rerun.chunk import RrdReader
 
 from controllers import blueprint as paths
 from controllers import cli, closed_loop, controller, recording
+from controllers.arm_geometry import arm_geometry, link_poses
 from controllers.cli import main
 from controllers.closed_loop import ReachTrace
 from controllers.controller import make_controller
@@ -215,12 +216,76 @@ def test_3d_frames_are_decimated_and_follow_the_trace(singular_guarded):
     assert np.array_equal(steps, expected)
     np.testing.assert_allclose(np.array(tcp).reshape(-1, 3), run.trace.tcp_position[expected],
                                atol=1e-6)  # float32 in 3D
-    steps, _, strips = _series(path, paths.LINKS, "LineStrips3D:strips")
-    assert np.array_equal(steps, expected) and len(strips[0][0]) == run.trace.q.shape[1] + 2
+    geometry = arm_geometry(get_robot("planar2"))
+    positions, quaternions = link_poses(geometry, run.trace.q[expected])
+    for i, link in enumerate(geometry.links):  # each link moved by its pose, every frame
+        entity = paths.link_entity(link.body)
+        steps, _, translations = _series(path, entity, "Transform3D:translation")
+        assert np.array_equal(steps, expected)
+        np.testing.assert_allclose(np.reshape(translations, (-1, 3)), positions[:, i], atol=1e-6)
+        rotations = np.reshape(_series(path, entity, "Transform3D:quaternion")[2], (-1, 4))
+        np.testing.assert_allclose(rotations, quaternions[:, i], atol=1e-6)
+    steps, _, joints = _series(path, paths.JOINTS, "Points3D:positions")
+    assert np.array_equal(steps, expected) and len(joints[0]) == run.trace.q.shape[1]
     for entity, component in ((paths.ELLIPSOID, "Ellipsoids3D:half_sizes"),
                               (paths.NULL_SELF_MOTION, "Arrows3D:vectors"),
                               (paths.NULL_UNPROJECTED, "Arrows3D:vectors")):
         assert np.array_equal(_series(path, entity, component)[0], expected), entity
+
+
+def test_link_geometry_is_stored_once_in_the_link_frame(singular_guarded):
+    """planar2's capsules: rerun's run from their origin along +z, MuJoCo's are centred."""
+    path = singular_guarded[0]
+    geometry = arm_geometry(get_robot("planar2"))
+    static = {chunk.entity_path: chunk.to_record_batch() for chunk in RrdReader(path).stream()
+              if chunk.is_static}
+    for link in geometry.links:
+        batch = static[paths.link_entity(link.body)]
+        capsules = link.primitives["capsule"]
+        start = np.array(batch.column("Capsules3D:translations").to_pylist()[0])
+        length = np.array(batch.column("Capsules3D:lengths").to_pylist()[0])
+        x, y, z, w = np.array(batch.column("Capsules3D:quaternions").to_pylist()[0]).T
+        axis = np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], -1)
+        x, y, z, w = capsules.quaternions.T
+        mujoco_axis = np.stack([2 * (x * z + w * y), 2 * (y * z - w * x),
+                                1 - 2 * (x * x + y * y)], -1)
+        half = capsules.sizes[:, 1:2]
+        np.testing.assert_allclose(start, capsules.centers - half * mujoco_axis, atol=1e-6)
+        np.testing.assert_allclose(start + axis * length[:, None],
+                                   capsules.centers + half * mujoco_axis, atol=1e-6)
+        np.testing.assert_allclose(batch.column("Capsules3D:radii").to_pylist()[0],
+                                   capsules.sizes[:, 0], rtol=1e-6)
+        assert batch.column("Capsules3D:fill_mode").to_pylist()[0] is not None
+
+
+def test_a_panda_recording_holds_its_meshes_and_a_fixed_base(tmp_path):
+    robot = get_robot("panda")
+    law = make_controller("guarded", robot, "position")
+    path = tmp_path / "panda.rrd"
+    run = recording.record_reach(path, law, Target(robot.demo_target),
+                                 settings=closed_loop.ReachSettings(duration=0.05))
+    geometry = arm_geometry(robot)
+    positions, quaternions = link_poses(geometry, run.trace.q[:1])
+    chunks = list(RrdReader(path).stream())
+    for i, link in enumerate(geometry.links):
+        entity = paths.link_entity(link.body)
+        static = [chunk.to_record_batch() for chunk in chunks
+                  if chunk.entity_path == entity and chunk.is_static]
+        assert len(static) == 1, entity
+        vertices = np.reshape(static[0].column("Mesh3D:vertex_positions").to_pylist()[0], (-1, 3))
+        np.testing.assert_allclose(vertices, link.mesh.vertices, atol=1e-6)  # float32
+        steps = _series(path, entity, "Transform3D:translation")[0]
+        if link.fixed:  # the base: one static pose, no per-frame transform
+            assert steps.size == 0
+            np.testing.assert_allclose(static[0].column("Transform3D:translation").to_pylist()[0],
+                                       positions[:, i], atol=1e-6)
+            np.testing.assert_allclose(static[0].column("Transform3D:quaternion").to_pylist()[0],
+                                       quaternions[:, i], atol=1e-6)
+        else:
+            assert np.array_equal(steps, frame_steps(run.steps, recording.FRAME_EVERY))
+    assert "Boxes3D:half_sizes" in [  # the hand's fingers ride on panda_link7
+        name for chunk in chunks if chunk.entity_path == paths.link_entity("panda_link7")
+        for name in chunk.to_record_batch().schema.names]
 
 
 def _run_spy(monkeypatch) -> list:
@@ -370,13 +435,22 @@ def test_spike_figure_script_runs(tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_arm_figure_script_draws_the_recorded_geometry(tmp_path):
+    from scripts.arm_figure import main as figure
+
+    out = tmp_path / "arm3d.png"
+    assert figure(["--robot", "ur5", "--out", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 def test_ruff_is_clean_on_the_recording_files():
     import subprocess
 
     files = ["controllers/recording.py", "controllers/blueprint.py", "controllers/events.py",
              "controllers/reach_frames.py", "controllers/batch_kinematics.py",
-             "scripts/bench_recording.py", "scripts/spike_figure.py", "tests/test_recording.py",
-             "tests/test_recording_frames.py"]
+             "controllers/arm_geometry.py", "scripts/bench_recording.py",
+             "scripts/spike_figure.py", "scripts/arm_figure.py", "tests/test_recording.py",
+             "tests/test_recording_frames.py", "tests/test_arm_geometry.py"]
     ruff = Path(sys.executable).with_name("ruff")
     process = subprocess.run([str(ruff), "check", *files], cwd=ROOT, capture_output=True,
                              text=True, check=False)
