@@ -53,14 +53,17 @@ def main(argv: list[str] | None = None) -> int:
         # pairs: the reach alone, the same reach recorded (what `rrc reach --rerun` runs).
         run = run_reach(law, target, start, settings)
         record_reach(path, law, target, start, settings)
-        without, with_recording = [], []
+        without, with_recording, loop_without, loop_with = [], [], [], []
         for _ in range(args.repeats):
             begin = time.perf_counter()
-            run_reach(law, target, start, settings)
+            plain = run_reach(law, target, start, settings)
             middle = time.perf_counter()
-            record_reach(path, law, target, start, settings)
+            recorded = record_reach(path, law, target, start, settings)
             with_recording.append(time.perf_counter() - middle)
             without.append(middle - begin)
+            # The control loop alone (its own clock, ``ReachRun.wall_time_s``).
+            loop_without.append(plain.wall_time_s)
+            loop_with.append(recorded.wall_time_s)
         size = path.stat().st_size
         # The recording alone, on the finished run and on the same run cut at a quarter of
         # its steps (a timeout): two lengths split it into a fixed and a per-step part.
@@ -87,11 +90,20 @@ def main(argv: list[str] | None = None) -> int:
           f"({wall_without / steps * 1e6:6.2f} us per step)")
     print(f"  with recording:    median {wall_with * 1e3:8.2f} ms "
           f"({wall_with / steps * 1e6:6.2f} us per step)")
+    loop_off, loop_on = statistics.median(loop_without), statistics.median(loop_with)
+    print(f"  the control loop alone: {loop_off / steps * 1e6:.2f} us per step without, "
+          f"{loop_on / steps * 1e6:.2f} with the recording open "
+          f"({(loop_on - loop_off) / steps * 1e6:+.2f} us: nothing is logged in the loop)")
     print(f"  overhead: (with - without) / steps = "
           f"{(wall_with - wall_without) / steps * 1e6:.2f} us per step")
     print(f"  the recording alone: median {full * 1e3:.2f} ms for {steps} steps, "
           f"{cut * 1e3:.2f} ms for {short.steps}: {per_step * 1e6:.2f} us per step + "
           f"{(full - per_step * steps) * 1e3:.2f} ms per recording")
+    fixed = full - per_step * steps
+    if per_step < 2e-6:
+        print(f"  at that split, the overhead is 2 us per step for reaches of "
+              f"{fixed / (2e-6 - per_step):.0f} steps or more "
+              f"({fixed / (2e-6 - per_step) * law.params.dt:.1f} s at {1 / law.params.dt:.0f} Hz)")
     print("  its phases (medians): " + ", ".join(
         f"{name} {statistics.median(p[i] for p in full_phases) * 1e3:.2f} ms"
         for i, name in enumerate(PHASES)))
