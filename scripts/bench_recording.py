@@ -93,7 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     loop_off, loop_on = statistics.median(loop_without), statistics.median(loop_with)
     print(f"  the control loop alone: {loop_off / steps * 1e6:.2f} us per step without, "
           f"{loop_on / steps * 1e6:.2f} with the recording open "
-          f"({(loop_on - loop_off) / steps * 1e6:+.2f} us: nothing is logged in the loop)")
+          f"({(loop_on - loop_off) / steps * 1e6:+.2f} us; nothing is logged in the loop, "
+          f"rerun's threads work beside it on the blueprint)")
     print(f"  overhead: (with - without) / steps = "
           f"{(wall_with - wall_without) / steps * 1e6:.2f} us per step")
     print(f"  the recording alone: median {full * 1e3:.2f} ms for {steps} steps, "
