@@ -46,14 +46,14 @@ def assert_decomposition(a: np.ndarray, U: np.ndarray, sigma: np.ndarray, Vt: np
     assert np.allclose(U[:, :k] @ np.diag(sigma) @ Vt[:k], a, rtol=0, atol=1e-12 * scale)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, derandomize=True)
 @given(matrices())
 def test_decompose_is_an_svd_with_thin_vt(a):
     U, sigma, Vt = decompose(np.ascontiguousarray(a))
     assert_decomposition(a, U, sigma, Vt, min(a.shape))
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(matrices())
 def test_the_fallback_dgesvd_gives_the_same_factors(a):
     # decompose falls back to it when dgesvj does not converge (not seen in practice).
@@ -61,7 +61,7 @@ def test_the_fallback_dgesvd_gives_the_same_factors(a):
     assert_decomposition(a, U, sigma, Vt, min(a.shape))
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, derandomize=True)
 @given(matrices())
 def test_jacobian_svd_is_square_and_spans_the_null_space(a):
     svd = jacobian_svd(a)
