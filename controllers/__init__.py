@@ -2,4 +2,4 @@
 
 from controllers import kernel_cache
 
-kernel_cache.refresh()  # cached kernels compiled from older sources are dropped
+kernel_cache.install()  # cached kernels are stamped with every kernel source, not their own

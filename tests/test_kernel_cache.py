@@ -53,3 +53,67 @@ def test_refresh_drops_cached_kernels_when_a_source_changes(tmp_path):
     assert not any(p.exists() for p in stale)
     assert (cache / kernel_cache.MARKER).read_text() == kernel_cache.sources_digest(
         tmp_path, modules)
+
+
+def test_every_kernel_is_stamped_with_all_kernel_sources():
+    import importlib
+
+    from numba.core.dispatcher import Dispatcher
+
+    digest = kernel_cache.sources_digest(kernel_cache.FOLDER)
+    cached = 0
+    for name in kernel_cache.KERNEL_MODULES:
+        module = importlib.import_module(f"controllers.{name}")
+        for value in vars(module).values():
+            cache = getattr(value, "_cache", None) if isinstance(value, Dispatcher) else None
+            if cache is None or not hasattr(cache, "_impl"):
+                continue  # not cached (cache=False)
+            assert isinstance(cache._impl._locator, kernel_cache.KernelSourcesLocator), value
+            assert cache._cache_file._source_stamp == digest, value
+            cached += 1
+    assert cached >= 5  # the law, the SVD, the guards...
+
+
+STALE_SCRIPT = """
+import sys
+from pathlib import Path
+from numba.core import caching
+folder = Path(sys.argv[1])
+if sys.argv[2] == "ours":
+    from controllers.kernel_cache import KernelSourcesLocator
+
+    class Locator(KernelSourcesLocator):
+        folder = folder.resolve()
+        modules = ("kernel", "helper")
+
+    caching.CacheImpl._locator_classes.insert(0, Locator)
+sys.path.insert(0, str(folder))
+import kernel
+print(kernel.law())
+"""
+
+
+def _run(folder: Path, locator: str) -> int:
+    import subprocess
+    import sys
+
+    process = subprocess.run([sys.executable, "-c", STALE_SCRIPT, str(folder), locator],
+                             capture_output=True, text=True, check=True,
+                             cwd=CONTROLLERS.parent)
+    return int(process.stdout.split()[-1])
+
+
+def test_an_edit_to_an_imported_kernel_module_recompiles_the_kernel_that_uses_it(tmp_path):
+    """numba alone loads the stale law after an edit to the helper it compiled in; ours not."""
+    for locator in ("numba", "ours"):
+        folder = tmp_path / locator
+        folder.mkdir()
+        (folder / "helper.py").write_text(
+            "from numba import njit\n\n@njit(cache=True)\ndef gain():\n    return 1\n")
+        (folder / "kernel.py").write_text(
+            "from numba import njit\nfrom helper import gain\n\n"
+            "@njit(cache=True)\ndef law():\n    return gain()\n")
+        assert _run(folder, locator) == 1  # compiled and cached
+        (folder / "helper.py").write_text(
+            "from numba import njit\n\n@njit(cache=True)\ndef gain():\n    return 2\n")
+        assert _run(folder, locator) == (1 if locator == "numba" else 2)
