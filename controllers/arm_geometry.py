@@ -92,11 +92,13 @@ class ArmGeometry(NamedTuple):
         links: The links that carry geoms, in body order.
         model: The robot's own MuJoCo model (``Robot.mujoco_spec``), for ``link_poses``.
         body_ids: (L,) each link's (first) body id in ``model``.
+        data: ``link_poses``'s scratch data on ``model`` (making one costs ~0.3 ms).
     """
 
     links: tuple[LinkGeometry, ...]
     model: mujoco.MjModel
     body_ids: np.ndarray
+    data: mujoco.MjData
 
 
 _PRIMITIVE_KINDS = {mujoco.mjtGeom.mjGEOM_BOX: "box", mujoco.mjtGeom.mjGEOM_CAPSULE: "capsule",
@@ -149,7 +151,7 @@ def arm_geometry(robot: Robot) -> ArmGeometry:
         fixed = model.body_jntnum[root] == 0  # a root without a joint hangs from the world
         links.append(LinkGeometry(model.body(root).name, _merge(meshes), primitives, bool(fixed),
                                   tuple(model.body(body).name for body in bodies)))
-    return ArmGeometry(tuple(links), model, np.array(sorted(groups)))
+    return ArmGeometry(tuple(links), model, np.array(sorted(groups)), mujoco.MjData(model))
 
 
 def _link_root(model: mujoco.MjModel, body: int) -> int:
@@ -172,18 +174,18 @@ def link_poses(geometry: ArmGeometry, q: np.ndarray) -> tuple[np.ndarray, np.nda
     Returns:
         (F, L, 3) link origins [m] and (F, L, 4) link orientations ``xyzw``.
     """
-    model = geometry.model
-    data = mujoco.MjData(model)
+    model, data = geometry.model, geometry.data
     count = q.shape[0]
-    positions = np.empty((count, len(geometry.links), 3))
-    quaternions = np.empty((count, len(geometry.links), 4))
-    ids = geometry.body_ids
+    positions = np.empty((count, model.nbody, 3))
+    quaternions = np.empty((count, model.nbody, 4))
+    qpos, xpos, xquat = data.qpos, data.xpos, data.xquat
     for frame in range(count):
-        data.qpos[:] = q[frame]
+        qpos[:] = q[frame]
         mujoco.mj_kinematics(model, data)
-        positions[frame] = data.xpos[ids]
-        quaternions[frame] = data.xquat[ids]
-    return positions, _xyzw(quaternions)
+        positions[frame] = xpos
+        quaternions[frame] = xquat
+    ids = geometry.body_ids
+    return positions[:, ids], _xyzw(quaternions[:, ids])
 
 
 def _mesh(model: mujoco.MjModel, mesh: int, rotation: np.ndarray, position: np.ndarray,
