@@ -92,10 +92,12 @@ def open_recording(path: Path, recording_id_: str, velocity_cap_max: float | Non
     Raises:
         InvalidInput: ``path`` cannot be written (field ``--rerun``).
     """
-    try:  # before any stream exists (a dropped stream warns on stderr)
+    try:  # before any stream exists (a dropped stream or sink warns on stderr)
         path.parent.mkdir(parents=True, exist_ok=True)
         if path.is_dir():
             raise IsADirectoryError(f"{path} is a folder")
+        with path.open("ab"):  # can the file be created? (rerun then truncates it)
+            pass
     except OSError as error:
         raise InvalidInput("--rerun", f"cannot write {path}: {error}") from None
     stream = rr.RecordingStream(APP_ID, recording_id=recording_id_)

@@ -396,6 +396,14 @@ def test_unwritable_path_is_one_line_and_exit_2(tmp_path, capsys):
     assert len(err) == 1 and err[0].startswith("rrc reach: error: --rerun: cannot write")
 
 
+def test_a_file_that_cannot_be_created_is_one_line_on_the_real_stderr(capfd):
+    # /proc exists but takes no new files (even for root): caught before rerun's own
+    # sinks exist, which would warn on the process's stderr when dropped.
+    assert main([*SINGULAR_REACH, "--rerun", "/proc/rrc-test.rrd"]) == cli.EXIT_BAD_INPUT
+    err = capfd.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("rrc reach: error: --rerun: cannot write")
+
+
 def test_recording_id_is_deterministic():
     robot = get_robot("planar2")
     law = make_controller("guarded", robot, "planar_xy")
