@@ -326,17 +326,20 @@ def add_parser(commands: Any) -> None:
 def _bench_command(args: Any) -> int:
     from pathlib import Path
 
-    from controllers.cli import write_json_atomic, write_text_atomic
+    from controllers.cli import output_file, write_json_atomic, write_text_atomic
     from models.exceptions import InvalidInput
 
     for name in ("repeats", "configurations", "jobs"):
         if getattr(args, name) < 1:
             raise InvalidInput(f"--{name}", f"must be >= 1 (got {getattr(args, name)})")
+    for option, file in (("--json", args.json), ("--markdown", args.markdown)):
+        if file:  # before the minutes of timing, not after
+            output_file(option, file)
     result = run_bench(args.repeats, args.configurations, args.jobs, not args.no_gauntlet)
     text = markdown(result)
     print(text, end="")
     if args.json:
-        write_json_atomic(Path(args.json), result)
+        write_json_atomic(Path(args.json), result, "--json")
     if args.markdown:
-        write_text_atomic(Path(args.markdown), text)
+        write_text_atomic(Path(args.markdown), text, "--markdown")
     return 0

@@ -9,6 +9,7 @@ Exit codes: 0 reached, 1 not reached, 2 bad input (one line on stderr).
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import os
 import sys
@@ -32,22 +33,51 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
 
 
-def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
+def output_file(option: str, path: str | Path) -> Path:
+    """``path`` checked before any work is done: an output that cannot be written is bad input.
+
+    Its folders are created; it must not be a folder itself, and a temporary file
+    must be creatable next to it (what ``write_text_atomic`` renames into place).
+
+    Raises:
+        InvalidInput: It cannot be written (field ``option``).
+    """
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if path.is_dir():
+            raise IsADirectoryError(errno.EISDIR, "it is a folder")
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as error:
+        raise InvalidInput(option, f"cannot write {path} ({error.strerror or error})") from None
+    return path
+
+
+def write_json_atomic(path: Path, payload: dict[str, Any], option: str = "output") -> None:
     """Write ``payload`` to ``path`` atomically: a temporary file, then a rename.
 
     NaN or inf anywhere in the payload raises instead of writing invalid JSON.
     """
-    write_text_atomic(path, json.dumps(payload, indent=2, allow_nan=False) + "\n")
+    write_text_atomic(path, json.dumps(payload, indent=2, allow_nan=False) + "\n", option)
 
 
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically: a temporary file, then a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
+def write_text_atomic(path: Path, text: str, option: str = "output") -> None:
+    """Write ``text`` to ``path`` atomically: a temporary file, then a rename.
+
+    Raises:
+        InvalidInput: ``path`` cannot be written (field ``option``); nothing is left behind.
+    """
+    output_file(option, path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
         with os.fdopen(fd, "w") as handle:
             handle.write(text)
         os.replace(tmp, path)
+    except OSError as error:
+        Path(tmp).unlink(missing_ok=True)
+        raise InvalidInput(option, f"cannot write {path} ({error.strerror or error})") from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
@@ -110,6 +140,8 @@ def _reach(args: argparse.Namespace) -> int:
             raise UnknownName("--start-name", args.start_name, robot.named_configurations)
         start = robot.named_configurations[args.start_name]
     settings = ReachSettings(duration=args.duration)
+    if args.json is not None:  # before the run: a path that cannot be written is bad input
+        output_file("--json", args.json)
     if args.spawn and args.rerun is None:
         raise InvalidInput("--spawn", "needs --rerun PATH (the recording the viewer opens)")
     if args.plan is not None or args.obstacles is not None:
@@ -124,7 +156,7 @@ def _reach(args: argparse.Namespace) -> int:
         run = run_reach(controller, target, start, settings)
     summary = summarize(run)
     if args.json is not None:
-        write_json_atomic(Path(args.json), summary)
+        write_json_atomic(Path(args.json), summary, "--json")
     if not args.quiet:
         _print_summary(summary)
     return EXIT_REACHED if run.reached else EXIT_NOT_REACHED
@@ -158,7 +190,7 @@ def _planned_reach(args: argparse.Namespace, robot: Any, target: Any, start: np.
         summary = {"robot": robot.name, "controller": args.controller, "success": False,
                    "end_reason": "no_path", **plan_fields(planned)}
     if args.json is not None:
-        write_json_atomic(Path(args.json), summary)
+        write_json_atomic(Path(args.json), summary, "--json")
     if not args.quiet:
         if planned.run is not None:
             _print_summary(summary)

@@ -439,7 +439,7 @@ def _fmt(value: float | None, scale: float, spec: str) -> str:
 
 
 def _suite_command(args: argparse.Namespace) -> int:
-    from controllers.cli import write_json_atomic
+    from controllers.cli import output_file, write_json_atomic
 
     if args.jobs < 1:
         raise InvalidInput("--jobs", f"must be >= 1 (got {args.jobs})")
@@ -455,10 +455,12 @@ def _suite_command(args: argparse.Namespace) -> int:
         if args.controller not in CONTROLLER_NAMES:
             raise UnknownName("--controller", args.controller, CONTROLLER_NAMES)
     suites = load_suites(args.files, args.controller)  # all valid before anything runs
-    for option, folder in (("--plots", args.plots), ("--rerun", args.rerun),
-                           ("--report", args.report and Path(args.report).parent),
-                           ("--junit", args.junit and Path(args.junit).parent)):
+    for option, folder in (("--plots", args.plots), ("--rerun", args.rerun)):
         _writable_folder(option, folder)
+    for option, file in (("--report", args.report), ("--junit", args.junit),
+                         ("--baseline", args.update_baseline and args.baseline)):
+        if file:
+            output_file(option, file)
     baseline_path = None if args.baseline is None else Path(args.baseline)
     old = {} if baseline_path is None else read_baseline(baseline_path)
     compare_with = None if baseline_path is None or args.update_baseline else old
@@ -477,7 +479,7 @@ def _suite_command(args: argparse.Namespace) -> int:
                           bounds=bounds, baseline=None if compare_with is None else args.baseline,
                           jobs=args.jobs, wall_time_s=wall_time)
     if args.report is not None:
-        write_json_atomic(Path(args.report), report)
+        write_json_atomic(Path(args.report), report, "--report")
     if args.junit is not None:
         from controllers.junit import write_junit
 
@@ -490,7 +492,8 @@ def _suite_command(args: argparse.Namespace) -> int:
             print(f"baseline not written: hard bounds were violated ({args.baseline} unchanged)")
         else:
             write_json_atomic(baseline_path, baseline_payload(updated_baseline(results, old,
-                                                                               suites)))
+                                                                               suites)),
+                              "--baseline")
             print(f"baseline written: {args.baseline} ({len(results)} reaches)")
     return EXIT_FAILED if failed else EXIT_PASSED
 

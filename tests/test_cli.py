@@ -65,6 +65,15 @@ def test_unreachable_exits_1(tmp_path):
     (["reach", "--robot", "planar2", "--start-name", "nowhere"], "allowed: home"),
     (["inspect", "--robot", "ur5", "--q", "0"], "--q: needs 6"),
     (["reach"], "--robot"),
+    (["reach", "--robot", "planar2", "--start", "9", "0"],
+     "start: joint 1 (joint1) = 9 rad is outside its limits"),
+    (["reach", "--robot", "planar2", "--json", "."], "--json: cannot write . (it is a folder)"),
+    (["reach", "--robot", "planar2", "--json", "/proc/rrc.json"], "--json: cannot write"),
+    (["reach", "--robot", "planar2", "--plan", "vcd", "--json", "."], "--json: cannot write"),
+    (["suite", "scenes/suites/planar2.toml", "--report", "."], "--report: cannot write"),
+    (["suite", "scenes/suites/planar2.toml", "--junit", "/proc/j.xml"], "--junit: cannot write"),
+    (["bench", "--json", "."], "--json: cannot write . (it is a folder)"),
+    (["bench", "--markdown", "/proc/b.md"], "--markdown: cannot write"),
 ])
 def test_bad_input_is_one_line_and_exit_2(argv, fragment):
     process = subprocess.run([sys.executable, "-m", "controllers.cli", *argv],
@@ -74,6 +83,29 @@ def test_bad_input_is_one_line_and_exit_2(argv, fragment):
     assert len(lines) == 1, process.stderr
     assert fragment in lines[0]
     assert "Traceback" not in process.stderr
+
+
+def test_an_unwritable_json_path_is_refused_before_the_run(tmp_path, monkeypatch):
+    from controllers import closed_loop
+
+    def no_run(*args, **kwargs):
+        raise AssertionError("the reach ran before its output path was checked")
+
+    monkeypatch.setattr(closed_loop, "run_reach", no_run)
+    assert main(["reach", "--robot", "planar2", "--json", str(tmp_path)]) == 2
+
+
+def test_a_failed_write_is_bad_input_and_leaves_nothing(tmp_path, monkeypatch):
+    from controllers import cli
+    from models.exceptions import InvalidInput
+
+    def refuse(source, destination):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(cli.os, "replace", refuse)
+    with pytest.raises(InvalidInput, match="--json: cannot write .*Permission denied"):
+        cli.write_json_atomic(tmp_path / "r.json", {"a": 1}, "--json")
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_bad_input_writes_no_report(tmp_path):

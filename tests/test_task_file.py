@@ -231,7 +231,7 @@ def test_cli_bad_file_is_one_line_exit_2_and_nothing_runs(tmp_path):
     (["--controller", "magic"], "--controller: unknown 'magic'"),
     (["--measured-tolerance", "-1"], "--measured-tolerance"),
     (["--plots", "/dev/null/plots"], "--plots: cannot create /dev/null/plots"),
-    (["--report", "/dev/null/r.json"], "--report: cannot create /dev/null"),
+    (["--report", "/dev/null/r.json"], "--report: cannot write /dev/null/r.json"),
 ])
 def test_cli_bad_options_exit_2(capsys, argv, fragment):
     assert main(["suite", str(SUITES / "planar2.toml"), *argv]) == 2
