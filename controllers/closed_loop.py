@@ -36,13 +36,17 @@ from controllers.task import TASK_ROWS, Target
 from models.exceptions import InvalidInput, NonFiniteInput
 from scenes.simulation import Simulation
 
+#: Longest reach timeout [s]: 300,000 control steps at 500 Hz, a trace of ~300 MB for
+#: a 7-joint pose task (its buffers are allocated for the whole timeout up front).
+MAX_DURATION = 600.0
+
 
 @dataclass(frozen=True)
 class ReachSettings:
     """When a reach ends.
 
     Attributes:
-        duration: Timeout [s].
+        duration: Timeout [s], at most ``MAX_DURATION``.
         position_tolerance: Reached when the position error is below it [m].
         orientation_tolerance: ... and the orientation error below it [rad].
         settle_time: ... continuously for this long [s].
@@ -66,6 +70,10 @@ class ReachSettings:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise InvalidInput(name, f"must be a finite number > 0 (got {value!r})")
+        if self.duration > MAX_DURATION:  # the trace is allocated for the whole timeout
+            raise InvalidInput("duration", f"must be at most {MAX_DURATION:g} s (got "
+                                           f"{self.duration!r}): the trace is allocated "
+                                           f"for the whole timeout")
 
 
 class ReachTrace(NamedTuple):

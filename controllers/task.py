@@ -28,6 +28,10 @@ TASK_SLICES: dict[str, slice] = {
 }
 assert all(rows == tuple(range(len(rows))) for rows in TASK_ROWS.values())
 
+#: A target with a coordinate farther than this from the base (the world origin) is bad
+#: input [m]: no arm here reaches 2 m, and an error near 1e308 m would overflow the law.
+MAX_TARGET_DISTANCE = 100.0
+
 
 @dataclass(frozen=True)
 class Target:
@@ -54,12 +58,20 @@ class Target:
             raise InvalidInput("target", f"needs 3 numbers x y z [m] (got {position.size})")
         if not np.all(np.isfinite(position)):
             raise NonFiniteInput("target")
+        farthest = float(np.max(np.abs(position)))
+        if farthest > MAX_TARGET_DISTANCE:  # far beyond any arm; its error would overflow
+            raise InvalidInput("target", f"every coordinate must be within "
+                                         f"+-{MAX_TARGET_DISTANCE:g} m of the base at the origin "
+                                         f"(got {farthest:.3g} m)")
         object.__setattr__(self, "position", position)
         if self.rotation is not None:
             rotation = np.array(self.rotation, dtype=float)
             rotation.setflags(write=False)
             if rotation.shape != (3, 3) or not np.all(np.isfinite(rotation)):
                 raise InvalidInput("--rpy", "must give a finite 3x3 rotation")
+            if (not np.allclose(rotation.T @ rotation, np.eye(3), atol=1e-6)
+                    or np.linalg.det(rotation) < 0.0):
+                raise InvalidInput("--rpy", "must give a rotation: orthonormal, det +1")
             object.__setattr__(self, "rotation", rotation)
         vector = np.concatenate((position, (np.eye(3) if self.rotation is None
                                             else self.rotation).reshape(-1)))

@@ -184,6 +184,21 @@ def test_non_finite_target_raises():
         Target([np.nan, 0.0, 0.0])
 
 
+@pytest.mark.parametrize("position", [[1e308, 0.0, 0.0], [0.0, -100.5, 0.0]])
+def test_a_target_far_beyond_any_arm_is_bad_input(position):
+    # 1e308 m: the task error times the gain overflowed to inf, and MuJoCo got a NaN command.
+    with pytest.raises(InvalidInput, match=r"target: every coordinate must be within \+-100 m"):
+        Target(position)
+    Target([100.0, -100.0, 100.0])  # the bound itself is allowed
+
+
+@pytest.mark.parametrize("rotation", [2.0 * np.eye(3), np.diag([1.0, 1.0, -1.0]),
+                                      np.ones((3, 3))])
+def test_a_target_rotation_must_be_a_rotation(rotation):
+    with pytest.raises(InvalidInput, match="orthonormal, det"):
+        Target([0.5, 0.0, 0.5], rotation)
+
+
 @pytest.mark.parametrize("field,value", [("gain", 0.0), ("gain", -1.0), ("dt", np.nan),
                                          ("sigma_guard", 0.0)])
 def test_params_validation_names_the_field(field, value):
