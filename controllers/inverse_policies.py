@@ -36,11 +36,19 @@ def damping_ramp(sigma: float, threshold: float) -> float:
 
 @njit(cache=True)
 def damped_gains(sigma: np.ndarray, lam: np.ndarray, eps: float) -> np.ndarray:
-    """``sigma_i / (sigma_i^2 + lambda_i^2)``; undamped values below ``eps`` get 0."""
+    """``sigma_i / (sigma_i^2 + lambda_i^2)``; undamped values below ``eps`` get 0.
+
+    Where the denominator underflows to 0 (sigma and lambda below ~1e-154), the
+    gain is ``1 / sigma``, or 0 for sigma = 0: never a division by zero.
+    """
     gains = np.zeros_like(sigma)
     for i in range(sigma.shape[0]):
         if lam[i] > 0.0 or sigma[i] >= eps:
-            gains[i] = sigma[i] / (sigma[i] * sigma[i] + lam[i] * lam[i])
+            denominator = sigma[i] * sigma[i] + lam[i] * lam[i]
+            if denominator > 0.0:
+                gains[i] = sigma[i] / denominator
+            elif sigma[i] > 0.0:
+                gains[i] = 1.0 / sigma[i]
     return gains
 
 

@@ -28,14 +28,30 @@ VECTOR_FIELDS = ("dt", "gain", "max_linear_speed", "max_angular_speed", "policy"
  P_LIMIT_GAIN) = range(len(VECTOR_FIELDS))
 
 
+#: Every positive number of the law lies in this range (and the non-negative ones are 0
+#: or in it): beyond it no robot's gains, speeds or thresholds lie, and the law's products
+#: could overflow or underflow (a fuzz of 8000 configurations and parameter sets at these
+#: bounds kept every guarded command finite and within its cap; at 1e-300 / 1e300 not).
+PARAM_RANGE = (1e-12, 1e12)
+_RANGE_TEXT = "[1e-12, 1e12]"
+#: A posture reference beyond this many radians from 0 is bad input.
+MAX_POSTURE = 1e3
+
+
+def _in_range(value: float) -> bool:
+    return PARAM_RANGE[0] <= value <= PARAM_RANGE[1]
+
+
 def _positive(name: str, value: float) -> None:
-    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-        raise InvalidInput(name, f"must be a finite number > 0 (got {value!r})")
+    if not (isinstance(value, int | float) and math.isfinite(value) and _in_range(value)):
+        raise InvalidInput(name, f"must be a finite number in {_RANGE_TEXT} (got {value!r})")
 
 
 def _non_negative(name: str, value: float) -> None:
-    if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-        raise InvalidInput(name, f"must be a finite number >= 0 (got {value!r})")
+    if not (isinstance(value, int | float) and math.isfinite(value)
+            and (value == 0 or _in_range(value))):
+        raise InvalidInput(name, f"must be 0 or a finite number in {_RANGE_TEXT} "
+                                 f"(got {value!r})")
 
 
 def _positive_vector(name: str, value: np.ndarray | None, n: int | None) -> np.ndarray | None:
@@ -44,8 +60,10 @@ def _positive_vector(name: str, value: np.ndarray | None, n: int | None) -> np.n
     arr = np.asarray(value, dtype=float)
     if arr.ndim != 1 or (n is not None and arr.shape[0] != n):
         raise InvalidInput(name, f"must be {n} numbers, one per joint (got shape {arr.shape})")
-    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-        raise InvalidInput(name, f"every entry must be a finite number > 0 (got {arr.tolist()})")
+    if not (np.all(np.isfinite(arr)) and np.all(arr >= PARAM_RANGE[0])
+            and np.all(arr <= PARAM_RANGE[1])):
+        raise InvalidInput(name, f"every entry must be a finite number in {_RANGE_TEXT} "
+                                 f"(got {arr.tolist()})")
     arr.setflags(write=False)
     return arr
 
@@ -115,8 +133,10 @@ class ControllerParams:
             object.__setattr__(self, name, _positive_vector(name, getattr(self, name), None))
         if self.posture is not None:
             posture = np.asarray(self.posture, dtype=float)
-            if posture.ndim != 1 or not np.all(np.isfinite(posture)):
-                raise InvalidInput("posture", "must be finite numbers, one per joint")
+            if (posture.ndim != 1 or not np.all(np.isfinite(posture))
+                    or np.any(np.abs(posture) > MAX_POSTURE)):
+                raise InvalidInput("posture", f"must be finite numbers within "
+                                              f"+-{MAX_POSTURE:g} rad, one per joint")
             object.__setattr__(self, "posture", posture)
 
     @cached_property

@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from controllers import guards
-from controllers.inverse_policies import POLICY_CODES, inverse_gains
-from controllers.params import POLICY_NAMES, ControllerParams
+from controllers.inverse_policies import POLICY_CODES, damped_gains, inverse_gains
+from controllers.params import PARAM_RANGE, POLICY_NAMES, ControllerParams
 from controllers.resolved_rate import Limits, resolved_rate_step
 from controllers.task import Target
 from models.exceptions import InvalidInput, NonFiniteInput, UnknownName
@@ -57,6 +57,56 @@ def test_guarded_never_exceeds_caps_planar3_pose(q, x, y, yaw, policy):
                                   np.zeros(3), "pose", lim, params)
     assert np.all(np.abs(solution.qdot) <= caps)
     assert np.all(np.isfinite(solution.qdot_demanded))
+
+
+# Any value the parameters accept (``PARAM_RANGE``), spread over its decades, bounds included.
+magnitude = st.one_of(st.floats(-12.0, 12.0).map(lambda e: 10.0 ** e),
+                      st.sampled_from(PARAM_RANGE + (1.0,)))
+zero_or_magnitude = st.one_of(st.just(0.0), magnitude)
+
+
+@settings(max_examples=400, deadline=None, derandomize=True)
+@given(q=st.tuples(angles, st.one_of(angles, singular_angle), st.one_of(angles, singular_angle)),
+       x=st.floats(-100.0, 100.0), y=st.floats(-100.0, 100.0), yaw=st.floats(-4.0, 4.0),
+       prev=st.tuples(speed, speed, speed), policy=st.sampled_from(POLICY_NAMES),
+       positive=st.tuples(*[magnitude] * 7), non_negative=st.tuples(*[zero_or_magnitude] * 5),
+       singular_speed=st.one_of(st.none(), magnitude), cap=magnitude, accel=magnitude,
+       mask=st.sampled_from(["planar_xy", "pose"]))
+def test_guarded_stays_finite_and_within_caps_for_any_accepted_parameters(
+        q, x, y, yaw, prev, policy, positive, non_negative, singular_speed, cap, accel, mask):
+    """The key guarantee over every parameter set validation accepts, not only the defaults
+    (at 1e-300 / 1e300 the products overflowed: a NaN command, a ZeroDivisionError)."""
+    dt, gain, linear, angular, eps, sigma_damping, sigma_guard = positive
+    damping, damping_max, null_gain, margin, limit_gain = non_negative
+    if policy == "dls" and damping == 0.0:
+        damping = 1.0
+    params = ControllerParams(policy=policy, dt=dt, gain=gain, max_linear_speed=linear,
+                              max_angular_speed=angular, pinv_eps=eps,
+                              sigma_damping=sigma_damping, sigma_guard=sigma_guard,
+                              damping=damping, damping_max=damping_max, null_gain=null_gain,
+                              limit_margin=margin, limit_gain=limit_gain,
+                              singular_speed=singular_speed)
+    caps = np.full(3, cap)
+    lim = Limits.create(np.full(3, -3.0), np.full(3, 3.0), caps, np.full(3, accel), np.zeros(3))
+    rotation = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0],
+                         [0, 0, 1]])
+    solution = resolved_rate_step(THREE, np.array(q), Target([x, y, 0.0], rotation),
+                                  np.array(prev), mask, lim, params)
+    assert np.all(np.isfinite(solution.qdot))
+    assert np.all(np.abs(solution.qdot) <= caps)
+
+
+def test_damped_gains_never_divide_by_zero():
+    # sigma and lambda small enough that sigma^2 + lambda^2 underflows to 0.
+    gains = damped_gains(np.array([1e-170, 0.0, 1e-200]), np.array([1e-200, 1e-200, 0.0]), 1e-300)
+    np.testing.assert_allclose(gains, [1e170, 0.0, 1e200], rtol=1e-15)
+
+
+@pytest.mark.parametrize("field,value", [("gain", 1e300), ("pinv_eps", 5e-324),
+                                         ("damping", 1e-13), ("max_linear_speed", 1e13)])
+def test_parameters_beyond_the_accepted_range_are_bad_input(field, value):
+    with pytest.raises(InvalidInput, match=rf"{field}: must be .*in \[1e-12, 1e12\]"):
+        ControllerParams(**{field: value})
 
 
 def test_unguarded_pinv_spikes_but_stays_finite():
