@@ -208,7 +208,7 @@ def _behaviour_row(outcomes: list, suites: list) -> dict[str, float | None]:
     dts = {suite.path: _dt(suite) for suite in suites}
     expects = {suite.key(reach): reach.expect for suite in suites for reach in suite.reaches}
     ran = [o for o in outcomes if o.metrics]
-    met = [o for o in ran if not any(v.bound in ("expectation", "claim", "error")
+    met = [o for o in ran if not any(v.bound in ("expectation", "claim", "simulation", "error")
                                      for v in o.violations)]
     reached = [o.metrics["time_to_reach_s"] for o in ran
                if expects[o.key] == "reach" and o.metrics.get("time_to_reach_s") is not None]

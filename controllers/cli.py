@@ -227,6 +227,9 @@ def _print_summary(summary: dict[str, Any]) -> None:
     print(f"  min sigma {summary['min_sigma']:.3g}, max condition {summary['max_condition']:.3g}, "
           f"guard engaged {summary['guard_engaged_steps']} steps, "
           f"halted {summary['halted_steps']} steps")
+    if summary["mujoco_warnings"]:
+        print(f"  MuJoCo warned: {', '.join(summary['mujoco_warnings'])} (it zeroes a bad "
+              f"control or resets the state by itself: do not trust this run)")
 
 
 def _inspect(args: argparse.Namespace) -> int:

@@ -13,6 +13,7 @@ import time
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import mujoco
 import numpy as np
 
 from controllers.controller import Controller, row_solver
@@ -152,6 +153,8 @@ class ReachRun:
         acceleration_caps: [rad/s^2].
         wall_time_s: Wall-clock time of the loop [s] (not deterministic).
         params: The controller's law parameters (e.g. ``sigma_guard`` for plots).
+        mujoco_warnings: The MuJoCo warnings raised during the run (``mjtWarning`` names,
+            e.g. ``"mjWARN_BADCTRL"``); empty when the simulation stayed sound.
     """
 
     controller: str
@@ -169,6 +172,7 @@ class ReachRun:
     acceleration_caps: np.ndarray
     wall_time_s: float
     params: ControllerParams
+    mujoco_warnings: tuple[str, ...] = ()
 
     @property
     def steps(self) -> int:
@@ -226,6 +230,7 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
         simulation.reset(start)
     qdot_prev = np.zeros(robot.nq) if reset else simulation.velocity_command
     simulation.set_target(target.position)
+    warnings_before = simulation.warning_counts()
 
     max_steps = max(1, round(settings.duration / dt))
     settle_steps = max(1, round(settings.settle_time / dt))
@@ -245,6 +250,7 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
             dt=dt, velocity_caps=controller.limits.velocity,
             acceleration_caps=controller.limits.acceleration,
             wall_time_s=time.perf_counter() - wall_start, params=controller.params,
+            mujoco_warnings=_new_warnings(warnings_before, simulation.warning_counts()),
         )
 
     wall_start = time.perf_counter()
@@ -259,6 +265,11 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
         error.reach_run = run("failed")
         raise
     return run(end_reason)
+
+
+def _new_warnings(before: np.ndarray, after: np.ndarray) -> tuple[str, ...]:
+    """Names of the MuJoCo warnings whose counts grew between ``before`` and ``after``."""
+    return tuple(mujoco.mjtWarning(i).name for i in np.flatnonzero(after > before))
 
 
 class _Steps(NamedTuple):

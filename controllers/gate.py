@@ -7,6 +7,8 @@ Hard bounds (any violation fails the suite), at every step of every reach:
 - commanded ``|q_dot_k - q_dot_{k-1}| / (a_max_i dt) <= 1 + accel_slack``
   (``metrics.accel_ratios``, from rest);
 - every recorded joint value and error finite;
+- no MuJoCo warning during the run (``simulation``: on a bad control or state MuJoCo
+  zeroes the control or resets the state by itself, so the run is not to be trusted);
 - the reach's expectation (``reach``, ``closest``, ``hold``) and its claims
   (``sigma_below``, ``limit_within``) met;
 - in a file with ``obstacles``: no control step with an arm-obstacle contact
@@ -63,8 +65,8 @@ class Violation(NamedTuple):
 
     Attributes:
         bound: ``commanded_speed``, ``measured_speed``, ``acceleration``, ``finite``,
-            ``expectation``, ``claim``, ``obstacle_contacts`` or ``error`` (the reach
-            could not run).
+            ``simulation``, ``expectation``, ``claim``, ``obstacle_contacts`` or ``error``
+            (the reach could not run).
         joint: Joint name, or None when the bound is not per joint.
         step: The control step of the worst value (0-based), or None.
         value: The worst value (a ratio to the cap for speeds and accelerations).
@@ -154,6 +156,11 @@ def check_bounds(run: ReachRun, spec: ReachSpec, robot: Robot, bounds: Bounds
                 "finite", joint, step, math.nan, None, rows,
                 f"{label} is NaN or inf from step {step}" + (f" ({joint})" if joint else "")
                 + f", {rows} steps"))
+    if run.mujoco_warnings:
+        violations.append(Violation(
+            "simulation", None, None, None, None, 0,
+            f"MuJoCo warned during the run: {', '.join(run.mujoco_warnings)} (it zeroes a bad "
+            f"control or resets the state by itself)"))
     with np.errstate(invalid="ignore"):
         violations += _ratio_bound("commanded_speed", speed_ratios(trace.qdot, run.velocity_caps),
                                    1.0, trace.qdot, run.velocity_caps, "rad/s", joint_names)

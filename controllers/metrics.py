@@ -21,6 +21,7 @@ The fields, documented in the README:
 ``guard_steps``                 steps in which each guard acted, by guard name
 ``halted_steps``                steps commanded to (near) zero while a motion was demanded
 ``max_null_leak``               max |J q_dot_null|
+``mujoco_warnings``             MuJoCo warnings raised in the run (``mjtWarning`` names)
 =============================== ===============================================
 """
 
@@ -80,6 +81,7 @@ def summarize(run: ReachRun) -> dict[str, Any]:
         "guard_steps": {name: int(acted[:, i].sum()) for i, name in enumerate(GUARD_NAMES)},
         "halted_steps": int(halted.sum()),
         "max_null_leak": float(trace.leak.max()),
+        "mujoco_warnings": list(run.mujoco_warnings),
         "target_position_m": run.target.position.tolist(),
         "final_tcp_position_m": trace.tcp_position[-1].tolist(),
         "start_q_rad": run.start.tolist(),

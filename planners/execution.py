@@ -692,4 +692,5 @@ def _join(runs: list[ReachRun], start: np.ndarray, settings: ReachSettings, targ
         time_to_reach_s=None if last.time_to_reach_s is None
         else float(offsets[-1] * dt + last.time_to_reach_s),
         dt=dt, velocity_caps=last.velocity_caps, acceleration_caps=last.acceleration_caps,
-        wall_time_s=float(sum(run.wall_time_s for run in runs)), params=last.params)
+        wall_time_s=float(sum(run.wall_time_s for run in runs)), params=last.params,
+        mujoco_warnings=tuple(dict.fromkeys(name for run in runs for name in run.mujoco_warnings)))

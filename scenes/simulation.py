@@ -125,6 +125,15 @@ class Simulation:
             mujoco.mj_step2(model, data)
             mujoco.mj_step1(model, data)
 
+    def warning_counts(self) -> np.ndarray:
+        """How often MuJoCo raised each of its warnings since the last `reset`.
+
+        In ``mjtWarning`` order. On a bad control, position, velocity or acceleration
+        MuJoCo zeroes the control or resets the state by itself: a run after which
+        these grew is not to be trusted.
+        """
+        return np.array([warning.number for warning in self.data.warning])
+
     def set_target(self, position: ArrayLike, quaternion_wxyz: ArrayLike | None = None) -> None:
         """Move the (visual only) target marker to `position` (3,) [m], optional orientation.
 

@@ -172,3 +172,42 @@ def test_a_run_stopped_before_its_first_step_has_one_neutral_row():
     assert np.array_equal(run.trace.q[0], robot.home)
     assert np.all(run.trace.qdot == 0) and np.all(run.trace.scales == 1)
     assert run.trace.binding[0] == -1
+
+
+class HugeCommandAt:
+    """Wraps ``inner``; at its ``step``-th solve it commands 1e11 rad/s (past MuJoCo's 1e10)."""
+
+    def __init__(self, inner, step: int):
+        self.inner, self.step, self.calls = inner, step, 0
+        self.name, self.robot, self.mask = inner.name, inner.robot, inner.mask
+        self.limits, self.params, self.kinematics = inner.limits, inner.params, inner.kinematics
+
+    def solve(self, q, target, qdot_prev):
+        solution = self.inner.solve(q, target, qdot_prev)
+        self.calls += 1
+        if self.calls - 1 == self.step:
+            solution = solution._replace(qdot=np.full_like(solution.qdot, 1e11))
+        return solution
+
+
+def test_a_mujoco_warning_in_the_run_is_reported_and_fails_the_gate():
+    from controllers.gate import Bounds, check_bounds
+    from controllers.task_file import ReachSpec
+
+    robot = get_robot("planar2")
+    law = make_controller("guarded", robot, "planar_xy")
+    target = Target([1.2, 0.8, 0.0])
+    settings = ReachSettings(duration=0.2)
+    clean = run_reach(law, target, settings=settings)
+    assert clean.mujoco_warnings == () and summarize(clean)["mujoco_warnings"] == []
+    # MuJoCo zeroes a control beyond 1e10 and warns (mjWARN_BADCTRL); the run must say so.
+    run = run_reach(HugeCommandAt(law, 5), target, settings=settings)
+    assert run.mujoco_warnings == ("mjWARN_BADCTRL",)
+    assert summarize(run)["mujoco_warnings"] == ["mjWARN_BADCTRL"]
+    spec = ReachSpec(name="huge", note="", expect="reach", mask="planar_xy",
+                     target=(1.2, 0.8, 0.0), rpy=None, start=tuple(robot.home),
+                     start_label="home", settings=settings)
+    violations = check_bounds(run, spec, robot, Bounds())
+    simulation = [v for v in violations if v.bound == "simulation"]
+    assert len(simulation) == 1 and "mjWARN_BADCTRL" in simulation[0].message
+    assert not [v for v in check_bounds(clean, spec, robot, Bounds()) if v.bound == "simulation"]
