@@ -63,8 +63,8 @@ def episodes(flags: np.ndarray) -> list[tuple[int, int]]:
 
 
 def detect_events(trace: ReachTrace, velocity_caps: np.ndarray, sigma_guard: float,
-                  joint_names: tuple[str, ...] | None = None, end_reason: str | None = None
-                  ) -> list[Event]:
+                  joint_names: tuple[str, ...] | None = None, end_reason: str | None = None,
+                  mujoco_warnings: tuple[str, ...] = ()) -> list[Event]:
     """Every event of a reach, sorted by step.
 
     Args:
@@ -73,6 +73,8 @@ def detect_events(trace: ReachTrace, velocity_caps: np.ndarray, sigma_guard: flo
         sigma_guard: Singularity guard threshold (the singular values' units).
         joint_names: Names for the text; default ``q1``, ``q2``...
         end_reason: The run's end reason; when given an ``end`` event closes the log.
+        mujoco_warnings: The MuJoCo warnings raised in the run (``ReachRun``): the
+            ``end`` event then says so, at level ERROR.
 
     Returns:
         The events, sorted by step (ties keep the ``EVENT_KINDS`` order).
@@ -86,9 +88,13 @@ def detect_events(trace: ReachTrace, velocity_caps: np.ndarray, sigma_guard: flo
     if end_reason is not None and trace.t.shape[0] > 0:
         last = trace.t.shape[0] - 1
         level = "INFO" if end_reason == "reached" else "WARN"
-        events.append(Event(last, "end", level, f"run ended: {end_reason} after {last + 1} steps "
-                            f"({(last + 1) * _dt(trace):.3f} s), position error "
-                            f"{trace.position_error[last] * 1e3:.3f} mm", 0.0))
+        text = (f"run ended: {end_reason} after {last + 1} steps ({(last + 1) * _dt(trace):.3f} "
+                f"s), position error {trace.position_error[last] * 1e3:.3f} mm")
+        if mujoco_warnings:
+            level = "ERROR"
+            text += (f"; MuJoCo warned: {', '.join(mujoco_warnings)} (it zeroes a bad control "
+                     f"or resets the state by itself)")
+        events.append(Event(last, "end", level, text, 0.0))
     order = {kind: i for i, kind in enumerate(EVENT_KINDS)}
     return sorted(events, key=lambda e: (e.step, order[e.kind]))
 

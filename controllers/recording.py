@@ -338,7 +338,8 @@ def log_reach(stream: rr.RecordingStream, run: ReachRun, controller: Controller,
     _send_scalars(stream, paths.SIGMA_GUARD, ends, np.full(2, controller.params.sigma_guard))
 
     events = detect_events(trace, caps, controller.params.sigma_guard,
-                           tuple(controller.robot.joint_names), run.end_reason)
+                           tuple(controller.robot.joint_names), run.end_reason,
+                           run.mujoco_warnings)
     _log_events(stream, events, nanoseconds)
     _log_frames(stream, run, controller, frame_every, nanoseconds)
     return events

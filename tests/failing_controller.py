@@ -1,6 +1,8 @@
-"""A controller that raises on a given solve: for failure and Ctrl-C paths."""
+"""Controllers that misbehave on a given solve: for the failure, Ctrl-C and MuJoCo-warning paths."""
 
 from __future__ import annotations
+
+import numpy as np
 
 
 class FailAt:
@@ -16,3 +18,19 @@ class FailAt:
             raise self.error(f"simulated at step {self.step}")
         self.calls += 1
         return self.inner.solve(q, target, qdot_prev)
+
+
+class HugeCommandAt:
+    """Wraps ``inner``; at its ``step``-th solve it commands 1e11 rad/s (past MuJoCo's 1e10)."""
+
+    def __init__(self, inner, step: int):
+        self.inner, self.step, self.calls = inner, step, 0
+        self.name, self.robot, self.mask = inner.name, inner.robot, inner.mask
+        self.limits, self.params, self.kinematics = inner.limits, inner.params, inner.kinematics
+
+    def solve(self, q, target, qdot_prev):
+        solution = self.inner.solve(q, target, qdot_prev)
+        self.calls += 1
+        if self.calls - 1 == self.step:
+            solution = solution._replace(qdot=np.full_like(solution.qdot, 1e11))
+        return solution

@@ -13,7 +13,7 @@ from controllers.guards import GUARD_NAMES
 from controllers.metrics import summarize
 from controllers.task import Target
 from models import get_robot
-from tests.failing_controller import FailAt
+from tests.failing_controller import FailAt, HugeCommandAt
 
 MEASURED_TOLERANCE = 0.05  # MuJoCo's qvel may exceed the commanded cap by 5% (servo lag)
 
@@ -172,22 +172,6 @@ def test_a_run_stopped_before_its_first_step_has_one_neutral_row():
     assert np.array_equal(run.trace.q[0], robot.home)
     assert np.all(run.trace.qdot == 0) and np.all(run.trace.scales == 1)
     assert run.trace.binding[0] == -1
-
-
-class HugeCommandAt:
-    """Wraps ``inner``; at its ``step``-th solve it commands 1e11 rad/s (past MuJoCo's 1e10)."""
-
-    def __init__(self, inner, step: int):
-        self.inner, self.step, self.calls = inner, step, 0
-        self.name, self.robot, self.mask = inner.name, inner.robot, inner.mask
-        self.limits, self.params, self.kinematics = inner.limits, inner.params, inner.kinematics
-
-    def solve(self, q, target, qdot_prev):
-        solution = self.inner.solve(q, target, qdot_prev)
-        self.calls += 1
-        if self.calls - 1 == self.step:
-            solution = solution._replace(qdot=np.full_like(solution.qdot, 1e11))
-        return solution
 
 
 def test_a_mujoco_warning_in_the_run_is_reported_and_fails_the_gate():

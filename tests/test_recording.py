@@ -23,7 +23,7 @@ from controllers.events import detect_events
 from controllers.reach_frames import frame_steps
 from controllers.task import Target
 from models import get_robot
-from tests.failing_controller import FailAt
+from tests.failing_controller import FailAt, HugeCommandAt
 
 ROOT = Path(__file__).resolve().parents[1]
 SINGULAR_REACH = ["reach", "--robot", "planar2", "--start-name", "stretched", "--target", "1",
@@ -256,6 +256,18 @@ def test_link_geometry_is_stored_once_in_the_link_frame(singular_guarded):
         np.testing.assert_allclose(batch.column("Capsules3D:radii").to_pylist()[0],
                                    capsules.sizes[:, 0], rtol=1e-6)
         assert batch.column("Capsules3D:fill_mode").to_pylist()[0] is not None
+
+
+def test_a_mujoco_warning_ends_the_event_log_as_an_error(tmp_path):
+    robot = get_robot("planar2")
+    law = make_controller("guarded", robot, "planar_xy")
+    path = tmp_path / "warned.rrd"
+    run = recording.record_reach(path, HugeCommandAt(law, 5), Target([1.2, 0.8, 0.0]),
+                                 settings=closed_loop.ReachSettings(duration=0.2))
+    step, level, text = _events(path)[-1]
+    assert run.mujoco_warnings == ("mjWARN_BADCTRL",) and step == run.steps - 1
+    assert level == "ERROR" and text.startswith("run ended:")
+    assert "MuJoCo warned: mjWARN_BADCTRL" in text
 
 
 def test_a_panda_recording_holds_its_meshes_and_a_fixed_base(tmp_path):
