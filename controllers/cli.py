@@ -3,7 +3,8 @@
 ``rrc reach`` runs one headless reach in MuJoCo (optionally planned around obstacles:
 ``--plan``, ``--obstacles``) and writes its JSON result;
 ``rrc inspect`` prints the SVD of the TCP Jacobian at a configuration.
-Exit codes: 0 reached, 1 not reached, 2 bad input (one line on stderr).
+Exit codes: 0 reached, 1 not reached, 2 bad input (one line on stderr), 130
+interrupted (Ctrl-C outside a reach's loop, or during a suite; one line on stderr).
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ import numpy as np
 from models.exceptions import InvalidInput, RrcError
 
 EXIT_REACHED, EXIT_NOT_REACHED, EXIT_BAD_INPUT = 0, 1, 2
+#: Ctrl-C outside a reach's loop (or during a suite): one line on stderr, 128 + SIGINT.
+EXIT_INTERRUPTED = 130
 
 
 class _Parser(argparse.ArgumentParser):
@@ -321,13 +324,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``rrc``; returns the exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    name = "rrc"
     try:
+        parser = build_parser()  # imports the commands (~1 s): Ctrl-C may come here too
+        args = parser.parse_args(argv)
+        name = f"rrc {args.command}"
         return args.run(args)
     except RrcError as error:
-        print(f"rrc {args.command}: error: {error}", file=sys.stderr)
+        print(f"{name}: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except KeyboardInterrupt as error:  # a reach's own loop keeps its steps (run_reach)
+        print(f"{name}: {str(error) or 'interrupted (Ctrl-C)'}", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -33,7 +33,7 @@ from controllers.gate import (
     read_baseline,
 )
 from controllers.task_file import ReachSpec, SuiteFile, load_suites, params_arrays
-from models.exceptions import InvalidInput, UnknownName
+from models.exceptions import InvalidInput, RunInterrupted, UnknownName
 
 EXIT_PASSED, EXIT_FAILED = 0, 1
 REPORT_SCHEMA = 1
@@ -248,19 +248,36 @@ def run_suites(suites: Sequence[SuiteFile], *, jobs: int = 1, bounds: Bounds | N
     work = [Job(suite, i, bounds, *folders)
             for suite in suites for i in range(len(suite.reaches))]
     outcomes: list[ReachOutcome | None] = [None] * len(work)
-    if jobs <= 1 or len(work) <= 1:
-        for i, job in enumerate(work):
-            outcomes[i] = run_job(job)
-            if progress:
-                progress(i + 1, len(work), job.key)
-    else:
-        with ProcessPoolExecutor(max_workers=min(jobs, len(work))) as pool:
-            futures = {pool.submit(run_job, job): i for i, job in enumerate(work)}
-            for done, future in enumerate(as_completed(futures), start=1):
-                i = futures[future]
-                outcomes[i] = future.result()
-                if progress:
-                    progress(done, len(work), work[i].key)
+    done = 0
+
+    def finished(i: int, outcome: ReachOutcome) -> None:
+        # A reach ended by Ctrl-C (``run_reach`` keeps its steps) stops the whole batch.
+        nonlocal done
+        if outcome.metrics.get("end_reason") == "interrupted":
+            raise RunInterrupted(done, len(work))
+        outcomes[i] = outcome
+        done += 1
+        if progress:
+            progress(done, len(work), work[i].key)
+
+    try:
+        if jobs <= 1 or len(work) <= 1:
+            for i, job in enumerate(work):
+                finished(i, run_job(job))
+        else:
+            pool = ProcessPoolExecutor(max_workers=min(jobs, len(work)))
+            try:
+                futures = {pool.submit(run_job, job): i for i, job in enumerate(work)}
+                for future in as_completed(futures):
+                    finished(futures[future], future.result())
+            except BaseException:
+                pool.shutdown(wait=False, cancel_futures=True)  # no queued reach starts
+                raise
+            pool.shutdown()
+    except RunInterrupted:
+        raise
+    except KeyboardInterrupt:
+        raise RunInterrupted(done, len(work)) from None
     return [outcome for outcome in outcomes if outcome is not None]
 
 

@@ -64,3 +64,20 @@ class TaskFileError(InvalidInput):
         super().__init__(field, message)
         where = f"{path}: " + (f"reach {task!r}: " if task is not None else "")
         self.args = (where + self.args[0],)
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped a batch of reaches (a suite) before its end: no report is written.
+
+    A ``KeyboardInterrupt``, so that whatever does not know it still stops; the
+    command line prints its message as one line and exits 130.
+
+    Args:
+        done: Reaches finished before the interrupt.
+        total: Reaches in the batch.
+    """
+
+    def __init__(self, done: int, total: int):
+        self.done, self.total = done, total
+        super().__init__(f"interrupted (Ctrl-C) after {done} of {total} reaches; "
+                         f"no report written")

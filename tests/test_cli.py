@@ -116,3 +116,14 @@ def test_bad_input_writes_no_report(tmp_path):
     assert main(["reach", "--robot", "panda", "--target", "nan", "0", "0", "--json",
                  str(out)]) == 2
     assert not out.exists()
+
+
+def test_ctrl_c_before_the_loop_is_one_line_and_exit_130(monkeypatch, capsys):
+    from controllers import controller
+
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(controller, "make_controller", interrupt)
+    assert main(["reach", "--robot", "planar2"]) == 130
+    assert capsys.readouterr().err.strip().splitlines() == ["rrc reach: interrupted (Ctrl-C)"]

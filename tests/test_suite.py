@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -241,3 +242,62 @@ def test_a_reach_that_cannot_run_is_a_junit_error_not_a_crash(tmp_path, monkeypa
                                         "simulated failure")
     results = json.loads(report.read_text())["results"]
     assert [r["violations"][0]["bound"] for r in results] == ["error", "error"]
+
+
+def test_ctrl_c_in_a_reach_stops_the_suite_with_one_line_and_no_report(tmp_path, monkeypatch,
+                                                                        capsys):
+    import controllers.closed_loop
+
+    real = controllers.closed_loop.run_reach
+    calls = []
+
+    def interrupted_second(*args, **kwargs):  # what run_reach returns when Ctrl-C hits its loop
+        run = real(*args, **kwargs)
+        calls.append(run)
+        return dataclasses.replace(run, end_reason="interrupted") if len(calls) == 2 else run
+
+    monkeypatch.setattr(controllers.closed_loop, "run_reach", interrupted_second)
+    suite = tmp_path / "three.toml"
+    suite.write_text('robot = "planar2"\n' + "".join(
+        f'[[reach]]\nname = "r{i}"\ntarget = [1.2, 0.9]\n' for i in range(3)))
+    report, junit = tmp_path / "r.json", tmp_path / "j.xml"
+    code = main(["suite", str(suite), "--report", str(report), "--junit", str(junit)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 130 and len(calls) == 2  # the third reach never started
+    assert err == ["rrc suite: interrupted (Ctrl-C) after 1 of 3 reaches; no report written"]
+    assert not report.exists() and not junit.exists()
+
+
+def _children(pid: int) -> list[int]:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(child) for child in path.read_text().split()] if path.exists() else []
+
+
+def test_ctrl_c_on_a_parallel_suite_exits_130_promptly(tmp_path):
+    """A terminal's Ctrl-C (SIGINT to the process group) while two workers run long holds."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    suite = tmp_path / "holds.toml"
+    suite.write_text('robot = "panda"\n' + "".join(
+        f'[[reach]]\nname = "hold-{i}"\nexpect = "hold"\nduration = 300.0\n' for i in range(4)))
+    report = tmp_path / "r.json"
+    process = subprocess.Popen([sys.executable, "-m", "controllers.cli", "suite", str(suite),
+                                "--jobs", "2", "--report", str(report)], cwd=ROOT,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               start_new_session=True)
+    deadline = time.monotonic() + 60
+    while len(_children(process.pid)) < 2 and time.monotonic() < deadline:
+        time.sleep(0.1)  # until the pool's workers exist (imports done)
+    time.sleep(1.0)  # and have started their holds (a 300 s hold takes ~4 s here)
+    os.killpg(process.pid, signal.SIGINT)
+    begin = time.monotonic()
+    out, err = process.communicate(timeout=60)
+    assert process.returncode == 130, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rrc suite: interrupted (Ctrl-C) after"), err
+    assert not report.exists()
+    assert time.monotonic() - begin < 10  # no queued hold ran after the interrupt
