@@ -190,7 +190,8 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
         target: TCP goal, world frame.
         start: Initial joint positions [rad]; default: the robot's home.
         settings: End conditions; default ``ReachSettings()``.
-        simulation: A simulation to reuse (it is reset); default: a new one.
+        simulation: A simulation to reuse (it is reset); default: a new one. It must
+            simulate the controller's robot at the controller's ``dt``.
         reset: Reset the simulation to ``start`` at rest first (the default). False
             continues from the simulation's current state (positions, velocities,
             servo references) and takes its held velocity command as the previous
@@ -204,6 +205,12 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
     robot = controller.robot
     settings = settings or ReachSettings()
     dt = controller.params.dt
+    if simulation is not None and simulation.robot.name != robot.name:
+        raise InvalidInput("simulation", f"simulates {simulation.robot.name}; the controller "
+                                         f"drives {robot.name}")
+    if simulation is not None and abs(simulation.control_dt - dt) > 1e-12:
+        raise InvalidInput("simulation", f"steps {simulation.control_dt:g} s per control step; "
+                                         f"the controller's dt is {dt:g} s")
     if not reset:
         if simulation is None:
             raise InvalidInput("reset", "False needs the simulation to continue from")

@@ -195,3 +195,18 @@ def test_a_mujoco_warning_in_the_run_is_reported_and_fails_the_gate():
     simulation = [v for v in violations if v.bound == "simulation"]
     assert len(simulation) == 1 and "mjWARN_BADCTRL" in simulation[0].message
     assert not [v for v in check_bounds(clean, spec, robot, Bounds()) if v.bound == "simulation"]
+
+
+def test_a_simulation_of_another_robot_or_rate_is_refused():
+    from models.exceptions import InvalidInput
+    from scenes.simulation import Simulation
+
+    law = make_controller("guarded", get_robot("panda"), "position")
+    target = Target([0.4, 0.2, 0.4])
+    with pytest.raises(InvalidInput, match="simulation: simulates ur5; the controller drives "
+                                           "panda"):
+        run_reach(law, target, simulation=Simulation(get_robot("ur5")))
+    # 4 ms a control step under a 2 ms law: the acceleration cap and the trace's times lie.
+    with pytest.raises(InvalidInput, match="steps 0.004 s per control step; the controller's "
+                                           "dt is 0.002 s"):
+        run_reach(law, target, simulation=Simulation(get_robot("panda"), control_dt=0.004))
