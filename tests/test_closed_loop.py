@@ -174,7 +174,8 @@ def test_a_run_stopped_before_its_first_step_has_one_neutral_row():
     assert run.trace.binding[0] == -1
 
 
-def test_a_mujoco_warning_in_the_run_is_reported_and_fails_the_gate():
+def test_a_mujoco_warning_in_the_run_is_reported_and_fails_the_gate(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs its warning to ./MUJOCO_LOG.TXT
     from controllers.gate import Bounds, check_bounds
     from controllers.task_file import ReachSpec
 

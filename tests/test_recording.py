@@ -258,7 +258,8 @@ def test_link_geometry_is_stored_once_in_the_link_frame(singular_guarded):
         assert batch.column("Capsules3D:fill_mode").to_pylist()[0] is not None
 
 
-def test_a_mujoco_warning_ends_the_event_log_as_an_error(tmp_path):
+def test_a_mujoco_warning_ends_the_event_log_as_an_error(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs its warning to ./MUJOCO_LOG.TXT
     robot = get_robot("planar2")
     law = make_controller("guarded", robot, "planar_xy")
     path = tmp_path / "warned.rrd"
