@@ -66,6 +66,7 @@ import numpy as np
 
 from controllers.closed_loop import ReachSettings
 from controllers.params import ControllerParams
+from controllers.task import Target
 from models import Kinematics, Robot, get_robot
 from models.exceptions import InvalidInput, TaskFileError
 
@@ -439,9 +440,14 @@ def _target(where: _Where, robot: Robot, value: object) -> tuple[float, float, f
         if len(xyz) == 3 and xyz[2] != 0.0:
             raise where.error("target", f"{robot.name} moves in the plane z = 0 "
                                         f"(got z = {xyz[2]})")
-        return (xyz[0], xyz[1], 0.0)
-    x, y, z = _numbers(where, "target", value, (3,), "x y z [m]")
-    return (x, y, z)
+        xyz = (xyz[0], xyz[1], 0.0)
+    else:
+        xyz = _numbers(where, "target", value, (3,), "x y z [m]")
+    try:  # the bounds every Target has (controllers.task), checked before anything runs
+        Target(np.array(xyz))
+    except InvalidInput as error:
+        raise where.wrap(error) from None
+    return xyz
 
 
 def _required(where: _Where, table: dict[str, Any], key: str) -> Any:
