@@ -224,13 +224,9 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
                                     f"(got {start.size})")
     if not np.all(np.isfinite(start)):
         raise NonFiniteInput("start")
-    if reset:  # a start the joints cannot hold would snap back at the first step
-        outside = np.flatnonzero((start < robot.lower) | (start > robot.upper))
-        if outside.size:
-            i = outside[0]
-            raise InvalidInput("start", f"joint {i + 1} ({robot.joint_names[i]}) = {start[i]:.6g} "
-                                        f"rad is outside its limits [{robot.lower[i]:.4f}, "
-                                        f"{robot.upper[i]:.4f}]")
+    # A start the joints cannot hold would snap back at the first step.
+    if reset and (outside := robot.limits_violation(start)) is not None:
+        raise InvalidInput("start", outside)
     if simulation is None:
         simulation = Simulation(robot, control_dt=dt)
     if reset:

@@ -427,10 +427,8 @@ def _start(where: _Where, robot: Robot, value: object) -> tuple[tuple[float, ...
         return tuple(float(x) for x in robot.named_configurations[value]), value
     q = _numbers(where, "start", value, (robot.nq,), f"joint positions [rad] for {robot.name}",
                  also="a configuration name")
-    for i, (x, low, high) in enumerate(zip(q, robot.lower, robot.upper, strict=True)):
-        if not low <= x <= high:
-            raise where.error("start", f"joint {i + 1} ({robot.joint_names[i]}) = {x} rad is "
-                                       f"outside its limits [{low:.4f}, {high:.4f}]")
+    if (outside := robot.limits_violation(q)) is not None:
+        raise where.error("start", outside)
     return q, "vector"
 
 

@@ -95,6 +95,14 @@ class Robot:
         """Number of controlled joints."""
         return len(self.joint_names)
 
+    def limits_violation(self, q: np.ndarray) -> str | None:
+        """Why ``q`` [rad] lies outside the joint limits (its first joint that does), or None."""
+        for i, (x, low, high) in enumerate(zip(q, self.lower, self.upper, strict=True)):
+            if not low <= x <= high:
+                return (f"joint {i + 1} ({self.joint_names[i]}) = {x:.6g} rad is outside its "
+                        f"limits [{low:.4f}, {high:.4f}]")
+        return None
+
     def pinocchio_model(self) -> pin.Model:
         """A fresh Pinocchio model: joints in `joint_names` order, locked joints at 0.
 
