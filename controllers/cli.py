@@ -67,22 +67,24 @@ def write_json_atomic(path: Path, payload: dict[str, Any], option: str = "output
 
 
 def write_text_atomic(path: Path, text: str, option: str = "output") -> None:
-    """Write ``text`` to ``path`` atomically: a temporary file, then a rename.
+    """Write ``text`` to ``path`` atomically, UTF-8: a temporary file, then a rename.
 
     Raises:
         InvalidInput: ``path`` cannot be written (field ``option``); nothing is left behind.
     """
-    output_file(option, path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    tmp = None
     try:
-        with os.fdopen(fd, "w") as handle:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
             handle.write(text)
-        os.replace(tmp, path)
-    except OSError as error:
-        Path(tmp).unlink(missing_ok=True)
-        raise InvalidInput(option, f"cannot write {path} ({error.strerror or error})") from None
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        os.replace(tmp, path)  # onto a folder: IsADirectoryError
+    except BaseException as error:
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
+        if isinstance(error, OSError):
+            raise InvalidInput(option, f"cannot write {path} "
+                                       f"({error.strerror or error})") from None
         raise
 
 

@@ -8,8 +8,6 @@ that could not run at all is an ``<error>``.
 
 from __future__ import annotations
 
-import os
-import tempfile
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from pathlib import Path
@@ -77,13 +75,8 @@ def _number(value: float | None, scale: float = 1.0) -> str:
 
 
 def write_junit(path: Path, results: Sequence[ReachResult]) -> None:
-    """Write the JUnit XML of ``results`` to ``path`` atomically."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            junit_tree(results).write(handle, encoding="utf-8", xml_declaration=True)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write the JUnit XML of ``results`` to ``path`` atomically (``cli.write_text_atomic``)."""
+    from controllers.cli import write_text_atomic
+
+    xml = ET.tostring(junit_tree(results).getroot(), encoding="utf-8", xml_declaration=True)
+    write_text_atomic(path, xml.decode("utf-8"), "--junit")
