@@ -116,7 +116,7 @@ def arm_geometry(robot: Robot) -> ArmGeometry:
             signed distance field).
     """
     model = robot.mujoco_spec().compile()
-    data = mujoco.MjData(model)
+    data = mujoco.MjData(model)  # then link_poses's scratch
     mujoco.mj_kinematics(model, data)  # at qpos0: only poses within rigid links are read
     groups: dict[int, list[int]] = {}
     for body in range(1, model.nbody):
@@ -151,7 +151,7 @@ def arm_geometry(robot: Robot) -> ArmGeometry:
         fixed = model.body_jntnum[root] == 0  # a root without a joint hangs from the world
         links.append(LinkGeometry(model.body(root).name, _merge(meshes), primitives, bool(fixed),
                                   tuple(model.body(body).name for body in bodies)))
-    return ArmGeometry(tuple(links), model, np.array(sorted(groups)), mujoco.MjData(model))
+    return ArmGeometry(tuple(links), model, np.array(sorted(groups)), data)
 
 
 def _link_root(model: mujoco.MjModel, body: int) -> int:
@@ -227,6 +227,16 @@ def _rgba(rgba: np.ndarray) -> np.ndarray:
     if np.allclose(rgba, MUJOCO_DEFAULT_RGBA):
         return np.array(DEFAULT_RGBA, dtype=np.uint8)
     return np.round(np.clip(rgba, 0.0, 1.0) * 255.0).astype(np.uint8)
+
+
+def rotation_matrices(xyzw: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of unit quaternions ``xyzw`` (..., 4)."""
+    x, y, z, w = np.moveaxis(np.asarray(xyzw, dtype=float), -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
 
 
 def _quaternion_xyzw(rotation: np.ndarray) -> np.ndarray:

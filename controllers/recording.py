@@ -35,7 +35,7 @@ import rerun as rr
 from rerun.chunk import Chunk
 
 from controllers import blueprint as paths
-from controllers.arm_geometry import Primitives, arm_geometry, link_poses
+from controllers.arm_geometry import Primitives, arm_geometry, link_poses, rotation_matrices
 from controllers.closed_loop import ReachRun, ReachSettings, run_reach
 from controllers.controller import Controller
 from controllers.events import Event, detect_events
@@ -525,15 +525,9 @@ def _primitive_archetype(kind: str, shapes: Primitives):
         return rr.Cylinders3D(centers=shapes.centers, lengths=2.0 * half_lengths, radii=radii,
                               **common)
     # A rerun capsule runs from its origin along +z; MuJoCo's is centred on the geom.
-    axes = np.array([_quaternion_z_axis(quaternion) for quaternion in shapes.quaternions])
+    axes = rotation_matrices(shapes.quaternions)[:, :, 2]
     return rr.Capsules3D(translations=shapes.centers - axes * half_lengths[:, None],
                          lengths=2.0 * half_lengths, radii=radii, **common)
-
-
-def _quaternion_z_axis(xyzw: np.ndarray) -> np.ndarray:
-    """The rotated z axis of a unit quaternion ``xyzw``."""
-    x, y, z, w = xyzw
-    return np.array([2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)])
 
 
 def _log_frames(stream: rr.RecordingStream, run: ReachRun, controller: Controller,

@@ -15,6 +15,7 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 from rerun.chunk import RrdReader  # noqa: E402
 
 from controllers import blueprint as paths  # noqa: E402
+from controllers.arm_geometry import rotation_matrices  # noqa: E402
 from controllers.controller import make_controller  # noqa: E402
 from controllers.recording import record_reach  # noqa: E402
 from controllers.task import Target, task_mask  # noqa: E402
@@ -85,7 +86,7 @@ def _read(path: Path):
             for row, step in enumerate(steps):
                 translation = np.reshape(batch.column("Transform3D:translation")[row].as_py(), 3)
                 quaternion = np.reshape(batch.column("Transform3D:quaternion")[row].as_py(), 4)
-                poses.setdefault(entity, {})[step] = (translation, _rotation(quaternion))
+                poses.setdefault(entity, {})[step] = (translation, rotation_matrices(quaternion))
     return links, poses, trail, target
 
 
@@ -102,13 +103,6 @@ def _colors(packed: list[int]) -> np.ndarray:
     """rerun's 0xRRGGBBAA colours as (V, 4) [0-255]."""
     packed = np.asarray(packed, dtype=np.uint32)
     return np.stack([(packed >> shift) & 0xFF for shift in (24, 16, 8, 0)], axis=1)
-
-
-def _rotation(xyzw: np.ndarray) -> np.ndarray:
-    x, y, z, w = xyzw
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 if __name__ == "__main__":

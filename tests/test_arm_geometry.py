@@ -11,6 +11,7 @@ from controllers.arm_geometry import (
     _vertex_normals,
     arm_geometry,
     link_poses,
+    rotation_matrices,
 )
 from models import ROBOT_NAMES, get_robot
 from models.exceptions import ModelError
@@ -23,16 +24,6 @@ KINDS = {int(mujoco.mjtGeom.mjGEOM_BOX): "box", int(mujoco.mjtGeom.mjGEOM_CAPSUL
          int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): "ellipsoid"}
 
 
-def _rotations(xyzw: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotation matrices of unit quaternions ``xyzw``."""
-    x, y, z, w = np.moveaxis(xyzw, -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
-
-
 @pytest.mark.parametrize("name", ROBOT_NAMES)
 def test_geometry_moved_by_link_poses_is_the_scenes_geometry(name):
     """At seeded random q, every robot geom of the simulated scene (mesh vertices, primitive
@@ -43,7 +34,7 @@ def test_geometry_moved_by_link_poses_is_the_scenes_geometry(name):
     model, data = simulation.model, simulation.data
     q = np.random.default_rng(7).uniform(robot.lower, robot.upper, (6, robot.nq))
     positions, quaternions = link_poses(geometry, q)
-    rotations = _rotations(quaternions)
+    rotations = rotation_matrices(quaternions)
     scene_geoms = [g for g in range(model.ngeom)
                    if model.body(model.geom_bodyid[g]).name.startswith(PREFIX)]
     bodies = {model.body(model.geom_bodyid[g]).name.removeprefix(PREFIX) for g in scene_geoms}
@@ -70,8 +61,8 @@ def test_geometry_moved_by_link_poses_is_the_scenes_geometry(name):
                 counters[kind] += 1
                 np.testing.assert_allclose(origin + rotation @ shapes.centers[k],
                                            data.geom_xpos[g], atol=1e-9)
-                np.testing.assert_allclose(rotation @ _rotations(shapes.quaternions[k]), xmat,
-                                           atol=1e-9)
+                np.testing.assert_allclose(rotation @ rotation_matrices(shapes.quaternions[k]),
+                                           xmat, atol=1e-9)
                 sphere = model.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE
                 np.testing.assert_allclose(shapes.sizes[k], np.full(3, model.geom_size[g][0])
                                            if sphere else model.geom_size[g])
