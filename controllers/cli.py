@@ -233,8 +233,9 @@ def _print_summary(summary: dict[str, Any]) -> None:
           f"guard engaged {summary['guard_engaged_steps']} steps, "
           f"halted {summary['halted_steps']} steps")
     if summary["mujoco_warnings"]:
-        print(f"  MuJoCo warned: {', '.join(summary['mujoco_warnings'])} (it zeroes a bad "
-              f"control or resets the state by itself: do not trust this run)")
+        from controllers.closed_loop import describe_mujoco_warnings
+
+        print(f"  {describe_mujoco_warnings(summary['mujoco_warnings'])}")
 
 
 def _inspect(args: argparse.Namespace) -> int:

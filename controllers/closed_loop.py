@@ -270,6 +270,12 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
     return run(end_reason)
 
 
+def describe_mujoco_warnings(names: tuple[str, ...] | list[str]) -> str:
+    """One line for people about a run's ``mujoco_warnings`` (the CLI, the gate, the events)."""
+    return (f"MuJoCo warned: {', '.join(names)} (it zeroes a bad control or resets the state "
+            f"by itself: the run is not to be trusted)")
+
+
 def _new_warnings(before: np.ndarray, after: np.ndarray) -> tuple[str, ...]:
     """Names of the MuJoCo warnings whose counts grew between ``before`` and ``after``."""
     return tuple(mujoco.mjtWarning(i).name for i in np.flatnonzero(after > before))

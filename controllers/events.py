@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from controllers.closed_loop import ReachTrace
+from controllers.closed_loop import ReachTrace, describe_mujoco_warnings
 from controllers.metrics import HALT_COMMAND, HALT_DEMAND
 
 EVENT_KINDS = ("spike", "spike_prevented", "guard_engaged", "guard_released", "sigma_below",
@@ -92,8 +92,7 @@ def detect_events(trace: ReachTrace, velocity_caps: np.ndarray, sigma_guard: flo
                 f"s), position error {trace.position_error[last] * 1e3:.3f} mm")
         if mujoco_warnings:
             level = "ERROR"
-            text += (f"; MuJoCo warned: {', '.join(mujoco_warnings)} (it zeroes a bad control "
-                     f"or resets the state by itself)")
+            text += f"; {describe_mujoco_warnings(mujoco_warnings)}"
         events.append(Event(last, "end", level, text, 0.0))
     order = {kind: i for i, kind in enumerate(EVENT_KINDS)}
     return sorted(events, key=lambda e: (e.step, order[e.kind]))

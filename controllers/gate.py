@@ -29,7 +29,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from controllers.closed_loop import ReachRun
+from controllers.closed_loop import ReachRun, describe_mujoco_warnings
 from controllers.metrics import accel_ratios, speed_ratios
 from controllers.task_file import ReachSpec
 from models import Robot
@@ -157,10 +157,8 @@ def check_bounds(run: ReachRun, spec: ReachSpec, robot: Robot, bounds: Bounds
                 f"{label} is NaN or inf from step {step}" + (f" ({joint})" if joint else "")
                 + f", {rows} steps"))
     if run.mujoco_warnings:
-        violations.append(Violation(
-            "simulation", None, None, None, None, 0,
-            f"MuJoCo warned during the run: {', '.join(run.mujoco_warnings)} (it zeroes a bad "
-            f"control or resets the state by itself)"))
+        violations.append(Violation("simulation", None, None, None, None, 0,
+                                    describe_mujoco_warnings(run.mujoco_warnings)))
     with np.errstate(invalid="ignore"):
         violations += _ratio_bound("commanded_speed", speed_ratios(trace.qdot, run.velocity_caps),
                                    1.0, trace.qdot, run.velocity_caps, "rad/s", joint_names)
