@@ -1,5 +1,5 @@
-"""The resolved-rate law, its guards, the closed loop, metrics and the ``rrc`` command line."""
+"""rrc: a resolved-rate arm controller you can see and bound near singularities."""
 
-from controllers import kernel_cache
+from rrc.law import kernel_cache
 
 kernel_cache.install()  # cached kernels are stamped with every kernel source, not their own

@@ -12,7 +12,7 @@ from importlib import metadata
 from pathlib import Path
 from xml.etree import ElementTree
 
-from models.exceptions import ModelError
+from rrc.common.errors import ModelError
 
 DISTRIBUTION = "example-robot-data"
 PACKAGE = "example-robot-data"

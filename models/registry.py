@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from models import example_robot_data
-from models.exceptions import UnknownName
-from models.robot import Robot, load_pinocchio_model
+from rrc.common.errors import UnknownName
+from rrc.models import example_robot_data
+from rrc.models.robot import Robot, load_pinocchio_model
 
 ROBOT_NAMES = ("planar2", "panda", "ur5")
 

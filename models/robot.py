@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from models.exceptions import InvalidInput, ModelError, NonFiniteInput
+from rrc.common.errors import InvalidInput, ModelError, NonFiniteInput
 
 if TYPE_CHECKING:
     import mujoco

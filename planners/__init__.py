@@ -3,10 +3,10 @@
 Pure geometry (shapely + networkx), no simulator. Lengths are in metres.
 """
 
-from planners.path import NoPathReason, PlanResult, path_length
-from planners.vertical_cell_decomposition import CellDecomposition, decompose, plan_vcd
-from planners.visibility_graph import plan_visibility
-from planners.world2d import Obstacle, World2D
+from rrc.planners.path import NoPathReason, PlanResult, path_length
+from rrc.planners.vertical_cell_decomposition import CellDecomposition, decompose, plan_vcd
+from rrc.planners.visibility_graph import plan_visibility
+from rrc.planners.world2d import Obstacle, World2D
 
 __all__ = [
     "CellDecomposition",

@@ -1,7 +1,7 @@
 """The result of a 2-D roadmap query: a path, or the reason there is none.
 
 "No path" is a result, not an exception: ``success`` is False and ``reason``
-says why. Exceptions are kept for malformed input (see ``models.exceptions``).
+says why. Exceptions are kept for malformed input (see ``rrc.common.errors``).
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ the graph. When the straight segment from start to goal is free the highway is
 not used at all.
 
 Collision checking (``CollisionChecker``) runs MuJoCo's own collision detection
-on the scene the simulation uses (`scenes.scene.build_scene` with the same
+on the scene the simulation uses (`rrc.scenes.scene.build_scene` with the same
 obstacles and table), in a model and data of its own: planning never touches a
 running simulation. A configuration is in collision when MuJoCo reports a contact
 
@@ -34,7 +34,7 @@ removed and the search repeated. Samples come in batches from a seeded
 shortened: greedy vertex shortcuts, then random partial shortcuts, each new
 segment checked like an edge.
 
-"No path" is a result (``PrmResult.reason``, a ``planners.path.NoPathReason``):
+"No path" is a result (``PrmResult.reason``, a ``rrc.planners.path.NoPathReason``):
 start or goal outside the joint limits or in collision, or not connected on the
 roadmap after ``max_samples`` samples. The last is reported as
 ``DIFFERENT_ISLANDS``: on a free-space island boundary it is the truth, but a
@@ -56,12 +56,12 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
-from models.exceptions import InvalidInput, NonFiniteInput
-from models.kinematics import Kinematics
-from models.robot import Robot
-from planners.path import NoPathReason
-from scenes.obstacles import SceneObstacle
-from scenes.scene import PREFIX, compile_scene
+from rrc.common.errors import InvalidInput, NonFiniteInput
+from rrc.models.kinematics import Kinematics
+from rrc.models.robot import Robot
+from rrc.planners.path import NoPathReason
+from rrc.scenes.obstacles import SceneObstacle
+from rrc.scenes.scene import PREFIX, compile_scene
 
 #: Largest joint step between checked configurations on an edge [rad].
 RESOLUTION = 0.05
@@ -82,13 +82,13 @@ class CollisionChecker:
     Args:
         robot: The arm.
         obstacles: Scene obstacles (as given to ``Simulation``).
-        table: Passed to `scenes.scene.build_scene` (None: the robot's default).
+        table: Passed to `rrc.scenes.scene.build_scene` (None: the robot's default).
         clearance: Distance [m] below which a robot geom counts as touching a
             non-robot geom (>= 0).
         min_sigma: Smallest singular value allowed ([m/rad] for position rows);
             0 turns the singularity check off.
         task_rows: Twist rows of the Jacobian the singularity check uses
-            (``controllers.task.TASK_ROWS`` values); default all six (two for a
+            (``rrc.law.task.TASK_ROWS`` values); default all six (two for a
             planar arm).
 
     Attributes:

@@ -7,9 +7,9 @@ import time
 import numpy as np
 from numpy.typing import ArrayLike
 
-from models.exceptions import InvalidInput, NonFiniteInput
-from planners.path import NoPathReason, PlanResult
-from planners.world2d import World2D
+from rrc.common.errors import InvalidInput, NonFiniteInput
+from rrc.planners.path import NoPathReason, PlanResult
+from rrc.planners.world2d import World2D
 
 
 def as_point(value: ArrayLike, field: str) -> np.ndarray:

@@ -31,9 +31,9 @@ import shapely
 from numpy.typing import ArrayLike
 from shapely.geometry import LineString, Point, Polygon
 
-from planners.path import NoPathReason, PlanResult
-from planners.query import open_query
-from planners.world2d import World2D
+from rrc.planners.path import NoPathReason, PlanResult
+from rrc.planners.query import open_query
+from rrc.planners.world2d import World2D
 
 
 @dataclass(frozen=True)

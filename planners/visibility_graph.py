@@ -23,9 +23,9 @@ import numpy as np
 import shapely
 from numpy.typing import ArrayLike
 
-from planners.path import NoPathReason, PlanResult
-from planners.query import open_query
-from planners.world2d import World2D
+from rrc.planners.path import NoPathReason, PlanResult
+from rrc.planners.query import open_query
+from rrc.planners.world2d import World2D
 
 _TWO_PI = 2.0 * math.pi
 

@@ -25,7 +25,7 @@ from shapely.geometry import MultiPolygon, Point, Polygon
 from shapely.geometry import box as shapely_box
 from shapely.geometry.polygon import orient
 
-from models.exceptions import InvalidInput, NonFiniteInput
+from rrc.common.errors import InvalidInput, NonFiniteInput
 
 Bounds = tuple[float, float, float, float]
 """An axis-aligned box ``(xmin, ymin, xmax, ymax)`` [m]."""

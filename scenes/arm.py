@@ -16,7 +16,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from models.robot import Robot
+from rrc.models.robot import Robot
 
 ARMATURE = 0.1  # rotor inertia added to every arm joint [kg m^2]
 SERVO_BANDWIDTH = 100.0  # natural frequency of every joint servo [rad/s]

@@ -49,7 +49,7 @@ from shapely.geometry import Polygon
 from shapely.geometry import box as shapely_box
 from shapely.geometry.polygon import orient
 
-from models.exceptions import InvalidInput
+from rrc.common.errors import InvalidInput
 
 #: The static body every obstacle geom sits on.
 OBSTACLE_BODY = "obstacles"
@@ -62,7 +62,7 @@ KIND_KEYS: dict[str, tuple[str, ...]] = {
 }
 #: Keys of the optional ``[task]`` table.
 TASK_KEYS = ("robot", "target", "start", "planners", "description")
-#: Planners a ``[task]`` may name (``planners.execution.PLANNER_NAMES``).
+#: Planners a ``[task]`` may name (``rrc.loop.planned_reach.PLANNER_NAMES``).
 TASK_PLANNERS = ("visibility", "vcd", "prm")
 #: Top-level keys of an obstacle file.
 FILE_KEYS = ("obstacles", "task", "description")
@@ -287,7 +287,7 @@ def add_obstacles(spec: mujoco.MjSpec, obstacles: Sequence[SceneObstacle]) -> No
     """Add ``obstacles`` to a scene spec: geoms on a new static body ``obstacles``.
 
     Args:
-        spec: The scene (``scenes.scene.build_scene`` calls this).
+        spec: The scene (``rrc.scenes.scene.build_scene`` calls this).
         obstacles: The obstacles; nothing is added when empty.
     """
     if not obstacles:

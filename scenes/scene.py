@@ -13,10 +13,10 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
-from models.exceptions import InvalidInput
-from models.robot import Robot
-from scenes.arm import arm_spec
-from scenes.obstacles import SceneObstacle, add_obstacles
+from rrc.common.errors import InvalidInput
+from rrc.models.robot import Robot
+from rrc.scenes.arm import arm_spec
+from rrc.scenes.obstacles import SceneObstacle, add_obstacles
 
 PREFIX = "robot/"
 TARGET = "target"
@@ -38,7 +38,7 @@ def build_scene(robot: Robot, *, table: bool | None = None,
         table: Add a table in front of the arm; None means yes for spatial arms
             and no for planar ones.
         obstacles: Obstacles to add on a static body ``obstacles``
-            (`scenes.obstacles.add_obstacles`); None or empty adds nothing.
+            (`rrc.scenes.obstacles.add_obstacles`); None or empty adds nothing.
 
     Raises:
         InvalidInput: A table was asked for a planar arm (it lies in z = 0).

@@ -8,11 +8,11 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
 
-from models.exceptions import InvalidInput, NonFiniteInput
-from models.robot import Robot
-from scenes.arm import TCP_SITE
-from scenes.obstacles import SceneObstacle
-from scenes.scene import PREFIX, TARGET, compile_scene
+from rrc.common.errors import InvalidInput, NonFiniteInput
+from rrc.models.robot import Robot
+from rrc.scenes.arm import TCP_SITE
+from rrc.scenes.obstacles import SceneObstacle
+from rrc.scenes.scene import PREFIX, TARGET, compile_scene
 
 
 class Simulation:
@@ -37,8 +37,8 @@ class Simulation:
         Args:
             robot: The robot to simulate.
             control_dt: Control period [s]; a positive multiple of the model timestep.
-            table: Passed to `scenes.scene.build_scene`.
-            obstacles: Passed to `scenes.scene.build_scene` (None: no obstacles).
+            table: Passed to `rrc.scenes.scene.build_scene`.
+            obstacles: Passed to `rrc.scenes.scene.build_scene` (None: no obstacles).
 
         Raises:
             InvalidInput: `control_dt` is not a positive multiple of the timestep.

@@ -14,12 +14,12 @@ import numpy as np  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 from rerun.chunk import RrdReader  # noqa: E402
 
-from controllers import blueprint as paths  # noqa: E402
-from controllers.arm_geometry import rotation_matrices  # noqa: E402
-from controllers.controller import make_controller  # noqa: E402
-from controllers.recording import record_reach  # noqa: E402
-from controllers.task import Target, task_mask  # noqa: E402
-from models import get_robot  # noqa: E402
+from rrc.control.controller import make_controller  # noqa: E402
+from rrc.law.task import Target, task_mask  # noqa: E402
+from rrc.models import get_robot  # noqa: E402
+from rrc.recording import blueprint as paths  # noqa: E402
+from rrc.recording.arm_geometry import rotation_matrices  # noqa: E402
+from rrc.recording.recording import record_reach  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

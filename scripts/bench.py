@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-from controllers.bench import step_times
+from rrc.bench.bench import step_times
 
 
 def main(argv: list[str] | None = None) -> int:

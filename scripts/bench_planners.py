@@ -9,12 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.closed_loop import ReachSettings
-from controllers.metrics import summarize
-from controllers.task import Target
-from models import get_robot
-from planners.execution import PLANNER_NAMES, plan_reach, prm_settings_for, run_plan
-from scenes.obstacles import load_obstacle_file
+from rrc.law.task import Target
+from rrc.loop.closed_loop import ReachSettings
+from rrc.loop.metrics import summarize
+from rrc.loop.planned_reach import PLANNER_NAMES, plan_reach, prm_settings_for, run_plan
+from rrc.models import get_robot
+from rrc.scenes.obstacles import load_obstacle_file
 
 ROOT = Path(__file__).resolve().parents[1]
 OBSTACLES = ROOT / "scenes" / "obstacles"

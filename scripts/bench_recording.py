@@ -11,9 +11,11 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
-from controllers.closed_loop import ReachRun, ReachSettings, run_reach
-from controllers.controller import make_controller
-from controllers.recording import (
+from rrc.control.controller import make_controller
+from rrc.law.task import Target, task_mask
+from rrc.loop.closed_loop import ReachRun, ReachSettings, run_reach
+from rrc.models import get_robot
+from rrc.recording.recording import (
     close_recording,
     log_reach,
     log_setup,
@@ -22,8 +24,6 @@ from controllers.recording import (
     recording_id,
     release_threads,
 )
-from controllers.task import Target, task_mask
-from models import get_robot
 
 PHASES = ("open", "setup", "columns+events+3D", "close")
 

@@ -11,10 +11,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from controllers.closed_loop import ReachSettings, run_reach  # noqa: E402
-from controllers.controller import make_controller  # noqa: E402
-from controllers.task import Target  # noqa: E402
-from models import get_robot  # noqa: E402
+from rrc.control.controller import make_controller  # noqa: E402
+from rrc.law.task import Target  # noqa: E402
+from rrc.loop.closed_loop import ReachSettings, run_reach  # noqa: E402
+from rrc.models import get_robot  # noqa: E402
 
 #: The gauntlet's "wrist-cross" reach (scenes/suites/singular_ur5.toml): q5 crosses 0.
 TARGET, RPY = np.array([0.4869, 0.1878, 0.5385]), np.array([0.0, 1.2708, 1.5708])

@@ -11,11 +11,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from controllers.closed_loop import run_reach  # noqa: E402
-from controllers.controller import make_controller  # noqa: E402
-from controllers.events import detect_events  # noqa: E402
-from controllers.task import Target  # noqa: E402
-from models import get_robot  # noqa: E402
+from rrc.control.controller import make_controller  # noqa: E402
+from rrc.law.task import Target  # noqa: E402
+from rrc.loop.closed_loop import run_reach  # noqa: E402
+from rrc.loop.events import detect_events  # noqa: E402
+from rrc.models import get_robot  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -6,17 +6,17 @@ import mujoco
 import numpy as np
 import pytest
 
-from controllers.arm_geometry import (
+from rrc.common.errors import ModelError
+from rrc.models import ROBOT_NAMES, get_robot
+from rrc.recording.arm_geometry import (
     DEFAULT_RGBA,
     _vertex_normals,
     arm_geometry,
     link_poses,
     rotation_matrices,
 )
-from models import ROBOT_NAMES, get_robot
-from models.exceptions import ModelError
-from scenes.scene import PREFIX
-from scenes.simulation import Simulation
+from rrc.scenes.scene import PREFIX
+from rrc.scenes.simulation import Simulation
 
 KINDS = {int(mujoco.mjtGeom.mjGEOM_BOX): "box", int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsule",
          int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinder",

@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from controllers.cli import main
+from rrc.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -21,7 +21,7 @@ def test_scripts_bench_runs():
 
 
 def test_rrc_bench_writes_json_and_markdown(tmp_path, monkeypatch, capsys):
-    import controllers.bench as bench
+    import rrc.bench.bench as bench
 
     monkeypatch.setattr(bench, "CASES", (("planar2", "planar_xy"),))
     out, md = tmp_path / "b.json", tmp_path / "b.md"
@@ -44,7 +44,7 @@ def test_rrc_bench_rejects_bad_repeats(capsys):
 
 
 def test_behaviour_table_separates_guarded_from_pinv():
-    from controllers.bench import behaviour, markdown
+    from rrc.bench.bench import behaviour, markdown
 
     table = behaviour(("guarded", "pinv"), jobs=2)
     guarded, pinv = table["guarded"], table["pinv"]

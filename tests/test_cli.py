@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from controllers.cli import main
+from rrc.cli import main
 
 FIELDS = {
     "robot", "controller", "success", "steps", "sim_time_s", "wall_time_s",
@@ -79,7 +79,7 @@ def test_unreachable_exits_1(tmp_path):
     (["bench", "--markdown", "/proc/b.md"], "--markdown: cannot write"),
 ])
 def test_bad_input_is_one_line_and_exit_2(argv, fragment):
-    process = subprocess.run([sys.executable, "-m", "controllers.cli", *argv],
+    process = subprocess.run([sys.executable, "-m", "rrc", *argv],
                              capture_output=True, text=True, timeout=120, check=False)
     assert process.returncode == 2, process.stderr
     lines = process.stderr.strip().splitlines()
@@ -89,7 +89,7 @@ def test_bad_input_is_one_line_and_exit_2(argv, fragment):
 
 
 def test_an_unwritable_json_path_is_refused_before_the_run(tmp_path, monkeypatch):
-    from controllers import closed_loop
+    from rrc.loop import closed_loop
 
     def no_run(*args, **kwargs):
         raise AssertionError("the reach ran before its output path was checked")
@@ -99,8 +99,8 @@ def test_an_unwritable_json_path_is_refused_before_the_run(tmp_path, monkeypatch
 
 
 def test_a_failed_write_is_bad_input_and_leaves_nothing(tmp_path, monkeypatch):
-    from controllers import cli
-    from models.exceptions import InvalidInput
+    from rrc.common import files as cli
+    from rrc.common.errors import InvalidInput
 
     def refuse(source, destination):
         raise PermissionError(13, "Permission denied")
@@ -119,7 +119,7 @@ def test_bad_input_writes_no_report(tmp_path):
 
 
 def test_ctrl_c_before_the_loop_is_one_line_and_exit_130(monkeypatch, capsys):
-    from controllers import controller
+    from rrc.control import controller
 
     def interrupt(*args, **kwargs):
         raise KeyboardInterrupt

@@ -7,12 +7,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controllers.closed_loop import ReachSettings, run_reach
-from controllers.controller import make_controller
-from controllers.guards import GUARD_NAMES
-from controllers.metrics import summarize
-from controllers.task import Target
-from models import get_robot
+from rrc.control.controller import make_controller
+from rrc.law.guards import GUARD_NAMES
+from rrc.law.task import Target
+from rrc.loop.closed_loop import ReachSettings, run_reach
+from rrc.loop.metrics import summarize
+from rrc.models import get_robot
 from tests.failing_controller import FailAt, HugeCommandAt
 
 MEASURED_TOLERANCE = 0.05  # MuJoCo's qvel may exceed the commanded cap by 5% (servo lag)
@@ -176,8 +176,8 @@ def test_a_run_stopped_before_its_first_step_has_one_neutral_row():
 
 def test_a_mujoco_warning_in_the_run_is_reported_and_fails_the_gate(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # MuJoCo logs its warning to ./MUJOCO_LOG.TXT
-    from controllers.gate import Bounds, check_bounds
-    from controllers.task_file import ReachSpec
+    from rrc.suite.gate import Bounds, check_bounds
+    from rrc.suite.task_file import ReachSpec
 
     robot = get_robot("planar2")
     law = make_controller("guarded", robot, "planar_xy")
@@ -199,8 +199,8 @@ def test_a_mujoco_warning_in_the_run_is_reported_and_fails_the_gate(tmp_path, mo
 
 
 def test_a_simulation_of_another_robot_or_rate_is_refused():
-    from models.exceptions import InvalidInput
-    from scenes.simulation import Simulation
+    from rrc.common.errors import InvalidInput
+    from rrc.scenes.simulation import Simulation
 
     law = make_controller("guarded", get_robot("panda"), "position")
     target = Target([0.4, 0.2, 0.4])

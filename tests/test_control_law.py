@@ -7,12 +7,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controllers import guards
-from controllers.inverse_policies import POLICY_CODES, damped_gains, inverse_gains
-from controllers.params import PARAM_RANGE, POLICY_NAMES, ControllerParams
-from controllers.resolved_rate import Limits, resolved_rate_step
-from controllers.task import Target
-from models.exceptions import InvalidInput, NonFiniteInput, UnknownName
+from rrc.common.errors import InvalidInput, NonFiniteInput, UnknownName
+from rrc.law import guards
+from rrc.law.inverse_policies import POLICY_CODES, damped_gains, inverse_gains
+from rrc.law.params import PARAM_RANGE, POLICY_NAMES, ControllerParams
+from rrc.law.resolved_rate import Limits, resolved_rate_step
+from rrc.law.task import Target
 from tests.planar_kinematics import PlanarKinematics
 
 TWO = PlanarKinematics((1.0, 1.0))
@@ -274,7 +274,7 @@ def test_unknown_policy_lists_names():
 def test_rotation_error_equals_pinocchio_log3(axis, angle, base):
     import pinocchio as pin
 
-    from controllers.task import rotation_error
+    from rrc.law.task import rotation_error
 
     axis = np.asarray(axis)
     if np.linalg.norm(axis) < 1e-3:
@@ -292,8 +292,8 @@ def test_rotation_error_equals_pinocchio_log3(axis, angle, base):
 
 
 def test_controller_solve_accepts_lists_and_rejects_wrong_lengths():
-    from controllers.controller import make_controller
-    from models import get_robot
+    from rrc.control.controller import make_controller
+    from rrc.models import get_robot
 
     robot = get_robot("planar2")
     controller = make_controller("guarded", robot, "planar_xy")

@@ -5,28 +5,29 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-from controllers import kernel_cache
+from rrc.law import kernel_cache
 
-CONTROLLERS = Path(kernel_cache.__file__).resolve().parent
+LAW = Path(kernel_cache.__file__).resolve().parent
 
 
-def _controllers_imports(path: Path) -> set[str]:
+def _law_imports(path: Path) -> set[str]:
+    """The ``rrc.law`` modules that ``path`` imports."""
     names = set()
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.ImportFrom) and node.module:
             parts = node.module.split(".")
-            if parts[0] == "controllers" and len(parts) == 2:
-                names.add(parts[1])
-            elif node.module == "controllers":
+            if parts[:2] == ["rrc", "law"] and len(parts) == 3:
+                names.add(parts[2])
+            elif node.module == "rrc.law":
                 names.update(alias.name for alias in node.names)
     return names
 
 
 def test_kernel_modules_cover_every_kernel_and_what_it_imports():
-    kernels = {p.stem for p in CONTROLLERS.glob("*.py") if "@njit" in p.read_text()}
+    kernels = {p.stem for p in LAW.glob("*.py") if "@njit" in p.read_text()}
     assert kernels <= set(kernel_cache.KERNEL_MODULES)
     for name in kernel_cache.KERNEL_MODULES:
-        imported = _controllers_imports(CONTROLLERS / f"{name}.py")
+        imported = _law_imports(LAW / f"{name}.py")
         assert imported <= set(kernel_cache.KERNEL_MODULES), (name, imported)
 
 
@@ -63,7 +64,7 @@ def test_every_kernel_is_stamped_with_all_kernel_sources():
     digest = kernel_cache.sources_digest(kernel_cache.FOLDER)
     cached = 0
     for name in kernel_cache.KERNEL_MODULES:
-        module = importlib.import_module(f"controllers.{name}")
+        module = importlib.import_module(f"rrc.law.{name}")
         for value in vars(module).values():
             cache = getattr(value, "_cache", None) if isinstance(value, Dispatcher) else None
             if cache is None or not hasattr(cache, "_impl"):
@@ -80,7 +81,7 @@ from pathlib import Path
 from numba.core import caching
 folder = Path(sys.argv[1])
 if sys.argv[2] == "ours":
-    from controllers.kernel_cache import KernelSourcesLocator
+    from rrc.law.kernel_cache import KernelSourcesLocator
 
     class Locator(KernelSourcesLocator):
         folder = folder.resolve()
@@ -99,7 +100,7 @@ def _run(folder: Path, locator: str) -> int:
 
     process = subprocess.run([sys.executable, "-c", STALE_SCRIPT, str(folder), locator],
                              capture_output=True, text=True, check=True,
-                             cwd=CONTROLLERS.parent)
+                             cwd=LAW.parent)
     return int(process.stdout.split()[-1])
 
 

@@ -6,9 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from models import ROBOT_NAMES, Kinematics, Robot, example_robot_data, get_robot
-from models.exceptions import InvalidInput, ModelError, UnknownName
-from scenes import Simulation
+from rrc.common.errors import InvalidInput, ModelError, UnknownName
+from rrc.models import ROBOT_NAMES, Kinematics, Robot, example_robot_data, get_robot
+from rrc.scenes import Simulation
 
 N_RANDOM = 50
 

@@ -7,14 +7,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controllers.closed_loop import ReachSettings, run_reach
-from controllers.controller import CONTROLLER_NAMES, make_controller
-from controllers.metrics import summarize
-from controllers.peers.servo import ServoParams, singularity_scale
-from controllers.svd import jacobian_svd
-from controllers.task import TASK_ROWS, Target, task_error
-from models import Kinematics, get_robot
-from models.exceptions import InvalidInput, NonFiniteInput, UnknownName
+from rrc.common.errors import InvalidInput, NonFiniteInput, UnknownName
+from rrc.control.controller import CONTROLLER_NAMES, make_controller
+from rrc.control.peers.servo import ServoParams, singularity_scale
+from rrc.law.svd import jacobian_svd
+from rrc.law.task import TASK_ROWS, Target, task_error
+from rrc.loop.closed_loop import ReachSettings, run_reach
+from rrc.loop.metrics import summarize
+from rrc.models import Kinematics, get_robot
 
 PEERS = ("mink", "servo")
 PLANAR_UPPER_Q2 = 2.9  # planar2's joint2 limit [rad] (models/planar2.xml)

@@ -15,15 +15,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controllers.cli import main
-from controllers.closed_loop import ReachSettings, run_reach
-from controllers.controller import make_controller
-from controllers.metrics import summarize
-from controllers.task import Target
-from models import get_robot
-from models.exceptions import InvalidInput
-from planners import execution
-from planners.execution import (
+from rrc.cli import main
+from rrc.common.errors import InvalidInput
+from rrc.control.controller import make_controller
+from rrc.law.task import Target
+from rrc.loop import planned_reach as execution
+from rrc.loop.closed_loop import ReachSettings, run_reach
+from rrc.loop.metrics import summarize
+from rrc.loop.planned_reach import (
     WAYPOINT_TOLERANCE,
     plan_fields,
     plan_reach,
@@ -31,9 +30,10 @@ from planners.execution import (
     run_plan,
     run_planned_reach,
 )
-from planners.path import NoPathReason
-from scenes.obstacles import load_obstacle_file
-from scenes.simulation import Simulation
+from rrc.models import get_robot
+from rrc.planners.path import NoPathReason
+from rrc.scenes.obstacles import load_obstacle_file
+from rrc.scenes.simulation import Simulation
 
 ROOT = Path(__file__).resolve().parents[1]
 OBSTACLES = ROOT / "scenes" / "obstacles"
@@ -253,8 +253,8 @@ def test_rerun_recording_holds_the_run_and_the_plan(tmp_path, planner):
     import rerun as rr
     from rerun.chunk import RrdReader
 
-    from controllers import blueprint as paths
-    from planners import plan_recording
+    from rrc.recording import plan_recording
+    from rrc.recording import blueprint as paths
 
     out = tmp_path / "plan.rrd"
     previous = rr.strict_mode()
@@ -279,7 +279,7 @@ def test_rerun_recording_holds_the_run_and_the_plan(tmp_path, planner):
 def test_rerun_recording_of_a_failed_plan_still_has_the_obstacles(tmp_path):
     from rerun.chunk import RrdReader
 
-    from planners import plan_recording
+    from rrc.recording import plan_recording
 
     out = tmp_path / "none.rrd"
     code = main(["reach", "--robot", "ur5", "--target", "0.35", "0.5", "0.2", "--plan", "vcd",

@@ -8,17 +8,17 @@ import mujoco
 import numpy as np
 import pytest
 
-from controllers.cli import main
-from models import get_robot
-from models.exceptions import InvalidInput
-from scenes.obstacles import (
+from rrc.cli import main
+from rrc.common.errors import InvalidInput
+from rrc.models import get_robot
+from rrc.scenes.obstacles import (
     OBSTACLE_BODY,
     BoxObstacle,
     PrismObstacle,
     load_obstacle_file,
     obstacle_geoms,
 )
-from scenes.scene import build_scene, compile_scene
+from rrc.scenes.scene import build_scene, compile_scene
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMITTED = sorted((ROOT / "scenes" / "obstacles").glob("*.toml"))

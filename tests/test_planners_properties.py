@@ -12,10 +12,10 @@ import shapely
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from planners.path import path_length
-from planners.vertical_cell_decomposition import decompose, plan_vcd
-from planners.visibility_graph import plan_visibility
-from planners.world2d import Obstacle, World2D
+from rrc.planners.path import path_length
+from rrc.planners.vertical_cell_decomposition import decompose, plan_vcd
+from rrc.planners.visibility_graph import plan_visibility
+from rrc.planners.world2d import Obstacle, World2D
 
 BOUNDS = (0.0, 0.0, 10.0, 10.0)
 SETTINGS = settings(derandomize=True, max_examples=150, deadline=None, database=None)

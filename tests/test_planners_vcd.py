@@ -7,9 +7,9 @@ import pytest
 import shapely
 from shapely.geometry import box
 
-from planners.path import NoPathReason
-from planners.vertical_cell_decomposition import decompose, plan_vcd, roadmap
-from planners.world2d import Obstacle, World2D
+from rrc.planners.path import NoPathReason
+from rrc.planners.vertical_cell_decomposition import decompose, plan_vcd, roadmap
+from rrc.planners.world2d import Obstacle, World2D
 
 BOUNDS = (0.0, 0.0, 10.0, 10.0)
 

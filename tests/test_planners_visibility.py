@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from models.exceptions import InvalidInput
-from planners.path import NoPathReason
-from planners.visibility_graph import obstacle_vertices, plan_visibility
-from planners.world2d import Obstacle, World2D
+from rrc.common.errors import InvalidInput
+from rrc.planners.path import NoPathReason
+from rrc.planners.visibility_graph import obstacle_vertices, plan_visibility
+from rrc.planners.world2d import Obstacle, World2D
 
 BOUNDS = (0.0, 0.0, 10.0, 10.0)
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from shapely.geometry import Polygon
 
-from models.exceptions import InvalidInput, NonFiniteInput
-from planners.path import NoPathReason, PlanResult, path_length
-from planners.query import as_point, query_failure
-from planners.world2d import Obstacle, World2D
+from rrc.common.errors import InvalidInput, NonFiniteInput
+from rrc.planners.path import NoPathReason, PlanResult, path_length
+from rrc.planners.query import as_point, query_failure
+from rrc.planners.world2d import Obstacle, World2D
 
 BOUNDS = (0.0, 0.0, 10.0, 10.0)
 

@@ -6,10 +6,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from models import get_robot
-from models.exceptions import InvalidInput
-from planners.path import NoPathReason
-from planners.prm import (
+from rrc.common.errors import InvalidInput
+from rrc.models import get_robot
+from rrc.planners.path import NoPathReason
+from rrc.planners.prm import (
     RESOLUTION,
     CollisionChecker,
     PrmSettings,
@@ -17,9 +17,9 @@ from planners.prm import (
     _bisection_order,
     plan_prm,
 )
-from scenes.obstacles import BoxObstacle, PrismObstacle
-from scenes.scene import PREFIX, compile_scene
-from scenes.simulation import Simulation
+from rrc.scenes.obstacles import BoxObstacle, PrismObstacle
+from rrc.scenes.scene import PREFIX, compile_scene
+from rrc.scenes.simulation import Simulation
 
 # Panda: a wall between home and a configuration behind it (its TCP at (0.45, 0.3, 0.25)).
 PANDA_WALL = (BoxObstacle("wall", (0.45, 0.17, 0.3), (0.3, 0.04, 0.4)),)
@@ -42,8 +42,8 @@ def panda_checker(panda):
 
 @pytest.fixture(scope="module")
 def panda_goal(panda, panda_checker):
-    from controllers.task import Target
-    from planners.execution import goal_configurations
+    from rrc.law.task import Target
+    from rrc.loop.planned_reach import goal_configurations
 
     candidates, _ = goal_configurations(panda, Target([0.45, 0.3, 0.25]), panda.home,
                                         panda_checker, np.random.default_rng(0), "position")

@@ -13,16 +13,19 @@ import pytest
 import rerun as rr
 from rerun.chunk import RrdReader
 
-from controllers import blueprint as paths
-from controllers import cli, closed_loop, controller, recording
-from controllers.arm_geometry import arm_geometry, link_poses
-from controllers.cli import main
-from controllers.closed_loop import ReachTrace
-from controllers.controller import make_controller
-from controllers.events import detect_events
-from controllers.reach_frames import frame_steps
-from controllers.task import Target
-from models import get_robot
+from rrc.cli import arguments as cli
+from rrc.cli import main
+from rrc.control import controller
+from rrc.control.controller import make_controller
+from rrc.law.task import Target
+from rrc.loop import closed_loop
+from rrc.loop.closed_loop import ReachTrace
+from rrc.loop.events import detect_events
+from rrc.models import get_robot
+from rrc.recording import blueprint as paths
+from rrc.recording import recording
+from rrc.recording.arm_geometry import arm_geometry, link_poses
+from rrc.recording.reach_frames import frame_steps
 from tests.failing_controller import FailAt, HugeCommandAt
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -467,9 +470,10 @@ def test_arm_figure_script_draws_the_recorded_geometry(tmp_path):
 def test_ruff_is_clean_on_the_recording_files():
     import subprocess
 
-    files = ["controllers/recording.py", "controllers/blueprint.py", "controllers/events.py",
-             "controllers/reach_frames.py", "controllers/batch_kinematics.py",
-             "controllers/arm_geometry.py", "scripts/bench_recording.py",
+    files = ["controllers/recording/recording.py", "controllers/recording/blueprint.py",
+             "controllers/loop/events.py",
+             "controllers/recording/reach_frames.py", "controllers/recording/batch_kinematics.py",
+             "controllers/recording/arm_geometry.py", "scripts/bench_recording.py",
              "scripts/spike_figure.py", "scripts/arm_figure.py", "tests/test_recording.py",
              "tests/test_recording_frames.py", "tests/test_arm_geometry.py"]
     ruff = Path(sys.executable).with_name("ruff")

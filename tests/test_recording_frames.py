@@ -7,11 +7,13 @@ import pinocchio as pin
 import pytest
 from scipy.spatial.transform import Rotation
 
-from controllers.batch_kinematics import BatchKinematics
-from controllers.closed_loop import ReachTrace, run_reach
-from controllers.controller import make_controller
-from controllers.events import detect_events, episodes
-from controllers.reach_frames import (
+from rrc.control.controller import make_controller
+from rrc.law.task import Target
+from rrc.loop.closed_loop import ReachTrace, run_reach
+from rrc.loop.events import detect_events, episodes
+from rrc.models import Kinematics, get_robot
+from rrc.recording.batch_kinematics import BatchKinematics
+from rrc.recording.reach_frames import (
     ELLIPSOID_JOINT_STEP,
     PLANAR_THICKNESS,
     compute_frames,
@@ -19,8 +21,6 @@ from controllers.reach_frames import (
     frame_steps,
     quaternions_xyzw,
 )
-from controllers.task import Target
-from models import Kinematics, get_robot
 
 WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 

@@ -4,11 +4,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from models import ROBOT_NAMES, Robot, get_robot
-from models.exceptions import InvalidInput
-from scenes import build_scene, compile_scene
-from scenes.arm import ARMATURE, SERVO_BANDWIDTH
-from scenes.scene import PREFIX, TIMESTEP
+from rrc.common.errors import InvalidInput
+from rrc.models import ROBOT_NAMES, Robot, get_robot
+from rrc.scenes import build_scene, compile_scene
+from rrc.scenes.arm import ARMATURE, SERVO_BANDWIDTH
+from rrc.scenes.scene import PREFIX, TIMESTEP
 
 
 @pytest.fixture(scope="module", params=ROBOT_NAMES)
@@ -150,7 +150,7 @@ def test_panda_never_pairs_never_touch_so_excluding_them_changes_no_contact():
     # configurations with every exclusion removed: none of them ever touches.
     import xml.etree.ElementTree as ElementTree
 
-    from models import example_robot_data
+    from rrc.models import example_robot_data
 
     robot = get_robot("panda")
     root = ElementTree.parse(example_robot_data.robot_file(SRDFS["panda"])).getroot()

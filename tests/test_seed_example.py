@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.cli import main
-from controllers.svd import jacobian_svd, null_space_basis
-from models import Kinematics, get_robot
+from rrc.cli import main
+from rrc.law.svd import jacobian_svd, null_space_basis
+from rrc.models import Kinematics, get_robot
 
 
 def _xy_jacobian_at_zero() -> np.ndarray:

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from models import ROBOT_NAMES, Kinematics, Robot, get_robot
-from models.exceptions import InvalidInput, NonFiniteInput
-from scenes import Simulation
-from scenes.arm import SERVO_BANDWIDTH, SERVO_DAMPING_RATIO
-from scenes.simulation import _selector
+from rrc.common.errors import InvalidInput, NonFiniteInput
+from rrc.models import ROBOT_NAMES, Kinematics, Robot, get_robot
+from rrc.scenes import Simulation
+from rrc.scenes.arm import SERVO_BANDWIDTH, SERVO_DAMPING_RATIO
+from rrc.scenes.simulation import _selector
 
 COMMAND = 0.5  # [rad/s]
 DURATION = 0.3  # [s]

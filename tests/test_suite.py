@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from controllers.cli import main
-from controllers.gate import REGRESSION_TOLERANCES, Tolerance, compare
-from controllers.task_file import load_suites
+from rrc.cli import main
+from rrc.suite.baseline import REGRESSION_TOLERANCES, Tolerance, compare
+from rrc.suite.task_file import load_suites
 
 ROOT = Path(__file__).resolve().parents[1]
 SUITES = ROOT / "scenes" / "suites"
@@ -69,7 +69,7 @@ def test_committed_suites_cover_what_the_issue_asks():
     reaches = [(suite.robot, reach) for suite in suites for reach in suite.reaches]
     assert len(reaches) >= 40
     assert {robot for robot, _ in reaches} == {"planar2", "panda", "ur5"}
-    from models import get_robot
+    from rrc.models import get_robot
 
     for name in ("planar2", "panda", "ur5"):  # every exact singular configuration is a start
         used = {reach.start_label for robot, reach in reaches if robot == name}
@@ -225,12 +225,12 @@ def test_compare_flags_only_growth_beyond_tolerance():
 
 
 def test_a_reach_that_cannot_run_is_a_junit_error_not_a_crash(tmp_path, monkeypatch):
-    import controllers.closed_loop
+    import rrc.loop.closed_loop
 
     def broken(*args, **kwargs):
         raise RuntimeError("simulated\nfailure")
 
-    monkeypatch.setattr(controllers.closed_loop, "run_reach", broken)
+    monkeypatch.setattr(rrc.loop.closed_loop, "run_reach", broken)
     suite = tmp_path / "tiny.toml"
     suite.write_text('robot = "planar2"\n[[reach]]\nname = "a"\ntarget = [1.2, 0.9]\n'
                      '[[reach]]\nname = "b"\ntarget = [1.0, 1.0]\n')
@@ -246,9 +246,9 @@ def test_a_reach_that_cannot_run_is_a_junit_error_not_a_crash(tmp_path, monkeypa
 
 def test_ctrl_c_in_a_reach_stops_the_suite_with_one_line_and_no_report(tmp_path, monkeypatch,
                                                                         capsys):
-    import controllers.closed_loop
+    import rrc.loop.closed_loop
 
-    real = controllers.closed_loop.run_reach
+    real = rrc.loop.closed_loop.run_reach
     calls = []
 
     def interrupted_second(*args, **kwargs):  # what run_reach returns when Ctrl-C hits its loop
@@ -256,7 +256,7 @@ def test_ctrl_c_in_a_reach_stops_the_suite_with_one_line_and_no_report(tmp_path,
         calls.append(run)
         return dataclasses.replace(run, end_reason="interrupted") if len(calls) == 2 else run
 
-    monkeypatch.setattr(controllers.closed_loop, "run_reach", interrupted_second)
+    monkeypatch.setattr(rrc.loop.closed_loop, "run_reach", interrupted_second)
     suite = tmp_path / "three.toml"
     suite.write_text('robot = "planar2"\n' + "".join(
         f'[[reach]]\nname = "r{i}"\ntarget = [1.2, 0.9]\n' for i in range(3)))
@@ -285,7 +285,7 @@ def test_ctrl_c_on_a_parallel_suite_exits_130_promptly(tmp_path):
     suite.write_text('robot = "panda"\n' + "".join(
         f'[[reach]]\nname = "hold-{i}"\nexpect = "hold"\nduration = 300.0\n' for i in range(4)))
     report = tmp_path / "r.json"
-    process = subprocess.Popen([sys.executable, "-m", "controllers.cli", "suite", str(suite),
+    process = subprocess.Popen([sys.executable, "-m", "rrc", "suite", str(suite),
                                 "--jobs", "2", "--report", str(report)], cwd=ROOT,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                start_new_session=True)

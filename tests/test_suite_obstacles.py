@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from controllers.cli import main
-from controllers.task_file import PLAN_NAMES, load_suite, load_suites
-from models.exceptions import TaskFileError
-from planners.execution import PLANNER_NAMES
+from rrc.cli import main
+from rrc.common.errors import TaskFileError
+from rrc.loop.planned_reach import PLANNER_NAMES
+from rrc.suite.task_file import PLAN_NAMES, load_suite, load_suites
 
 ROOT = Path(__file__).resolve().parents[1]
 SUITES = ROOT / "scenes" / "suites"

@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from controllers.svd import jacobian_svd
-from controllers.task import TASK_ROWS
-from controllers.task_file import load_suites
-from models import Kinematics, get_robot
+from rrc.law.svd import jacobian_svd
+from rrc.law.task import TASK_ROWS
+from rrc.models import Kinematics, get_robot
+from rrc.suite.task_file import load_suites
 
 SUITES = Path(__file__).resolve().parents[1] / "scenes" / "suites"
 REACHES = [(suite.robot, reach) for suite in load_suites(sorted(SUITES.glob("*.toml")))

@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from controllers.svd import bidiagonal_svd, decompose, jacobian_svd
-from models import Kinematics, get_robot
+from rrc.law.svd import bidiagonal_svd, decompose, jacobian_svd
+from rrc.models import Kinematics, get_robot
 
 SHAPES = st.tuples(st.integers(1, 7), st.integers(1, 8))
 ENTRIES = st.floats(-10.0, 10.0, allow_nan=False, allow_infinity=False)

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controllers.cli import main
-from controllers.task_file import load_suite, load_suites, planar_residual
-from models import get_robot
-from models.exceptions import InvalidInput, TaskFileError
+from rrc.cli import main
+from rrc.common.errors import InvalidInput, TaskFileError
+from rrc.models import get_robot
+from rrc.suite.task_file import load_suite, load_suites, planar_residual
 
 SUITES = Path(__file__).resolve().parents[1] / "scenes" / "suites"
 
@@ -223,7 +223,7 @@ def test_cli_bad_file_is_one_line_exit_2_and_nothing_runs(tmp_path):
     bad = _write(tmp_path, _replace("target = [0.5, 0.2, 0.3]", "target = [0.5, 0.2]"))
     report = tmp_path / "report.json"
     process = subprocess.run(
-        [sys.executable, "-m", "controllers.cli", "suite", str(good), str(bad),
+        [sys.executable, "-m", "rrc", "suite", str(good), str(bad),
          "--report", str(report)], capture_output=True, text=True, timeout=120, check=False)
     assert process.returncode == 2, process.stderr
     assert process.stderr.strip() == (f"rrc suite: error: {bad}: reach 'stretch-1': target: "

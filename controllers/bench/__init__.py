@@ -1,0 +1,1 @@
+"""``rrc bench``: speed and behaviour of every controller, measured side by side."""

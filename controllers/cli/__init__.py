@@ -1,0 +1,44 @@
+"""``rrc``: the command line (argparse lives here and nowhere else).
+
+``rrc reach`` runs one headless reach in MuJoCo (optionally planned around obstacles:
+``--plan``, ``--obstacles``) and writes its JSON result;
+``rrc inspect`` prints the SVD of the TCP Jacobian at a configuration;
+``rrc suite`` runs reach suites and gates them for CI; ``rrc bench`` measures speed.
+Exit codes: 0 reached, 1 not reached, 2 bad input (one line on stderr), 130
+interrupted (Ctrl-C outside a reach's loop, or during a suite; one line on stderr).
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+
+from rrc.cli.arguments import EXIT_BAD_INPUT, EXIT_INTERRUPTED, Parser
+from rrc.common.errors import RrcError
+
+
+def build_parser() -> Parser:
+    """The ``rrc`` argument parser."""
+    from rrc.cli import bench, inspect, reach, suite
+
+    parser = Parser(prog="rrc", description=__doc__.splitlines()[0])
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
+    for command in (reach, inspect, suite, bench):
+        command.add_parser(commands)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``rrc``; returns the exit code."""
+    name = "rrc"
+    try:
+        parser = build_parser()  # imports the commands (~1 s): Ctrl-C may come here too
+        args = parser.parse_args(argv)
+        name = f"rrc {args.command}"
+        return args.run(args)
+    except RrcError as error:
+        print(f"{name}: error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt as error:  # a reach's own loop keeps its steps (run_reach)
+        print(f"{name}: {str(error) or 'interrupted (Ctrl-C)'}", file=sys.stderr)
+        return EXIT_INTERRUPTED

@@ -1,0 +1,40 @@
+"""What every ``rrc`` command shares: exit codes, a one-line-error parser, number lists."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from typing import NoReturn
+
+import numpy as np
+
+from rrc.common.errors import InvalidInput
+
+EXIT_REACHED, EXIT_NOT_REACHED, EXIT_BAD_INPUT = 0, 1, 2
+#: Ctrl-C outside a reach's loop (or during a suite): one line on stderr, 128 + SIGINT.
+EXIT_INTERRUPTED = 130
+
+
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line and exit 2."""
+
+    def error(self, message: str) -> NoReturn:
+        """Print one line and exit with the bad-input code."""
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
+
+
+def floats(field: str, values: Sequence[str] | None) -> np.ndarray | None:
+    """The numbers given to option ``field`` (None when it was not given).
+
+    Raises:
+        InvalidInput: One is not a number, or not finite.
+    """
+    if values is None:
+        return None
+    try:
+        array = np.array([float(v) for v in values])
+    except ValueError:
+        raise InvalidInput(field, f"must be numbers (got {' '.join(values)})") from None
+    if not np.all(np.isfinite(array)):
+        raise InvalidInput(field, "must be finite numbers (got NaN or inf)")
+    return array

@@ -1,0 +1,43 @@
+"""``rrc bench``: speed of every controller, measured side by side in one run."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from rrc.common.errors import InvalidInput
+from rrc.common.files import output_file, write_json_atomic, write_text_atomic
+
+
+def add_parser(commands: Any) -> None:
+    """Register ``rrc bench`` on the ``rrc`` sub-command parser."""
+    bench = commands.add_parser("bench", help="controller and closed-loop speed, side by side")
+    bench.add_argument("--repeats", type=int, default=15, help="timed batches per controller")
+    bench.add_argument("--configurations", type=int, default=200,
+                       help="reach configurations per batch")
+    bench.add_argument("--jobs", type=int, default=2, help="worker processes for the suites")
+    bench.add_argument("--no-gauntlet", action="store_true",
+                       help="skip the suite wall time and the behaviour table")
+    bench.add_argument("--json", metavar="PATH", help="write the figures here (atomically)")
+    bench.add_argument("--markdown", metavar="PATH", help="write the tables here (atomically)")
+    bench.set_defaults(run=run)
+
+
+def run(args: Any) -> int:
+    """Run ``rrc bench``; returns the exit code."""
+    from rrc.bench.bench import markdown, run_bench
+
+    for name in ("repeats", "configurations", "jobs"):
+        if getattr(args, name) < 1:
+            raise InvalidInput(f"--{name}", f"must be >= 1 (got {getattr(args, name)})")
+    for option, file in (("--json", args.json), ("--markdown", args.markdown)):
+        if file:  # before the minutes of timing, not after
+            output_file(option, file)
+    result = run_bench(args.repeats, args.configurations, args.jobs, not args.no_gauntlet)
+    text = markdown(result)
+    print(text, end="")
+    if args.json:
+        write_json_atomic(Path(args.json), result, "--json")
+    if args.markdown:
+        write_text_atomic(Path(args.markdown), text, "--markdown")
+    return 0

@@ -1,0 +1,186 @@
+"""``rrc reach``: one headless reach in MuJoCo, optionally planned around obstacles."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rrc.cli.arguments import EXIT_NOT_REACHED, EXIT_REACHED, floats
+from rrc.common.errors import InvalidInput
+from rrc.common.files import output_file, write_json_atomic
+
+
+def add_parser(commands: Any) -> None:
+    """Register ``rrc reach`` on the ``rrc`` subcommands."""
+    from rrc.control.controller import CONTROLLER_NAMES
+    from rrc.law.params import POLICY_NAMES
+    from rrc.models import ROBOT_NAMES
+
+    reach = commands.add_parser("reach", help="run one headless reach in MuJoCo")
+    reach.add_argument("--robot", required=True, help=f"one of {', '.join(ROBOT_NAMES)}")
+    reach.add_argument("--target", nargs="+", metavar="X", help="TCP target x y z [m], world "
+                       "frame (planar2: x y); default: the robot's demo target")
+    reach.add_argument("--rpy", nargs="+", metavar="A", help="target roll pitch yaw [rad]; "
+                       "with it the full pose is controlled")
+    reach.add_argument("--start", nargs="+", metavar="Q", help="initial joint positions [rad]")
+    reach.add_argument("--start-name", help="a named initial configuration (e.g. home)")
+    reach.add_argument("--controller", default="guarded",
+                       help=f"one of {', '.join(CONTROLLER_NAMES)} (default guarded)")
+    reach.add_argument("--policy", help=f"inverse policy: {', '.join(POLICY_NAMES)}")
+    reach.add_argument("--caps", nargs="+", metavar="V", help="joint velocity caps [rad/s]")
+    reach.add_argument("--rate", type=float, help="control rate [Hz] (default 500)")
+    reach.add_argument("--duration", type=float, default=5.0, help="timeout [s] (default 5)")
+    reach.add_argument("--json", metavar="PATH", help="write the result here (atomically)")
+    reach.add_argument("--quiet", action="store_true", help="print nothing")
+    reach.add_argument("--rerun", metavar="PATH", help="write a rerun recording (.rrd) of the "
+                       "run here; view it with `rerun PATH`")
+    reach.add_argument("--spawn", action="store_true", help="with --rerun: open the viewer "
+                       "on the recording (needs DISPLAY or WAYLAND_DISPLAY)")
+    reach.add_argument("--plan", choices=("visibility", "vcd", "prm"), help="plan around the "
+                       "obstacles and follow the waypoints: visibility or vcd (TCP path in a "
+                       "plane at the target's height), prm (joint-space roadmap)")
+    reach.add_argument("--obstacles", metavar="FILE", help="obstacles (TOML [[obstacles]] "
+                       "tables, e.g. scenes/obstacles/*.toml) placed in the scene")
+    reach.set_defaults(run=run)
+
+
+def _target_position(robot_planar: bool, values: np.ndarray) -> np.ndarray:
+    if robot_planar and values.size == 2:
+        return np.append(values, 0.0)
+    if values.size != 3:
+        allowed = "2 or 3 numbers (x y [z]) [m]" if robot_planar else "3 numbers x y z [m]"
+        raise InvalidInput("--target", f"needs {allowed} (got {values.size})")
+    return values
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``rrc reach``; returns the exit code."""
+    from rrc.control.controller import make_controller
+    from rrc.law.task import Target, task_mask
+    from rrc.loop.closed_loop import ReachSettings, run_reach
+    from rrc.loop.metrics import summarize
+    from rrc.models import get_robot
+
+    robot = get_robot(args.robot)
+    target_values = floats("--target", args.target)
+    position = (robot.demo_target if target_values is None
+                else _target_position(robot.planar, target_values))
+    rpy = floats("--rpy", args.rpy)
+    target = Target.from_rpy(position, rpy)
+    mask = task_mask(robot.planar, rpy is not None)
+    if robot.planar and abs(position[2]) > 1e-12:
+        raise InvalidInput("--target", f"{robot.name} moves in the plane z = 0 "
+                                       f"(got z = {position[2]})")
+    overrides: dict[str, object] = {}
+    caps = floats("--caps", args.caps)
+    if caps is not None:
+        overrides["velocity_caps"] = caps
+    if args.policy is not None:
+        overrides["policy"] = args.policy
+    if args.rate is not None:
+        if not args.rate > 0 or not np.isfinite(args.rate):
+            raise InvalidInput("--rate", f"must be > 0 [Hz] (got {args.rate})")
+        overrides["dt"] = 1.0 / args.rate
+    controller = make_controller(args.controller, robot, mask, **overrides)
+    start = floats("--start", args.start)
+    if start is None and args.start_name is not None:
+        if args.start_name not in robot.named_configurations:
+            from rrc.common.errors import UnknownName
+
+            raise UnknownName("--start-name", args.start_name, robot.named_configurations)
+        start = robot.named_configurations[args.start_name]
+    settings = ReachSettings(duration=args.duration)
+    if args.json is not None:  # before the run: a path that cannot be written is bad input
+        output_file("--json", args.json)
+    if args.spawn and args.rerun is None:
+        raise InvalidInput("--spawn", "needs --rerun PATH (the recording the viewer opens)")
+    if args.plan is not None or args.obstacles is not None:
+        return _planned_reach(args, robot, target, start, mask, overrides, settings)
+    if args.rerun is not None:  # the recording is closed (footer written) whatever happens
+        from rrc.recording.recording import record_reach, spawn_viewer
+
+        run = record_reach(Path(args.rerun), controller, target, start, settings)
+        if args.spawn:
+            spawn_viewer(Path(args.rerun))
+    else:
+        run = run_reach(controller, target, start, settings)
+    summary = summarize(run)
+    if args.json is not None:
+        write_json_atomic(Path(args.json), summary, "--json")
+    if not args.quiet:
+        _print_summary(summary)
+    return EXIT_REACHED if run.reached else EXIT_NOT_REACHED
+
+
+def _planned_reach(args: argparse.Namespace, robot: Any, target: Any, start: np.ndarray | None,
+                   mask: str, overrides: dict[str, object], settings: Any) -> int:
+    """``rrc reach --plan/--obstacles``: plan around the obstacles, follow the waypoints."""
+    from rrc.loop.metrics import summarize
+    from rrc.loop.planned_reach import plan_fields, plan_reach, run_plan
+    from rrc.scenes.obstacles import load_obstacles
+
+    obstacles = () if args.obstacles is None else load_obstacles(args.obstacles)
+    plan = plan_reach(robot, target, start, obstacles, args.plan, mask=mask)
+    planned = run_plan(plan, robot, start, obstacles, controller=args.controller,
+                       overrides=overrides, settings=settings, mask=mask)
+    if args.rerun is not None:  # the run, the obstacles, the plan and its roadmap
+        from rrc.control.controller import make_controller
+        from rrc.recording.plan_recording import record_planned_reach
+
+        controller = planned.controller or make_controller(args.controller, robot, mask,
+                                                           **overrides)
+        record_planned_reach(Path(args.rerun), planned, controller, target, obstacles)
+        if args.spawn:
+            from rrc.recording.recording import spawn_viewer
+
+            spawn_viewer(Path(args.rerun))
+    if planned.run is not None:
+        summary = {**summarize(planned.run), **plan_fields(planned)}
+    else:  # no path: nothing was run
+        summary = {"robot": robot.name, "controller": args.controller, "success": False,
+                   "end_reason": "no_path", **plan_fields(planned)}
+    if args.json is not None:
+        write_json_atomic(Path(args.json), summary, "--json")
+    if not args.quiet:
+        if planned.run is not None:
+            _print_summary(summary)
+        else:
+            print(f"{robot.name} / {args.controller}: NOT reached (no path: "
+                  f"{summary['plan_reason']}; {summary['plan_detail']})")
+        _print_plan(summary)
+    return EXIT_REACHED if planned.reached else EXIT_NOT_REACHED
+
+
+def _print_plan(summary: dict[str, Any]) -> None:
+    length = summary["path_length_m"]
+    print(f"  plan {summary['planner']}: {summary['planning_time_s']:.3f} s, "
+          + (f"TCP path {length:.3f} m" if length is not None else "no path")
+          + f" (straight line {summary['straight_line_distance_m']:.3f} m), "
+            f"{len(summary['waypoints'])} waypoints, {summary['segments_reached']} reached; "
+            f"arm-obstacle contacts {summary['arm_obstacle_contacts']} steps")
+
+
+def _print_summary(summary: dict[str, Any]) -> None:
+    reached = "reached" if summary["success"] else f"NOT reached ({summary['end_reason']})"
+    ttr = summary["time_to_reach_s"]
+    print(f"{summary['robot']} / {summary['controller']}: {reached}"
+          + (f" in {ttr:.3f} s" if ttr is not None else "")
+          + f", {summary['steps']} steps ({summary['sim_time_s']:.3f} s sim, "
+            f"{summary['wall_time_s']:.3f} s wall)")
+    orientation = summary["final_orientation_error_rad"]
+    print(f"  final error: {summary['final_position_error_m'] * 1e3:.3f} mm"
+          + (f", {orientation:.4f} rad" if orientation is not None else ""))
+    print(f"  peak |qdot|/cap: commanded {summary['peak_commanded_speed_ratio']:.3f}, "
+          f"measured {summary['peak_measured_speed_ratio']:.3f}, "
+          f"demanded {summary['peak_demanded_speed_ratio']:.3f}; "
+          f"peak |qddot|/amax {summary['peak_accel_ratio']:.3f}")
+    print(f"  min sigma {summary['min_sigma']:.3g}, max condition {summary['max_condition']:.3g}, "
+          f"guard engaged {summary['guard_engaged_steps']} steps, "
+          f"halted {summary['halted_steps']} steps")
+    if summary["mujoco_warnings"]:
+        from rrc.loop.closed_loop import describe_mujoco_warnings
+
+        print(f"  {describe_mujoco_warnings(summary['mujoco_warnings'])}")

@@ -1,0 +1,192 @@
+"""``rrc suite``: run scripted reach suites headless and gate them for CI.
+
+Every reach of every file runs in MuJoCo with its controller in the loop (in
+parallel processes with ``--jobs``; results keep file order). Each is checked
+against the hard bounds and its expectation (``rrc.suite.gate``) and, with
+``--baseline``, compared with the committed baseline. Exit codes: 0 all passed,
+1 a bound was violated or a metric regressed, 2 bad input (nothing ran).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import shutil
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from rrc.common.errors import InvalidInput, UnknownName
+from rrc.common.files import output_file, write_json_atomic
+
+if TYPE_CHECKING:
+    from rrc.suite.report import ReachResult
+
+
+def add_parser(commands: Any) -> None:
+    """Register ``rrc suite`` on the ``rrc`` subcommands."""
+    suite = commands.add_parser("suite", help="run reach suites (TOML) headless: the CI gate",
+                                description=__doc__.splitlines()[0])
+    suite.add_argument("files", nargs="+", metavar="FILE", help="suite task files (TOML)")
+    suite.add_argument("--jobs", type=int, default=1,
+                       help="worker processes (default 1: in this process)")
+    suite.add_argument("--report", metavar="PATH", help="write the JSON report here")
+    suite.add_argument("--junit", metavar="PATH", help="write JUnit XML here (a testcase a reach)")
+    suite.add_argument("--baseline", metavar="FILE",
+                       help="compare with this baseline JSON (e.g. scenes/suites/baseline.json)")
+    suite.add_argument("--update-baseline", action="store_true",
+                       help="rewrite --baseline from this run instead of comparing")
+    suite.add_argument("--plots", metavar="DIR",
+                       help="write a PNG a reach: joint rates against caps, singular values")
+    suite.add_argument("--rerun", metavar="DIR",
+                       help="write a rerun recording (.rrd) a reach, named like the plots")
+    suite.add_argument("--controller", help="run every file with this controller instead")
+    suite.add_argument("--measured-tolerance", type=float, default=0.05,
+                       help="measured joint speed may exceed its cap by this fraction "
+                            "(default 0.05)")
+    suite.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``rrc suite``; returns the exit code."""
+    from rrc.suite.baseline import baseline_payload, read_baseline
+    from rrc.suite.gate import Bounds
+    from rrc.suite.report import EXIT_FAILED, EXIT_PASSED, build_report, gate, updated_baseline
+    from rrc.suite.runner import run_suites
+    from rrc.suite.task_file import load_suites
+
+    if args.jobs < 1:
+        raise InvalidInput("--jobs", f"must be >= 1 (got {args.jobs})")
+    if args.update_baseline and args.baseline is None:
+        raise InvalidInput("--update-baseline", "needs --baseline FILE to write")
+    if not (math.isfinite(args.measured_tolerance) and args.measured_tolerance >= 0):
+        raise InvalidInput("--measured-tolerance", f"must be a finite fraction >= 0 "
+                                                   f"(got {args.measured_tolerance})")
+    bounds = Bounds(measured_tolerance=args.measured_tolerance)
+    if args.controller is not None:
+        from rrc.control.controller import CONTROLLER_NAMES
+
+        if args.controller not in CONTROLLER_NAMES:
+            raise UnknownName("--controller", args.controller, CONTROLLER_NAMES)
+    suites = load_suites(args.files, args.controller)  # all valid before anything runs
+    for option, folder in (("--plots", args.plots), ("--rerun", args.rerun)):
+        _writable_folder(option, folder)
+    for option, file in (("--report", args.report), ("--junit", args.junit),
+                         ("--baseline", args.update_baseline and args.baseline)):
+        if file:
+            output_file(option, file)
+    baseline_path = None if args.baseline is None else Path(args.baseline)
+    old = {} if baseline_path is None else read_baseline(baseline_path)
+    compare_with = None if baseline_path is None or args.update_baseline else old
+
+    wall_start = time.perf_counter()
+    progress = _Progress()
+    try:
+        outcomes = run_suites(suites, jobs=args.jobs, bounds=bounds, plots=args.plots,
+                              rerun=args.rerun, progress=progress)
+    finally:
+        progress.close()
+    wall_time = time.perf_counter() - wall_start
+
+    results = gate(suites, outcomes, compare_with)
+    report = build_report(results, files=[s.path for s in suites], controller=args.controller,
+                          bounds=bounds, baseline=None if compare_with is None else args.baseline,
+                          jobs=args.jobs, wall_time_s=wall_time)
+    if args.report is not None:
+        write_json_atomic(Path(args.report), report, "--report")
+    if args.junit is not None:
+        from rrc.suite.junit import write_junit
+
+        write_junit(Path(args.junit), results)
+    print_summary(results, report)
+
+    failed = any(not r.passed for r in results)
+    if args.update_baseline:
+        if failed:
+            print(f"baseline not written: hard bounds were violated ({args.baseline} unchanged)")
+        else:
+            write_json_atomic(baseline_path, baseline_payload(updated_baseline(results, old,
+                                                                               suites)),
+                              "--baseline")
+            print(f"baseline written: {args.baseline} ({len(results)} reaches)")
+    return EXIT_FAILED if failed else EXIT_PASSED
+
+
+def _writable_folder(option: str, folder: str | Path | None) -> None:
+    """Create ``folder`` now, so an unwritable output path is bad input before any reach runs."""
+    if folder is None:
+        return
+    try:
+        Path(folder).mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise InvalidInput(option, f"cannot create {folder} ({error.strerror})") from None
+    if not os.access(folder, os.W_OK):
+        raise InvalidInput(option, f"{folder} is not writable")
+
+
+class _Progress:
+    """A one-line progress bar on a terminal; silent when stdout is not a TTY."""
+
+    def __init__(self, stream: Any = None):
+        self.stream = stream or sys.stdout
+        self.enabled = self.stream.isatty()
+        self.start = time.perf_counter()
+
+    def __call__(self, done: int, total: int, key: str) -> None:
+        if not self.enabled:
+            return
+        width = 30
+        filled = round(width * done / total)
+        line = (f"[{'#' * filled}{'.' * (width - filled)}] {done}/{total} "
+                f"{time.perf_counter() - self.start:5.1f} s  {key}")
+        columns = shutil.get_terminal_size().columns
+        self.stream.write("\r" + line[: columns - 1].ljust(columns - 1))
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            columns = shutil.get_terminal_size().columns
+            self.stream.write("\r" + " " * (columns - 1) + "\r")
+            self.stream.flush()
+
+
+def print_summary(results: Sequence[ReachResult], report: dict[str, Any]) -> None:
+    """The summary table, then every violation and regression, one line each."""
+    width = max([len(r.outcome.key) for r in results] + [5])
+    print(f"{'reach':<{width}}  {'expect':<7} {'end':<8} {'t [s]':>6} {'err [mm]':>9} "
+          f"{'cmd':>6} {'meas':>6} {'acc':>6} {'sig min':>8} {'guard':>5}  result")
+    for result in results:
+        m = result.outcome.metrics
+        verdict = "ok" if result.passed else "FAIL"
+        if not m:
+            print(f"{result.outcome.key:<{width}}  {result.spec.expect:<7} {'-':<8}  {verdict}")
+            continue
+        ttr = m["time_to_reach_s"]
+        print(f"{result.outcome.key:<{width}}  {result.spec.expect:<7} {m['end_reason']:<8} "
+              f"{'-' if ttr is None else f'{ttr:.3f}':>6} "
+              f"{_fmt(m['final_position_error_m'], 1e3, '.3f'):>9} "
+              f"{_fmt(m['peak_commanded_speed_ratio'], 1, '.3f'):>6} "
+              f"{_fmt(m['peak_measured_speed_ratio'], 1, '.3f'):>6} "
+              f"{_fmt(m['peak_accel_ratio'], 1, '.3f'):>6} "
+              f"{_fmt(m['min_sigma'], 1, '.1e'):>8} {m['guard_engaged_steps']:>5}  {verdict}")
+    for result in results:
+        for violation in result.outcome.violations:
+            print(f"VIOLATION {result.outcome.key}: {violation.message}")
+        for regression in result.regressions:
+            print(f"REGRESSION {result.outcome.key}: {regression.message}")
+    summary = report["summary"]
+    baseline = report["baseline"]
+    compared = (f"baseline {baseline}" if baseline is not None
+                else "no baseline: regressions not checked")
+    missing = summary["missing_from_baseline"]
+    print(f"{summary['reaches']} reaches: {summary['passed']} passed, {summary['failed']} failed; "
+          f"{summary['violations']} bound violations, {summary['regressions']} regressions "
+          f"({compared}{f', {len(missing)} not in it' if missing else ''}); "
+          f"{report['timing']['wall_time_s']:.1f} s wall, {report['timing']['jobs']} jobs")
+
+
+def _fmt(value: float | None, scale: float, spec: str) -> str:
+    return "nan" if value is None else format(value * scale, spec)

@@ -1,0 +1,1 @@
+"""The bottom layer: what every other layer uses (errors, atomic file writes)."""

@@ -1,0 +1,290 @@
+"""The ``servo`` peer: MoveIt Servo's singularity and limit handling, reimplemented.
+
+Faithful to MoveIt 2 Servo (``moveit_servo``, ``utils/common.cpp``:
+``velocityScalingFactorForSingularity``, ``jointLimitVelocityScalingFactor``,
+``jointsToHalt``; ``servo.cpp``: ``haltJoints``), with its default parameters,
+on our task command. One ``solve`` call:
+
+1. Command: our desired twist ``gain * error`` on the masked rows, scaled by
+   ``rrc.law.task.speed_limit_scale`` (MoveIt takes a twist from the user;
+   ours comes from the target).
+2. Undamped pseudo-inverse ``J+ = V S^-1 U^T`` of the masked Jacobian, no
+   truncation. Only an exact zero singular value gets a zero inverse (to avoid
+   NaN); it means an infinite condition number, hence a halt (step 3).
+3. Singularity scale from ``k = s_max / s_min``: above ``lower`` (17) the command
+   slows linearly, ``1 - (k - lower) / (upper - lower)``, with ``upper`` the hard
+   stop (30) when approaching and ``lower + (hard_stop - lower) * multiplier``
+   (43) when leaving. At ``k >= hard_stop`` it HALTS whatever the direction —
+   MoveIt's documented trap: the arm cannot back out (moveit#1616, jog_arm#46).
+   Direction: probe ``dq = J+ (0.01 u_min)``; if ``k`` at ``q + dq`` is not larger,
+   ``u_min`` is flipped so it points toward rising ``k``; the command approaches
+   when its component along that vector is positive. (The probe is only run for
+   ``lower < k < hard_stop``, the only band where its answer is used.)
+4. One scale for the joint velocity caps, keeping the direction
+   (``rrc.law.guards.velocity_cap``, the same rule as MoveIt's
+   ``jointLimitVelocityScalingFactor``).
+5. Position limits: a joint whose next position ``q + qdot dt`` lies within
+   ``joint_limit_margin`` (0.1 rad) of a limit while moving toward it is to be
+   halted; with ``halt_all_joints_in_cartesian_mode`` (MoveIt's default, true) the
+   whole command is halted, else only those joints.
+
+Where this differs from MoveIt, on purpose: the condition number is that of the
+masked Jacobian (MoveIt always uses the 6-row one, so a 4/5-DOF arm or a
+position-only task reads as permanently singular: moveit2#3411, #3573); for
+``planar2`` only the x, y rows exist. There is no smoothing plugin, so no
+acceleration limit (scale 1.0 in the acceleration column).
+
+Recorded: ``qdot_demanded`` is the pseudo-inverse command before any scale;
+scales are (singularity, position limit: 0 when a halt fired else 1, velocity
+cap, acceleration: 1); no null space (``qdot_null = 0``), no damping.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import lapack
+
+from rrc.common.errors import InvalidInput
+from rrc.control.peers import check_step_inputs, peer_limits
+from rrc.law import guards
+from rrc.law.params import ControllerParams
+from rrc.law.solution import Solution
+from rrc.law.svd import CONDITION_FLOOR, JacobianSvd, jacobian_svd
+from rrc.law.task import TASK_ROWS, Target, speed_limit_scale, task_error
+from rrc.models import Kinematics, Robot
+
+_FLOAT_MAX = float(np.finfo(float).max)
+#: Above this smallest singular value ``c_i / sigma_i`` cannot overflow (|c| is speed-limited).
+_NO_OVERFLOW = 1e-150
+_ZERO3 = np.zeros(3)
+
+
+@dataclass(frozen=True)
+class ServoParams:
+    """MoveIt Servo's singularity and joint-limit parameters (its defaults).
+
+    Attributes:
+        lower_singularity_threshold: Condition number above which the command
+            decelerates [-].
+        hard_stop_singularity_threshold: Condition number at or above which the
+            command halts, whatever its direction [-].
+        leaving_singularity_threshold_multiplier: Widens the deceleration band when
+            moving away: ``upper = lower + (hard_stop - lower) * multiplier`` [-].
+        singularity_probe_step: Length of the task-space probe along ``u_min``
+            whose joint step ``J+ (step u_min)`` tells the direction ([m] on linear
+            rows, [rad] on angular rows; MoveIt's ``u / 100``).
+        joint_limit_margin: Distance from a position limit inside which a joint
+            moving outward halts the command [rad].
+        halt_all_joints_in_cartesian_mode: Halt every joint when one reaches its
+            margin (MoveIt's default), else only the offending joints.
+    """
+
+    lower_singularity_threshold: float = 17.0
+    hard_stop_singularity_threshold: float = 30.0
+    leaving_singularity_threshold_multiplier: float = 2.0
+    singularity_probe_step: float = 0.01
+    joint_limit_margin: float = 0.1
+    halt_all_joints_in_cartesian_mode: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("lower_singularity_threshold", "hard_stop_singularity_threshold",
+                     "leaving_singularity_threshold_multiplier", "singularity_probe_step"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise InvalidInput(name, f"must be a finite number > 0 (got {value!r})")
+        if not self.hard_stop_singularity_threshold > self.lower_singularity_threshold:
+            raise InvalidInput("hard_stop_singularity_threshold",
+                               f"must be above lower_singularity_threshold "
+                               f"({self.lower_singularity_threshold})")
+        margin = self.joint_limit_margin
+        if not (isinstance(margin, int | float) and math.isfinite(margin) and margin >= 0):
+            raise InvalidInput("joint_limit_margin", f"must be a finite number >= 0 [rad] "
+                                                     f"(got {margin!r})")
+        if not isinstance(self.halt_all_joints_in_cartesian_mode, bool):
+            raise InvalidInput("halt_all_joints_in_cartesian_mode", "must be true or false")
+
+    @property
+    def leaving_upper_threshold(self) -> float:
+        """Upper end of the deceleration band when moving away [-] (43 by default)."""
+        lower = self.lower_singularity_threshold
+        return lower + (self.hard_stop_singularity_threshold - lower) * \
+            self.leaving_singularity_threshold_multiplier
+
+
+def servo_condition(sigma: np.ndarray) -> float:
+    """MoveIt's ``s_max / s_min``, unsaturated: ``inf`` at an exact zero [-]."""
+    smallest = float(sigma[-1])
+    return float(sigma[0]) / smallest if smallest > 0.0 else math.inf
+
+
+def singularity_scale(condition: float, approaching: bool, params: ServoParams) -> float:
+    """MoveIt Servo's velocity scale for a condition number.
+
+    Args:
+        condition: ``s_max / s_min`` of the (masked) Jacobian [-].
+        approaching: The command moves toward rising condition numbers.
+        params: Thresholds.
+
+    Returns:
+        1 below ``lower``; ``1 - (k - lower) / (upper - lower)`` clipped to [0, 1]
+        up to the hard stop (``upper`` = hard stop approaching, the leaving
+        threshold otherwise); 0 at or above the hard stop, whatever the direction.
+    """
+    lower = params.lower_singularity_threshold
+    hard_stop = params.hard_stop_singularity_threshold
+    if not condition < hard_stop:  # also catches NaN: halt
+        return 0.0
+    if condition <= lower:
+        return 1.0
+    upper = hard_stop if approaching else params.leaving_upper_threshold
+    return min(1.0, max(0.0, 1.0 - (condition - lower) / (upper - lower)))
+
+
+def joints_to_halt(q_next: np.ndarray, qdot: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                   margin: float) -> np.ndarray:
+    """MoveIt's ``jointsToHalt``: joints within ``margin`` of a limit and moving toward it.
+
+    Args:
+        q_next: (n,) next joint positions ``q + qdot dt`` [rad].
+        qdot: (n,) joint velocity command [rad/s].
+        lower: (n,) lower limits [rad].
+        upper: (n,) upper limits [rad].
+        margin: [rad].
+
+    Returns:
+        (n,) boolean mask of the joints to halt.
+    """
+    return ((qdot < 0.0) & (q_next < lower + margin)) | ((qdot > 0.0) & (q_next > upper - margin))
+
+
+def _guarded_pinv(sigma: np.ndarray, U_k: np.ndarray, Vt_k: np.ndarray, command: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """``V S^-1 U^T command`` with exact zeros given a zero inverse and overflow saturated.
+
+    Only for near-zero singular values, where the servo halts anyway (``k`` is
+    huge): the result is recorded as ``qdot_demanded``, never commanded.
+    """
+    inverse = np.divide(1.0, sigma, out=np.zeros_like(sigma), where=sigma > 0.0)
+    with np.errstate(over="ignore", invalid="ignore"):
+        qdot = ((command @ U_k) * inverse) @ Vt_k
+    qdot = np.nan_to_num(qdot, nan=0.0, posinf=_FLOAT_MAX, neginf=-_FLOAT_MAX)
+    return inverse, qdot
+
+
+class ServoController:
+    """MoveIt Servo's law bound to one robot, one task mask and one parameter set.
+
+    Args:
+        robot: The robot.
+        params: Gain, speed limits, caps and ``dt``.
+        mask: Task mask name.
+        servo_params: MoveIt's thresholds and margins.
+    """
+
+    def __init__(self, robot: Robot, params: ControllerParams, mask: str,
+                 servo_params: ServoParams | None = None):
+        if mask not in TASK_ROWS:
+            raise InvalidInput("mask", f"unknown {mask!r}; allowed: {', '.join(TASK_ROWS)}")
+        self.name = "servo"
+        self.robot = robot
+        self.params = params
+        self.mask = mask
+        self.servo_params = servo_params or ServoParams()
+        self.limits = peer_limits(robot, params)
+        self.kinematics = Kinematics(robot)
+        self._rows = list(TASK_ROWS[mask])
+        margin = self.servo_params.joint_limit_margin
+        self._inner_lower = self.limits.lower + margin  # [rad]: inside these, no joint halts
+        self._inner_upper = self.limits.upper - margin
+
+    def solve(self, q: np.ndarray, target: Target, qdot_prev: np.ndarray) -> Solution:
+        """One MoveIt Servo step from ``q`` [rad] toward ``target``.
+
+        Args:
+            q: (n,) joint positions [rad].
+            target: TCP goal, world frame.
+            qdot_prev: (n,) previous command [rad/s] (checked, not used: no smoothing).
+
+        Returns:
+            The command [rad/s] and the step's measurements.
+
+        Raises:
+            NonFiniteInput: ``q`` or ``qdot_prev`` is not finite.
+            InvalidInput: A ``pose`` task without a target orientation.
+        """
+        q = np.asarray(q, dtype=float)
+        qdot_prev = np.asarray(qdot_prev, dtype=float)
+        check_step_inputs(q, qdot_prev, target, self.mask, self.robot.nq)
+        params, sp, limits = self.params, self.servo_params, self.limits
+
+        # 1. The command: desired twist, speed-limited.
+        position, rotation, jacobian_full = self.kinematics.update(q)
+        error = task_error(position, rotation, target)
+        twist = params.gain * error[self._rows]
+        command = twist * speed_limit_scale(twist, self.mask, params.max_linear_speed,
+                                            params.max_angular_speed)
+
+        # 2. Undamped pseudo-inverse (exact zeros aside).
+        svd = jacobian_svd(jacobian_full[self._rows])
+        sigma = svd.sigma
+        k = sigma.shape[0]
+        U_k, Vt_k = svd.U[:, :k], svd.Vt[:k]
+        if sigma[-1] >= _NO_OVERFLOW:  # the common case: plain inverse, finite by construction
+            inverse = 1.0 / sigma
+            qdot_demanded = ((command @ U_k) * inverse) @ Vt_k
+        else:
+            inverse, qdot_demanded = _guarded_pinv(sigma, U_k, Vt_k, command)
+
+        # 3. Singularity: decelerate in the band, halt at the hard stop.
+        condition = servo_condition(sigma)
+        approaching = False
+        if sp.lower_singularity_threshold < condition < sp.hard_stop_singularity_threshold:
+            approaching = self._approaching(q, svd, inverse, condition, U_k[:, -1], command)
+        s_singular = singularity_scale(condition, approaching, sp)
+        qdot = qdot_demanded * s_singular if s_singular > 0.0 else np.zeros(q.shape[0])
+
+        # 4. One direction-keeping scale for the velocity caps.
+        qdot, s_velocity = guards.velocity_cap(qdot, limits.velocity)
+
+        # 5. Position limits: halt what would move outward inside the margin.
+        s_position = 1.0
+        q_next = q + qdot * params.dt
+        if (q_next < self._inner_lower).any() or (q_next > self._inner_upper).any():
+            halt = joints_to_halt(q_next, qdot, limits.lower, limits.upper, sp.joint_limit_margin)
+            if halt.any():
+                s_position = 0.0
+                qdot = np.zeros(q.shape[0]) if sp.halt_all_joints_in_cartesian_mode \
+                    else np.where(halt, 0.0, qdot)
+
+        scales = (s_singular, s_position, s_velocity, 1.0)
+        smallest = min(scales)
+        binding = guards.GUARD_NAMES[scales.index(smallest)] if smallest < 1.0 else "none"
+        position_error = error[:3]
+        orientation_error = error[3:] if self.mask == "pose" else _ZERO3
+        values = sigma.tolist()
+        return Solution(
+            qdot=qdot, qdot_demanded=qdot_demanded, qdot_null=np.zeros(q.shape[0]), leak=0.0,
+            twist=twist, tcp_position=position,
+            position_error=math.sqrt(position_error @ position_error),
+            orientation_error=math.sqrt(orientation_error @ orientation_error),
+            sigma=sigma, U=svd.U, Vt=svd.Vt[:k], manipulability=math.prod(values),
+            condition=values[0] / max(values[-1], CONDITION_FLOOR), damping=0.0,
+            scales=scales, binding=binding,
+        )
+
+    def _approaching(self, q: np.ndarray, svd: JacobianSvd, inverse: np.ndarray,
+                     condition: float, u_min: np.ndarray, command: np.ndarray) -> bool:
+        """MoveIt's direction test: does ``command`` move toward rising ``k``?
+
+        Steps ``q`` by ``J+ (probe u_min)`` (``= probe v_min / s_min``), recomputes
+        ``k``; ``u_min`` is flipped unless ``k`` grew, then the sign of its
+        component in the command decides.
+        """
+        dq = self.servo_params.singularity_probe_step * inverse[-1] * svd.Vt[inverse.shape[0] - 1]
+        _, _, jacobian = self.kinematics.update(q + dq)
+        probed = lapack.dgesdd(jacobian[self._rows], compute_uv=0)[1]
+        toward = u_min if servo_condition(probed) > condition else -u_min
+        return float(toward @ command) > 0.0

@@ -1,0 +1,1 @@
+"""The closed loop in MuJoCo: one reach, its metrics and events, and planned reaches."""

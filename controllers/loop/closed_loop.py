@@ -1,0 +1,379 @@
+"""The closed loop: read q from MuJoCo, call the controller, apply the command, step.
+
+Runs at the controller's fixed rate (``params.dt``, default 500 Hz). Per-step
+signals go into preallocated arrays (a ``ReachTrace``); the run ends when the
+target is reached and settled, when the arm has stalled short of it (an
+unreachable target converged to its closest point), or at the timeout.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+
+from rrc.common.errors import InvalidInput, NonFiniteInput
+from rrc.control.controller import Controller, row_solver
+from rrc.law.guards import GUARD_NAMES
+from rrc.law.params import ControllerParams
+from rrc.law.solution import (
+    I_ACCELERATION,
+    I_BINDING,
+    I_CONDITION,
+    I_DAMPING,
+    I_LEAK,
+    I_MANIPULABILITY,
+    I_ORIENTATION_ERROR,
+    I_POSITION_ERROR,
+    I_SINGULARITY,
+    NO_BINDING,
+    RowLayout,
+    row_layout,
+)
+from rrc.law.task import TASK_ROWS, Target
+from rrc.scenes.simulation import Simulation
+
+#: Longest reach timeout [s]: 300,000 control steps at 500 Hz, a trace of ~300 MB for
+#: a 7-joint pose task (its buffers are allocated for the whole timeout up front).
+MAX_DURATION = 600.0
+
+
+@dataclass(frozen=True)
+class ReachSettings:
+    """When a reach ends.
+
+    Attributes:
+        duration: Timeout [s], at most ``MAX_DURATION``.
+        position_tolerance: Reached when the position error is below it [m].
+        orientation_tolerance: ... and the orientation error below it [rad].
+        settle_time: ... continuously for this long [s].
+        stall_time: The arm counts as stalled when, outside the tolerance, the
+            errors have improved by less than ``stall_progress`` over this long [s]
+            (an unreachable target has converged to its closest point).
+        stall_progress: Position progress below which the arm is stalled [m]; the
+            orientation counterpart is ``10 * stall_progress`` [rad].
+    """
+
+    duration: float = 5.0
+    position_tolerance: float = 1e-3
+    orientation_tolerance: float = 0.01
+    settle_time: float = 0.1
+    stall_time: float = 0.5
+    stall_progress: float = 1e-5
+
+    def __post_init__(self) -> None:
+        for name in ("duration", "position_tolerance", "orientation_tolerance",
+                     "settle_time", "stall_time", "stall_progress"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise InvalidInput(name, f"must be a finite number > 0 (got {value!r})")
+        if self.duration > MAX_DURATION:  # the trace is allocated for the whole timeout
+            raise InvalidInput("duration", f"must be at most {MAX_DURATION:g} s (got "
+                                           f"{self.duration!r}): the trace is allocated "
+                                           f"for the whole timeout")
+
+
+class ReachTrace(NamedTuple):
+    """Per-step arrays of one reach, all of length ``steps`` (first axis).
+
+    Attributes:
+        t: Time at the start of each control step [s].
+        q: Joint positions read from MuJoCo [rad].
+        qdot: Commanded joint velocities [rad/s].
+        qdot_demanded: Command before the guards [rad/s].
+        qdot_measured: MuJoCo's joint velocities after the step [rad/s].
+        qdot_null: Null-space part of the command [rad/s].
+        leak: |J q_dot_null| (task units per second).
+        sigma: Singular values of the masked Jacobian.
+        manipulability: Product of the singular values.
+        condition: Condition number (saturated).
+        damping: Damping applied by the inverse policy.
+        scales: Guard scales, columns in ``GUARD_NAMES`` order.
+        binding: Index into ``GUARD_NAMES`` of the binding guard, -1 for none.
+        position_error: TCP position error [m].
+        orientation_error: TCP orientation error [rad].
+        tcp_position: TCP position (Pinocchio at the measured q) [m].
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qdot: np.ndarray
+    qdot_demanded: np.ndarray
+    qdot_measured: np.ndarray
+    qdot_null: np.ndarray
+    leak: np.ndarray
+    sigma: np.ndarray
+    manipulability: np.ndarray
+    condition: np.ndarray
+    damping: np.ndarray
+    scales: np.ndarray
+    binding: np.ndarray
+    position_error: np.ndarray
+    orientation_error: np.ndarray
+    tcp_position: np.ndarray
+
+    @staticmethod
+    def allocate(steps: int, n: int, k: int) -> ReachTrace:
+        """Zeroed arrays for ``steps`` steps, ``n`` joints, ``k`` singular values."""
+        return ReachTrace(
+            t=np.zeros(steps), q=np.zeros((steps, n)), qdot=np.zeros((steps, n)),
+            qdot_demanded=np.zeros((steps, n)), qdot_measured=np.zeros((steps, n)),
+            qdot_null=np.zeros((steps, n)), leak=np.zeros(steps), sigma=np.zeros((steps, k)),
+            manipulability=np.zeros(steps), condition=np.zeros(steps), damping=np.zeros(steps),
+            scales=np.ones((steps, len(GUARD_NAMES))), binding=np.full(steps, -1, np.int8),
+            position_error=np.zeros(steps), orientation_error=np.zeros(steps),
+            tcp_position=np.zeros((steps, 3)),
+        )
+
+
+@dataclass(frozen=True)
+class ReachRun:
+    """The outcome of one reach.
+
+    Attributes:
+        controller: The controller's name.
+        robot: The robot's name.
+        mask: Task mask name.
+        target: The goal.
+        start: Initial joint positions [rad].
+        settings: End conditions used.
+        trace: Per-step arrays.
+        reached: True when the target was reached and settled.
+        end_reason: ``"reached"``, ``"stalled"``, ``"timeout"`` or ``"interrupted"``
+            (Ctrl-C: the trace holds the steps run until then). When the loop
+            raises, the exception carries the steps run as ``error.reach_run``,
+            with ``"failed"``.
+        time_to_reach_s: Time the settled window began [s], or None.
+        dt: Control period [s].
+        velocity_caps: Caps the ratios are measured against [rad/s].
+        acceleration_caps: [rad/s^2].
+        wall_time_s: Wall-clock time of the loop [s] (not deterministic).
+        params: The controller's law parameters (e.g. ``sigma_guard`` for plots).
+        mujoco_warnings: The MuJoCo warnings raised during the run (``mjtWarning`` names,
+            e.g. ``"mjWARN_BADCTRL"``); empty when the simulation stayed sound.
+    """
+
+    controller: str
+    robot: str
+    mask: str
+    target: Target
+    start: np.ndarray
+    settings: ReachSettings
+    trace: ReachTrace
+    reached: bool
+    end_reason: str
+    time_to_reach_s: float | None
+    dt: float
+    velocity_caps: np.ndarray
+    acceleration_caps: np.ndarray
+    wall_time_s: float
+    params: ControllerParams
+    mujoco_warnings: tuple[str, ...] = ()
+
+    @property
+    def steps(self) -> int:
+        """Number of control steps run."""
+        return int(self.trace.t.shape[0])
+
+
+def run_reach(controller: Controller, target: Target, start: np.ndarray | None = None,
+              settings: ReachSettings | None = None, simulation: Simulation | None = None,
+              *, reset: bool = True) -> ReachRun:
+    """Run one reach in MuJoCo, the controller in the loop.
+
+    Args:
+        controller: Any controller with ``solve(q, target, qdot_prev)``.
+        target: TCP goal, world frame.
+        start: Initial joint positions [rad]; default: the robot's home.
+        settings: End conditions; default ``ReachSettings()``.
+        simulation: A simulation to reuse (it is reset); default: a new one. It must
+            simulate the controller's robot at the controller's ``dt``.
+        reset: Reset the simulation to ``start`` at rest first (the default). False
+            continues from the simulation's current state (positions, velocities,
+            servo references) and takes its held velocity command as the previous
+            command, so the acceleration cap holds across consecutive reaches
+            (e.g. the waypoints of a plan); ``start`` must then be None and a
+            ``simulation`` given.
+
+    Returns:
+        The run, with its trace.
+    """
+    robot = controller.robot
+    settings = settings or ReachSettings()
+    dt = controller.params.dt
+    if simulation is not None and simulation.robot.name != robot.name:
+        raise InvalidInput("simulation", f"simulates {simulation.robot.name}; the controller "
+                                         f"drives {robot.name}")
+    if simulation is not None and abs(simulation.control_dt - dt) > 1e-12:
+        raise InvalidInput("simulation", f"steps {simulation.control_dt:g} s per control step; "
+                                         f"the controller's dt is {dt:g} s")
+    if not reset:
+        if simulation is None:
+            raise InvalidInput("reset", "False needs the simulation to continue from")
+        if start is not None:
+            raise InvalidInput("start", "must be None when reset is False (the simulation's "
+                                        "state is the start)")
+        start = simulation.q
+    start = np.asarray(robot.home if start is None else start, dtype=float).reshape(-1)
+    if start.shape != (robot.nq,):
+        raise InvalidInput("start", f"needs {robot.nq} joint positions [rad] for {robot.name} "
+                                    f"(got {start.size})")
+    if not np.all(np.isfinite(start)):
+        raise NonFiniteInput("start")
+    # A start the joints cannot hold would snap back at the first step.
+    if reset and (outside := robot.limits_violation(start)) is not None:
+        raise InvalidInput("start", outside)
+    if simulation is None:
+        simulation = Simulation(robot, control_dt=dt)
+    if reset:
+        simulation.reset(start)
+    qdot_prev = np.zeros(robot.nq) if reset else simulation.velocity_command
+    simulation.set_target(target.position)
+    warnings_before = simulation.warning_counts()
+
+    max_steps = max(1, round(settings.duration / dt))
+    settle_steps = max(1, round(settings.settle_time / dt))
+    layout = row_layout(robot.nq, len(TASK_ROWS[controller.mask]))
+    steps = _Steps.allocate(max_steps, dt, layout, start)
+    done = [0]  # steps completed, kept up to date so an interrupt knows where it stopped
+
+    def run(end_reason: str) -> ReachRun:
+        trace = _trace(steps, layout, max(done[0], 1))
+        count = trace.t.shape[0]
+        reached = end_reason == "reached"
+        return ReachRun(
+            controller=controller.name, robot=robot.name, mask=controller.mask, target=target,
+            start=start, settings=settings, trace=trace, reached=reached,
+            end_reason=end_reason,
+            time_to_reach_s=(count - settle_steps) * dt if reached else None,
+            dt=dt, velocity_caps=controller.limits.velocity,
+            acceleration_caps=controller.limits.acceleration,
+            wall_time_s=time.perf_counter() - wall_start, params=controller.params,
+            mujoco_warnings=_new_warnings(warnings_before, simulation.warning_counts()),
+        )
+
+    wall_start = time.perf_counter()
+    try:
+        end_reason = _loop(controller, simulation, target, steps, layout, settings, done,
+                           qdot_prev)
+    except KeyboardInterrupt:  # keep what was run: the caller still writes its reports
+        end_reason = "interrupted"
+    except Exception as error:
+        # The steps run until the failure travel with it, for whoever reports it
+        # (a recording logs them before the error).
+        error.reach_run = run("failed")
+        raise
+    return run(end_reason)
+
+
+def describe_mujoco_warnings(names: tuple[str, ...] | list[str]) -> str:
+    """One line for people about a run's ``mujoco_warnings`` (the CLI, the gate, the events)."""
+    return (f"MuJoCo warned: {', '.join(names)} (it zeroes a bad control or resets the state "
+            f"by itself: the run is not to be trusted)")
+
+
+def _new_warnings(before: np.ndarray, after: np.ndarray) -> tuple[str, ...]:
+    """Names of the MuJoCo warnings whose counts grew between ``before`` and ``after``."""
+    return tuple(mujoco.mjtWarning(i).name for i in np.flatnonzero(after > before))
+
+
+class _Steps(NamedTuple):
+    """What the loop fills per step: times [s], q [rad], measured q_dot [rad/s], packed rows."""
+
+    t: np.ndarray
+    q: np.ndarray
+    qdot_measured: np.ndarray
+    rows: np.ndarray
+
+    @staticmethod
+    def allocate(count: int, dt: float, layout: RowLayout, start: np.ndarray) -> _Steps:
+        """Zeroed buffers for ``count`` steps, the first row "at start, no guard acting".
+
+        The first step overwrites that row; a run stopped before it keeps it.
+        """
+        steps = _Steps(t=np.arange(count) * dt, q=np.zeros((count, layout.n)),
+                       qdot_measured=np.zeros((count, layout.n)),
+                       rows=np.zeros((count, layout.size)))
+        steps.q[0] = start
+        steps.rows[0, layout.info + I_SINGULARITY:layout.info + I_ACCELERATION + 1] = 1.0
+        steps.rows[0, layout.info + I_BINDING] = NO_BINDING
+        return steps
+
+
+def _loop(controller: Controller, simulation: Simulation, target: Target, steps: _Steps,
+          layout: RowLayout, settings: ReachSettings, done: list[int], qdot_prev: np.ndarray
+          ) -> str:
+    """Step until an end condition; return its name. ``done[0]`` counts finished steps.
+
+    The controller's result is kept as it comes, one packed row per step
+    (``controllers/law/solution.py``); ``_trace`` cuts the columns out afterwards.
+    """
+    dt = controller.params.dt
+    max_steps = steps.t.shape[0]
+    settle_steps = max(1, round(settings.settle_time / dt))
+    stall_steps = max(1, round(settings.stall_time / dt))
+    solve = row_solver(controller)
+    rows, qs, measured = steps.rows, steps.q, steps.qdot_measured
+    n = layout.n
+    position_errors = rows[:, layout.info + I_POSITION_ERROR]  # column views
+    orientation_errors = rows[:, layout.info + I_ORIENTATION_ERROR]
+    position_tolerance = settings.position_tolerance
+    orientation_tolerance = settings.orientation_tolerance
+    within = 0
+    for i in range(max_steps):
+        # Read the plant, solve, command, step, record.
+        q = simulation.read_q(qs[i])
+        row = solve(q, target, qdot_prev)
+        qdot_prev = row[:n]
+        simulation.set_velocity_command(qdot_prev)
+        simulation.step()
+        rows[i] = row
+        simulation.read_qvel(measured[i])
+        done[0] = i + 1
+
+        # End conditions: settled inside tolerance, or stalled outside it.
+        inside = (position_errors[i] <= position_tolerance
+                  and orientation_errors[i] <= orientation_tolerance)
+        within = within + 1 if inside else 0
+        if within >= settle_steps:
+            return "reached"
+        if not inside and i >= stall_steps and _stalled(position_errors, orientation_errors, i,
+                                                        stall_steps, settings):
+            return "stalled"
+    return "timeout"
+
+
+def _stalled(position_errors: np.ndarray, orientation_errors: np.ndarray, i: int, window: int,
+             settings: ReachSettings) -> bool:
+    """True when neither error has improved enough over the last ``window`` steps."""
+    progress = position_errors[i - window] - position_errors[i]
+    turned = orientation_errors[i - window] - orientation_errors[i]
+    return progress < settings.stall_progress and turned < 10 * settings.stall_progress
+
+
+def _trace(steps: _Steps, layout: RowLayout, count: int) -> ReachTrace:
+    """The first ``count`` steps as a ``ReachTrace``: the packed rows' columns, copied."""
+    rows = steps.rows[:count]
+    n, info = layout.n, layout.info
+
+    def column(start: int, stop: int | None = None) -> np.ndarray:
+        return rows[:, start].copy() if stop is None else rows[:, start:stop].copy()
+
+    binding = rows[:, info + I_BINDING].astype(np.int8)
+    binding[binding == NO_BINDING] = -1
+    return ReachTrace(
+        t=steps.t[:count].copy(), q=steps.q[:count].copy(), qdot=column(0, n),
+        qdot_demanded=column(n, 2 * n), qdot_measured=steps.qdot_measured[:count].copy(),
+        qdot_null=column(2 * n, info), leak=column(info + I_LEAK),
+        sigma=column(layout.sigma, layout.tcp),
+        manipulability=column(info + I_MANIPULABILITY), condition=column(info + I_CONDITION),
+        damping=column(info + I_DAMPING),
+        scales=column(info + I_SINGULARITY, info + I_ACCELERATION + 1), binding=binding,
+        position_error=column(info + I_POSITION_ERROR),
+        orientation_error=column(info + I_ORIENTATION_ERROR),
+        tcp_position=column(layout.tcp, layout.u),
+    )

@@ -1,0 +1,610 @@
+"""Rerun recordings of a reach: every control step's signals, the 3D arm, the events.
+
+Nothing is logged inside the control loop: the loop fills its ``ReachTrace``
+arrays and, once the run is over, each signal goes out as one column block
+(``send_columns``, the signals of one panel in one entity) on the ``step`` and
+``sim_time`` timelines. Per file, rerun's cost is mostly per chunk (an entity's
+row ids, timelines and footer entry), so the styles travel with the data where
+they can and the blueprint's and setup's chunks are built once per process. The 3D frames
+are recomputed from the recorded ``q`` every ``frame_every`` steps
+(``reach_frames.py``; the arm's links: ``arm_geometry.py``);
+events are found in the trace (``controllers/loop/events.py``); entity paths and the
+viewer layout stored in the file are in ``blueprint.py``.
+
+``record_reach`` is what ``rrc reach --rerun PATH`` runs: the file gets its
+footer whatever happens (a failed run, Ctrl-C), since the stream is closed in
+``finally``.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+import subprocess
+import sys
+import threading
+import uuid
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+from rerun.chunk import Chunk
+
+from rrc.common.errors import InvalidInput
+from rrc.control.controller import Controller
+from rrc.law.guards import GUARD_NAMES
+from rrc.law.task import TASK_ROWS, Target
+from rrc.loop.closed_loop import ReachRun, ReachSettings, run_reach
+from rrc.loop.events import Event, detect_events
+from rrc.models import Kinematics
+from rrc.models.robot import Robot
+from rrc.recording import blueprint as paths
+from rrc.recording.arm_geometry import Primitives, arm_geometry, link_poses, rotation_matrices
+from rrc.recording.reach_frames import compute_frames
+from rrc.scenes.simulation import Simulation
+
+APP_ID = "rrc"
+#: 3D frames every this many control steps (50 Hz at the default 500 Hz).
+FRAME_EVERY = 10
+#: Radius of the joint-origin markers [m] (the null-space arrows start there).
+JOINT_RADIUS = 0.015
+
+_LEVELS = {"INFO": rr.TextLogLevel.INFO, "WARN": rr.TextLogLevel.WARN,
+           "ERROR": rr.TextLogLevel.ERROR}
+# One colour per joint (tab10), shared by every per-joint series.
+_PALETTE = np.array([[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40],
+                     [148, 103, 189], [140, 86, 75], [227, 119, 194], [127, 127, 127],
+                     [188, 189, 34], [23, 190, 207]], dtype=np.uint8)
+
+
+def recording_id(controller: Controller, target: Target, start: np.ndarray | None,
+                 settings: ReachSettings | None) -> str:
+    """A deterministic recording id (a UUID string) from the run's parameters.
+
+    The same controller, parameters, target, start and settings give the same id,
+    so re-recording a reach replaces it in the viewer instead of adding a copy.
+    """
+    parts = [controller.name, controller.robot.name, controller.mask, repr(controller.params),
+             repr(settings or ReachSettings())]
+    arrays = [target.position, target.rotation, start, *controller.limits]
+    digest = hashlib.sha256("|".join(parts).encode())
+    for array in arrays:
+        digest.update(b"-" if array is None else np.ascontiguousarray(array, float).tobytes())
+    return str(uuid.UUID(bytes=digest.digest()[:16], version=4))
+
+
+def open_recording(path: Path, recording_id_: str, velocity_cap_max: float | None = None
+                   ) -> rr.RecordingStream:
+    """A new recording stream writing to ``path`` (parents created), the blueprint stored.
+
+    Args:
+        path: The ``.rrd`` file to write.
+        recording_id_: Its recording id (``recording_id``).
+        velocity_cap_max: Largest joint velocity cap [rad/s], for the plot range.
+
+    Returns:
+        The stream; close it with ``close_recording``.
+
+    Raises:
+        InvalidInput: ``path`` cannot be written (field ``--rerun``).
+    """
+    try:  # before any stream exists (a dropped stream or sink warns on stderr)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if path.is_dir():
+            raise IsADirectoryError(f"{path} is a folder")
+        with path.open("ab"):  # can the file be created? (rerun then truncates it)
+            pass
+    except OSError as error:
+        raise InvalidInput("--rerun", f"cannot write {path}: {error}") from None
+    stream = rr.RecordingStream(APP_ID, recording_id=recording_id_)
+    stream.set_log_time_enabled(False)  # no wall-clock timeline: smaller, reproducible files
+    stream.set_log_tick_enabled(False)
+    try:
+        _save_with_blueprint(stream, path, velocity_cap_max)
+    except RuntimeError as error:  # rerun's file errors
+        del stream
+        release_threads()
+        raise InvalidInput("--rerun", f"cannot write {path}: {error}") from None
+    return stream
+
+
+def _save_with_blueprint(stream: rr.RecordingStream, path: Path, velocity_cap_max: float | None
+                         ) -> None:
+    """``stream.save(path, default_blueprint=...)``, cheaper and without leaking threads.
+
+    ``save`` builds the blueprint's archetypes anew for every file (~2 ms) and
+    logs them through a new blueprint stream it never closes (its two threads
+    outlive everything: 5 recordings, 10 threads, which ``release_threads``
+    does not free). Here one blueprint stream per process and cap
+    (``_blueprint_source``) keeps the blueprint's chunks, built once: each file
+    gets a fresh memory sink on it (rerun re-sends the store's info to a new
+    sink), the chunks, and ``save`` stores them with the file as ``rr.save``
+    does (rerun 0.41). With another rerun it falls back to ``save``.
+    """
+    try:
+        with _BLUEPRINT_LOCK:  # one file at a time on the shared blueprint stream
+            blueprint_stream, chunks = _blueprint_source(velocity_cap_max)
+            storage = blueprint_stream.memory_recording().storage
+            rr.send_chunks(chunks, recording=blueprint_stream)
+            rr.bindings.save(path=str(path), default_blueprint=storage,
+                             recording=stream.to_native(), write_footer=True)
+    except (AttributeError, TypeError):  # rerun's internals moved: the public call
+        stream.save(path, default_blueprint=paths.reach_blueprint(velocity_cap_max))
+
+
+_BLUEPRINT_LOCK = threading.Lock()
+
+
+@functools.lru_cache(maxsize=16)
+def _blueprint_source(velocity_cap_max: float | None
+                      ) -> tuple[rr.RecordingStream, tuple[Chunk, ...]]:
+    """The blueprint stream for ``velocity_cap_max`` and the blueprint's chunks (built once).
+
+    The stream lives as long as the process (two threads, once); files of the
+    same cap share its blueprint store id, with identical contents.
+    """
+    chunks = _blueprint_chunks(velocity_cap_max)
+    stream = rr.RecordingStream._from_native(rr.bindings.new_blueprint(
+        application_id=APP_ID, make_default=False, make_thread_default=False,
+        default_enabled=True))
+    return stream, chunks
+
+
+class _ChunkCapture:
+    """Stands in for a blueprint stream: turns each ``log`` into a chunk, kept for reuse."""
+
+    def __init__(self) -> None:
+        self.chunks: list[Chunk] = []
+
+    def log(self, entity_path: str, entity, static: bool = False) -> None:
+        indexes = [] if static else [rr.TimeColumn("blueprint", sequence=[0])]
+        self.chunks.append(Chunk.from_columns(entity_path, indexes, _row(entity)))
+
+
+@functools.lru_cache(maxsize=16)
+def _blueprint_chunks(velocity_cap_max: float | None) -> tuple[Chunk, ...]:
+    """The reach blueprint's chunks (``paths.reach_blueprint``), built once per cap."""
+    capture = _ChunkCapture()
+    paths.reach_blueprint(velocity_cap_max).to_blueprint()._log_to_stream(capture)
+    return tuple(capture.chunks)
+
+
+def close_recording(stream: rr.RecordingStream) -> None:
+    """Flush everything logged and write the footer; the file is then complete."""
+    stream.disconnect()
+
+
+def release_threads() -> None:
+    """Free the threads of closed recordings that are no longer referenced.
+
+    Each closed stream otherwise keeps two threads until the process exits
+    (measured: 10 recordings, 20 threads); drop the stream, then call this.
+    """
+    cleanup = getattr(rr.bindings, "flush_and_cleanup_orphaned_recordings", None)
+    if cleanup is not None:  # an internal rerun binding: skip it if it goes away
+        cleanup()
+
+
+def record_reach(path: Path, controller: Controller, target: Target,
+                 start: np.ndarray | None = None, settings: ReachSettings | None = None,
+                 simulation: Simulation | None = None, frame_every: int = FRAME_EVERY
+                 ) -> ReachRun:
+    """Run one reach (``run_reach``) and write its recording to ``path``.
+
+    The recording is closed (footer written) also when the run or the logging
+    fails or is interrupted; a failure is logged as an ERROR event first and
+    then re-raised. Ctrl-C inside the loop ends the run as ``"interrupted"``
+    (``run_reach``) and the steps run are recorded; so are the steps run before
+    an exception in the loop (``error.reach_run``), the ERROR event at the last.
+
+    Args:
+        path: The ``.rrd`` file to write.
+        controller: The controller to run.
+        target: TCP goal, world frame.
+        start: Initial joint positions [rad]; default: the robot's home.
+        settings: End conditions.
+        simulation: A simulation to reuse.
+        frame_every: 3D frames every this many steps.
+
+    Returns:
+        The run, exactly as ``run_reach`` returns it.
+    """
+    stream = open_recording(Path(path), recording_id(controller, target, start, settings),
+                            float(np.max(controller.limits.velocity)))
+    run = None
+    try:
+        log_setup(stream, controller, target)
+        run = run_reach(controller, target, start, settings, simulation)
+        log_reach(stream, run, controller, frame_every=frame_every)
+        return run
+    except BaseException as error:
+        partial = getattr(error, "reach_run", None)  # the steps run before the loop failed
+        if run is None and partial is not None:
+            try:
+                log_reach(stream, partial, controller, frame_every=frame_every)
+            except Exception:  # noqa: BLE001 - the loop's error is the one to report
+                pass
+        _log_failure(stream, error, run or partial)
+        raise
+    finally:
+        close_recording(stream)
+        del stream
+        release_threads()
+
+
+def log_setup(stream: rr.RecordingStream, controller: Controller, target: Target) -> None:
+    """Log what is known before the run: series names and colours, the world frame, the target.
+
+    ``record_reach`` logs it before starting the loop, so a run that fails still
+    leaves a recording that opens with its layout and target. The styles depend
+    only on the robot and the mask: their chunks are built once per process
+    (``_setup_chunks``) and sent with the target in one call.
+    """
+    k = min(len(TASK_ROWS[controller.mask]), controller.robot.nq)
+    target_chunk = Chunk.from_columns(paths.TARGET, [], [
+        _component_column(rr.Points3D, "positions", np.reshape(target.position, (1, 3)), [1]),
+        _component_column(rr.Points3D, "radii", np.array([0.03], np.float32), [1]),
+        _component_column(rr.Points3D, "colors", np.array([0x2CA02CFF], np.uint32), [1]),
+        _component_column(rr.Points3D, "labels", ["target"], [1])])
+    rr.send_chunks([*_setup_chunks(tuple(controller.robot.joint_names), k), target_chunk],
+                   recording=stream)
+
+
+@functools.lru_cache(maxsize=16)
+def _setup_chunks(joint_names: tuple[str, ...], k: int) -> tuple[Chunk, ...]:
+    """Static chunks: the per-step series' names, colours and widths; the world frame (z up).
+
+    Series of the same joint share its colour (commanded thick, demanded and
+    measured thin and lighter); the other series take the palette in order.
+    """
+    n = len(joint_names)
+    joints = _colors(n)
+    light = _colors(n, 150)
+    others = _colors(k + 2)
+    styles = {  # entity -> (names, widths, colours), in the columns' order (``STEP_SERIES``)
+        paths.QDOT: ([f"{name} {kind}" for kind in ("commanded", "demanded", "measured")
+                      for name in joint_names],
+                     [2.0] * n + [1.0] * (2 * n), np.concatenate([joints, light, light])),
+        paths.SVD_VALUES: ([f"sigma_{j + 1}" for j in range(k)] + ["manipulability", "damping"],
+                           [2.0] * k + [1.5, 1.5], others),
+        paths.GUARD_SCALES: (list(GUARD_NAMES), [1.5] * len(GUARD_NAMES),
+                             _colors(len(GUARD_NAMES))),
+        paths.NULL_SPACE: ([f"{name} null" for name in joint_names] + ["leak |J qdot_null|"],
+                           [1.5] * (n + 1), _colors(n + 1)),
+        paths.TASK_ERROR: (["position [m]", "orientation [rad]"], [1.5, 1.5], _colors(2)),
+    }
+    chunks = [Chunk.from_columns(path, [], _series_lines(*style)) for path, style in styles.items()]
+    chunks.append(_static_chunk(paths.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP))
+    return tuple(chunks)
+
+
+def _static_chunk(path: str, entity) -> Chunk:
+    """``entity`` as one static row, what ``log(path, entity, static=True)`` sends."""
+    return Chunk.from_columns(path, [], _row(entity))
+
+
+def _row(entity) -> list[rr.ComponentColumn]:
+    """An archetype (or component batches) as the columns of a single row."""
+    batches = (entity.as_component_batches() if hasattr(entity, "as_component_batches")
+               else list(entity))
+    return [batch.partition([len(batch.as_arrow_array())]) for batch in batches]
+
+
+def _series_lines(names: list[str], widths: list[float], colors: np.ndarray, rows: int = 1
+                  ) -> rr.ComponentColumnList:
+    """``SeriesLines`` columns: one name, width [px] and RGBA colour a series, on ``rows`` rows."""
+    count = len(names)
+    return rr.SeriesLines.columns(names=list(names) * rows, widths=list(widths) * rows,
+                                  colors=np.tile(colors, (rows, 1))).partition([count] * rows)
+
+
+def log_reach(stream: rr.RecordingStream, run: ReachRun, controller: Controller,
+              frame_every: int = FRAME_EVERY) -> list[Event]:
+    """Log a finished run: every per-step signal, the events and the 3D frames.
+
+    One ``send_columns`` per panel's signals (``paths.STEP_SERIES``); call ``log_setup``
+    first for the names and styles.
+
+    Args:
+        stream: An open recording.
+        run: The run.
+        controller: The controller that ran it (for the joint names, the guard
+            threshold, the limits and the kinematics).
+        frame_every: 3D frames every this many steps.
+
+    Returns:
+        The events logged.
+    """
+    trace = run.trace
+    steps = np.arange(run.steps)
+    nanoseconds = _nanoseconds(trace.t)
+    indexes = _indexes(steps, nanoseconds)
+    ends = _indexes(steps[[0, -1]], nanoseconds[[0, -1]])  # constant lines: first and last step
+    caps = run.velocity_caps
+    # One column block a signal, one entity a panel (``paths.STEP_SERIES``).
+    for path, fields in paths.STEP_SERIES.items():
+        _send_scalars(stream, path, indexes, np.column_stack([getattr(trace, field)
+                                                              for field in fields]))
+    # The caps as lines: +cap_i then -cap_i on the first and last step, styled on both rows.
+    names = [f"{name} {sign}cap" for sign in "+-" for name in controller.robot.joint_names]
+    stream.send_columns(paths.CAPS, indexes=ends, columns=[
+        _scalar_column(np.tile(np.concatenate([caps, -caps]), (2, 1))),
+        *_series_lines(names, [1.0] * len(names), np.tile(_colors(len(caps), 90), (2, 1)),
+                       rows=2)])
+    _send_scalars(stream, paths.SIGMA_GUARD, ends, np.full(2, controller.params.sigma_guard))
+
+    events = detect_events(trace, caps, controller.params.sigma_guard,
+                           tuple(controller.robot.joint_names), run.end_reason,
+                           run.mujoco_warnings)
+    _log_events(stream, events, nanoseconds)
+    _log_frames(stream, run, controller, frame_every, nanoseconds)
+    return events
+
+
+def has_display(environ: Mapping[str, str] | None = None) -> bool:
+    """True when ``DISPLAY`` or ``WAYLAND_DISPLAY`` is set (a viewer can open)."""
+    environ = os.environ if environ is None else environ
+    return bool(environ.get("DISPLAY") or environ.get("WAYLAND_DISPLAY"))
+
+
+def spawn_viewer(path: Path, stderr: TextIO | None = None) -> subprocess.Popen | None:
+    """Open the rerun viewer on a written recording, where a display exists.
+
+    Without a display it prints one line on ``stderr`` and returns None (asking
+    rerun for a viewer there blocks for ~20 s and drops the data).
+
+    Returns:
+        The viewer process (detached), or None.
+    """
+    if not has_display():
+        print(f"rrc reach: --spawn: no display (neither DISPLAY nor WAYLAND_DISPLAY is set); "
+              f"recording written to {path}; open it with `rerun {path}`",
+              file=stderr or sys.stderr)
+        return None
+    return subprocess.Popen([sys.executable, "-m", "rerun", str(path)], start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def _nanoseconds(t: np.ndarray) -> np.ndarray:
+    """Times ``t`` [s] to the nearest nanosecond (rerun would truncate)."""
+    return np.round(np.asarray(t) * 1e9).astype("timedelta64[ns]")
+
+
+def _indexes(steps: np.ndarray, nanoseconds: np.ndarray) -> list[rr.TimeColumn]:
+    """Both timelines: ``step`` and ``sim_time`` (``_nanoseconds``)."""
+    return [rr.TimeColumn(paths.STEP_TIMELINE, sequence=steps),
+            rr.TimeColumn(paths.SIM_TIME_TIMELINE, duration=nanoseconds)]
+
+
+def _send_scalars(stream: rr.RecordingStream, path: str, indexes: list[rr.TimeColumn],
+                  values: np.ndarray) -> None:
+    stream.send_columns(path, indexes=indexes, columns=[_scalar_column(values)])
+
+
+_SCALARS = rr.Scalars.descriptor_scalars()
+
+
+class _ArrowColumn:
+    """A component column already in Arrow form (what ``send_columns`` reads of a column)."""
+
+    def __init__(self, descriptor: rr.ComponentDescriptor, array: pa.Array) -> None:
+        self._descriptor, self._array = descriptor, array
+
+    def component_descriptor(self) -> rr.ComponentDescriptor:
+        return self._descriptor
+
+    def as_arrow_array(self) -> pa.Array:
+        return self._array
+
+
+def _scalar_column(values: np.ndarray) -> _ArrowColumn:
+    """``Scalars:scalars``, one row per step of ``values`` (N,) or (N, k), float64 as is.
+
+    The list array is built straight from the buffer: ``rr.Scalars.columns``
+    converts and checks the same data for ~0.1 ms a signal.
+    """
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    width = int(np.prod(values.shape[1:], dtype=int))
+    offsets = np.arange(0, values.size + 1, max(width, 1), dtype=np.int32)
+    return _ArrowColumn(_SCALARS, pa.ListArray.from_arrays(pa.array(offsets),
+                                                           pa.array(values.reshape(-1))))
+
+
+def _colors(count: int, alpha: int = 255) -> np.ndarray:
+    colors = np.empty((count, 4), dtype=np.uint8)
+    colors[:, :3] = _PALETTE[np.arange(count) % len(_PALETTE)]
+    colors[:, 3] = alpha
+    return colors
+
+
+_MARKERS = {  # kind -> (entity, marker shape, colour)
+    "spike": (paths.SPIKE_MARKERS, "cross", (214, 39, 40)),
+    "spike_prevented": (paths.SPIKE_PREVENTED_MARKERS, "diamond", (255, 127, 14)),
+    "halt": (paths.HALT_MARKERS, "square", (127, 127, 127)),
+    "guard_engaged": (paths.GUARD_MARKERS, "down", (214, 39, 40)),
+    "guard_released": (paths.GUARD_MARKERS, "up", (44, 160, 44)),
+    "sigma_below": (paths.SIGMA_CROSSING_MARKERS, "down", (214, 39, 40)),
+    "sigma_above": (paths.SIGMA_CROSSING_MARKERS, "up", (44, 160, 44)),
+}
+
+
+def _log_events(stream: rr.RecordingStream, events: list[Event], nanoseconds: np.ndarray
+                ) -> None:
+    """The text log at ``/events`` and one marker series per marker entity."""
+    if not events:
+        return
+    steps = np.array([event.step for event in events])
+    stream.send_columns(paths.EVENTS, indexes=_indexes(steps, nanoseconds[steps]),
+                        columns=rr.TextLog.columns(text=[event.text for event in events],
+                                                   level=[event.level for event in events]))
+    by_path: dict[str, list[Event]] = {}
+    for event in events:
+        if event.kind in _MARKERS:
+            by_path.setdefault(_MARKERS[event.kind][0], []).append(event)
+    for path, group in by_path.items():
+        kinds = sorted({event.kind for event in group}, key=list(_MARKERS).index)
+        marker_steps = np.array([event.step for event in group])
+        # Two events at one step would collide on the index: keep the last.
+        keep = np.append(marker_steps[1:] != marker_steps[:-1], True)
+        kept = [event for event, kept in zip(group, keep, strict=True) if kept]
+        # Each marker row carries its style (the shape and colour of its own kind).
+        styles = [_marker_style(" / ".join(kinds), event.kind) for event in kept]
+        style_columns = [_ArrowColumn(descriptor, pa.concat_arrays([row[i][1] for row in styles]))
+                         for i, (descriptor, _) in enumerate(styles[0])]
+        stream.send_columns(path, indexes=_indexes(marker_steps[keep],
+                                                   nanoseconds[marker_steps[keep]]),
+                            columns=[_scalar_column(np.array([event.value for event in kept])),
+                                     *style_columns])
+
+
+@functools.lru_cache(maxsize=64)
+def _marker_style(name: str, kind: str) -> tuple[tuple[rr.ComponentDescriptor, pa.Array], ...]:
+    """One row of ``SeriesPoints`` for a marker of ``kind`` in the series ``name``, in Arrow."""
+    shape, color = _MARKERS[kind][1:]
+    return tuple((column.component_descriptor(), column.as_arrow_array())
+                 for column in rr.SeriesPoints.columns(names=[name], markers=[shape],
+                                                      marker_sizes=[6.0], colors=[color]))
+
+
+def _log_arm(stream: rr.RecordingStream, robot: Robot, q: np.ndarray,
+             indexes: list[rr.TimeColumn]) -> None:
+    """The arm's simulated geometry: each link's shapes (static) and its pose at every frame.
+
+    A link is a rigid group of bodies (``controllers/recording/arm_geometry.py``): its entity
+    (``paths.link_entity``) is named after the first body.
+    """
+    geometry = arm_geometry(robot)
+    rr.send_chunks(_geometry_chunks(robot), recording=stream)
+    positions, quaternions = link_poses(geometry, q)
+    for i, link in enumerate(geometry.links):
+        if link.fixed:  # the base: its static chunk holds its pose
+            continue
+        stream.send_columns(paths.link_entity(link.body), indexes=indexes, columns=[
+            _component_column(rr.Transform3D, "translation", positions[:, i]),
+            _component_column(rr.Transform3D, "quaternion", quaternions[:, i])])
+
+
+@functools.lru_cache(maxsize=8)
+def _geometry_chunks(robot: Robot) -> tuple[Chunk, ...]:
+    """One static chunk per link: its shapes in the link frame (``arm_geometry``), built once.
+
+    The base's (a fixed link) also holds its pose, which no configuration changes.
+    """
+    geometry = arm_geometry(robot)
+    positions, quaternions = link_poses(geometry, robot.home[None])
+    chunks = []
+    for i, link in enumerate(geometry.links):
+        columns = []
+        if link.fixed:
+            columns += _row(rr.Transform3D(translation=positions[0, i],
+                                           quaternion=quaternions[0, i]))
+        if link.mesh is not None:
+            mesh = link.mesh
+            columns += _row(rr.Mesh3D(vertex_positions=mesh.vertices,
+                                      triangle_indices=mesh.triangles.astype(np.uint32),
+                                      vertex_normals=mesh.normals, vertex_colors=mesh.colors))
+        for kind, shapes in link.primitives.items():
+            columns += _row(_primitive_archetype(kind, shapes))
+        chunks.append(Chunk.from_columns(paths.link_entity(link.body), [], columns))
+    return tuple(chunks)
+
+
+def _primitive_archetype(kind: str, shapes: Primitives):
+    """Shapes of one kind (``arm_geometry``'s, MuJoCo's sizes) as the rerun archetype, solid."""
+    common = {"quaternions": shapes.quaternions, "colors": shapes.colors, "fill_mode": "solid"}
+    if kind == "box":
+        return rr.Boxes3D(centers=shapes.centers, half_sizes=shapes.sizes, **common)
+    if kind == "ellipsoid":
+        return rr.Ellipsoids3D(centers=shapes.centers, half_sizes=shapes.sizes, **common)
+    radii, half_lengths = shapes.sizes[:, 0], shapes.sizes[:, 1]
+    if kind == "cylinder":
+        return rr.Cylinders3D(centers=shapes.centers, lengths=2.0 * half_lengths, radii=radii,
+                              **common)
+    # A rerun capsule runs from its origin along +z; MuJoCo's is centred on the geom.
+    axes = rotation_matrices(shapes.quaternions)[:, :, 2]
+    return rr.Capsules3D(translations=shapes.centers - axes * half_lengths[:, None],
+                         lengths=2.0 * half_lengths, radii=radii, **common)
+
+
+def _log_frames(stream: rr.RecordingStream, run: ReachRun, controller: Controller,
+                frame_every: int, nanoseconds: np.ndarray) -> None:
+    """The decimated 3D frames (arm, TCP, ellipsoid, null-space arrows) and the TCP trail."""
+    kinematics = getattr(controller, "kinematics", None) or Kinematics(controller.robot)
+    frames = compute_frames(run, kinematics, frame_every, controller.limits, controller.params)
+    count, n = frames.self_motion.shape[:2]
+    indexes = _indexes(frames.steps, nanoseconds[frames.steps])
+    stream.send_columns(paths.TCP_TRAIL, indexes=[], columns=[  # static: the whole path
+        _component_column(rr.LineStrips3D, "strips", [run.trace.tcp_position], [1]),
+        _component_column(rr.LineStrips3D, "radii", np.array([0.004], np.float32), [1]),
+        _component_column(rr.LineStrips3D, "colors", np.array([0xFF7F0EFF], np.uint32), [1])])
+    # Each row carries its radius and colour (one chunk an entity, no separate style chunk).
+    joints = frames.points[:, 1:n + 1].reshape(-1, 3)
+    per_joint = [n] * count
+
+    def style(archetype: type, radius: float | None, rgba: tuple[int, ...], rows: int = count,
+              lengths: list[int] | None = None) -> list[rr.ComponentColumn]:
+        red, green, blue, alpha = (*rgba, 255)[:4]
+        color = np.full(rows, (red << 24) | (green << 16) | (blue << 8) | alpha, np.uint32)
+        columns = [_component_column(archetype, "colors", color, lengths)]
+        if radius is not None:
+            columns.append(_component_column(archetype, "radii",
+                                             np.full(rows, radius, np.float32), lengths))
+        return columns
+
+    points, arrows = rr.Points3D, rr.Arrows3D
+    _log_arm(stream, controller.robot, run.trace.q[frames.steps], indexes)
+    stream.send_columns(paths.JOINTS, indexes=indexes, columns=[
+        _component_column(points, "positions", joints, per_joint),
+        *style(points, JOINT_RADIUS, (40, 40, 40), count * n, per_joint)])
+    stream.send_columns(paths.TCP, indexes=indexes, columns=[
+        _component_column(points, "positions", frames.tcp),
+        *style(points, 0.02, (255, 127, 14))])
+    stream.send_columns(paths.ELLIPSOID, indexes=indexes, columns=[
+        _component_column(rr.Ellipsoids3D, "centers", frames.tcp),
+        _component_column(rr.Ellipsoids3D, "half_sizes", frames.ellipsoid_half_sizes),
+        _component_column(rr.Ellipsoids3D, "quaternions", frames.ellipsoid_quaternions),
+        *style(rr.Ellipsoids3D, None, (148, 103, 189, 160))])
+    stream.send_columns(paths.NULL_SELF_MOTION, indexes=indexes, columns=[
+        _component_column(arrows, "origins", joints, per_joint),
+        _component_column(arrows, "vectors", frames.self_motion.reshape(-1, 3), per_joint),
+        *style(arrows, 0.008, (23, 190, 207), count * n, per_joint)])
+    if controller.params.guarded:  # the unguarded laws have no null-space objective
+        stream.send_columns(paths.NULL_UNPROJECTED, indexes=indexes, columns=[
+            _component_column(arrows, "origins", frames.tcp),
+            _component_column(arrows, "vectors", frames.unprojected),
+            *style(arrows, 0.008, (227, 119, 194))])
+
+
+@functools.lru_cache(maxsize=64)
+def _component_type(archetype: type, field: str) -> tuple[rr.ComponentDescriptor, type]:
+    """The descriptor of ``archetype``'s ``field`` and its component batch class."""
+    descriptor = getattr(archetype, f"descriptor_{field}")()
+    name = descriptor.component_type.rsplit(".", 1)[-1]
+    return descriptor, getattr(rr.components, f"{name}Batch")
+
+
+def _component_column(archetype: type, field: str, values: np.ndarray,
+                      lengths: list[int] | None = None) -> rr.ComponentColumn:
+    """One component of ``archetype`` as a column: one value a row, or ``lengths`` a row.
+
+    What ``archetype.columns(field=values)`` builds, without validating every
+    other field of the archetype (~50 us an entity).
+    """
+    descriptor, batch = _component_type(archetype, field)
+    return rr.ComponentColumn(descriptor, batch(values), lengths=lengths)
+
+
+def _log_failure(stream: rr.RecordingStream, error: BaseException, run: ReachRun | None
+                 ) -> None:
+    """An ERROR event saying why the recording is incomplete, at the last step run."""
+    step, t = (run.steps - 1, float(run.trace.t[-1])) if run is not None else (0, 0.0)
+    reason = "interrupted (Ctrl-C)" if isinstance(error, KeyboardInterrupt) else "failed"
+    stream.send_columns(paths.EVENTS, indexes=_indexes(np.array([step]),
+                                                            _nanoseconds(np.array([t]))),
+                        columns=rr.TextLog.columns(
+                            text=[f"recording {reason}: {type(error).__name__}: {error}"],
+                            level=["ERROR"]))

@@ -1,0 +1,124 @@
+"""Regressions: a few metrics per reach compared with a committed baseline file.
+
+Each metric may grow by ``max(absolute, relative * baseline)`` (``REGRESSION_TOLERANCES``)
+before it counts as a regression; the baseline file holds those metrics per reach key
+(``<file stem>/<reach name>``) and is rewritten by ``rrc suite --update-baseline``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+from rrc.common.errors import InvalidInput
+
+BASELINE_SCHEMA = 1
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    """How much a lower-is-better metric may grow: ``max(absolute, relative * |baseline|)``."""
+
+    absolute: float
+    relative: float = 0.0
+    unit: str = ""
+
+    def allowed(self, baseline: float) -> float:
+        """The largest value that is not a regression."""
+        return baseline + max(self.absolute, self.relative * abs(baseline))
+
+    def describe(self) -> str:
+        """E.g. ``+10% or +0.05 s, whichever is larger``."""
+        absolute = f"+{self.absolute:g}{' ' + self.unit if self.unit else ''}"
+        if not self.relative:
+            return absolute
+        return f"+{self.relative:.0%} or {absolute}, whichever is larger"
+
+
+#: Baseline metrics and how much each may grow before it is a regression.
+REGRESSION_TOLERANCES: dict[str, Tolerance] = {
+    "peak_commanded_speed_ratio": Tolerance(0.02),
+    "peak_measured_speed_ratio": Tolerance(0.02),
+    "peak_accel_ratio": Tolerance(0.02),
+    "time_to_reach_s": Tolerance(0.05, 0.10, "s"),
+    "final_position_error_m": Tolerance(2e-4, unit="m"),
+    "final_orientation_error_rad": Tolerance(2e-3, unit="rad"),
+    "guard_engaged_steps": Tolerance(10, 0.20, "steps"),
+}
+
+
+class Regression(NamedTuple):
+    """One metric of one reach worse than its baseline by more than its tolerance."""
+
+    metric: str
+    baseline: float | None
+    value: float | None
+    allowed: float | None
+    message: str
+
+    def as_json(self) -> dict[str, Any]:
+        """JSON-ready."""
+        return self._asdict()
+
+
+def baseline_metrics(metrics: Mapping[str, Any]) -> dict[str, Any]:
+    """The baselined subset of a reach's metrics, in ``REGRESSION_TOLERANCES`` order."""
+    return {name: metrics[name] for name in REGRESSION_TOLERANCES}
+
+
+def compare(baseline: Mapping[str, Any], metrics: Mapping[str, Any]) -> list[Regression]:
+    """The regressions of ``metrics`` against one reach's ``baseline`` entry.
+
+    A metric null in the baseline (e.g. ``time_to_reach_s`` of an unreached
+    target) is not compared; a metric that was a number and is now null (no
+    longer reached) is a regression.
+    """
+    regressions = []
+    for metric, tolerance in REGRESSION_TOLERANCES.items():
+        old, new = baseline.get(metric), metrics.get(metric)
+        if old is None:
+            continue
+        if new is None:
+            regressions.append(Regression(metric, old, None, None,
+                                          f"{metric}: baseline {old:.6g}, now none"))
+            continue
+        allowed = tolerance.allowed(float(old))
+        if not new <= allowed:
+            regressions.append(Regression(
+                metric, old, new, allowed,
+                f"{metric}: baseline {old:.6g}, now {new:.6g} (allowed up to {allowed:.6g}: "
+                f"{tolerance.describe()})"))
+    return regressions
+
+
+def read_baseline(path: Path) -> dict[str, dict[str, Any]]:
+    """The per-reach entries of a baseline file; an absent file is an empty baseline.
+
+    Raises:
+        InvalidInput: The file is not a baseline.
+    """
+    if not path.exists():
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise InvalidInput("--baseline", f"{path}: not readable JSON ({error})") from None
+    if not isinstance(data, dict) or data.get("schema") != BASELINE_SCHEMA \
+            or not isinstance(data.get("reaches"), dict):
+        raise InvalidInput("--baseline", f"{path}: not a schema-{BASELINE_SCHEMA} baseline "
+                                         "(needs 'schema' and 'reaches')")
+    return data["reaches"]
+
+
+def baseline_payload(entries: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """A baseline file's content: sorted keys, no wall-clock times."""
+    return {
+        "schema": BASELINE_SCHEMA,
+        "written_by": "rrc suite --update-baseline",
+        "tolerances": {name: tolerance.describe()
+                       for name, tolerance in REGRESSION_TOLERANCES.items()},
+        "reaches": {key: dict(entries[key]) for key in sorted(entries)},
+    }
