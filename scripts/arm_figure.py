@@ -14,7 +14,7 @@ import numpy as np  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 from rerun.chunk import RrdReader  # noqa: E402
 
-from rrc.control.controller import make_controller  # noqa: E402
+from rrc.control.factory import make_controller  # noqa: E402
 from rrc.law.task import Target, task_mask  # noqa: E402
 from rrc.models import get_robot  # noqa: E402
 from rrc.recording import blueprint as paths  # noqa: E402

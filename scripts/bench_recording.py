@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
-from rrc.control.controller import make_controller
+from rrc.control.factory import make_controller
 from rrc.law.task import Target, task_mask
 from rrc.loop.closed_loop import ReachRun, ReachSettings, run_reach
 from rrc.models import get_robot

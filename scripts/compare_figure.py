@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rrc.control.controller import make_controller  # noqa: E402
+from rrc.control.factory import make_controller  # noqa: E402
 from rrc.law.task import Target  # noqa: E402
 from rrc.loop.closed_loop import ReachSettings, run_reach  # noqa: E402
 from rrc.models import get_robot  # noqa: E402

@@ -119,7 +119,7 @@ def test_bad_input_writes_no_report(tmp_path):
 
 
 def test_ctrl_c_before_the_loop_is_one_line_and_exit_130(monkeypatch, capsys):
-    from rrc.control import controller
+    from rrc.control import factory as controller
 
     def interrupt(*args, **kwargs):
         raise KeyboardInterrupt

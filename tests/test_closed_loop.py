@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rrc.control.controller import make_controller
+from rrc.control.factory import make_controller
 from rrc.law.guards import GUARD_NAMES
 from rrc.law.task import Target
 from rrc.loop.closed_loop import ReachSettings, run_reach

@@ -292,7 +292,7 @@ def test_rotation_error_equals_pinocchio_log3(axis, angle, base):
 
 
 def test_controller_solve_accepts_lists_and_rejects_wrong_lengths():
-    from rrc.control.controller import make_controller
+    from rrc.control.factory import make_controller
     from rrc.models import get_robot
 
     robot = get_robot("planar2")

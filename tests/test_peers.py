@@ -8,7 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rrc.common.errors import InvalidInput, NonFiniteInput, UnknownName
-from rrc.control.controller import CONTROLLER_NAMES, make_controller
+from rrc.control.factory import make_controller
+from rrc.control.names import CONTROLLER_NAMES
 from rrc.control.peers.servo import ServoParams, singularity_scale
 from rrc.law.svd import jacobian_svd
 from rrc.law.task import TASK_ROWS, Target, task_error

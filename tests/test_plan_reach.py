@@ -17,7 +17,7 @@ import pytest
 
 from rrc.cli import main
 from rrc.common.errors import InvalidInput
-from rrc.control.controller import make_controller
+from rrc.control.factory import make_controller
 from rrc.law.task import Target
 from rrc.loop import planned_reach as execution
 from rrc.loop.closed_loop import ReachSettings, run_reach
@@ -253,8 +253,8 @@ def test_rerun_recording_holds_the_run_and_the_plan(tmp_path, planner):
     import rerun as rr
     from rerun.chunk import RrdReader
 
-    from rrc.recording import plan_recording
     from rrc.recording import blueprint as paths
+    from rrc.recording import plan_recording
 
     out = tmp_path / "plan.rrd"
     previous = rr.strict_mode()

@@ -15,8 +15,8 @@ from rerun.chunk import RrdReader
 
 from rrc.cli import arguments as cli
 from rrc.cli import main
-from rrc.control import controller
-from rrc.control.controller import make_controller
+from rrc.control import factory as controller
+from rrc.control.factory import make_controller
 from rrc.law.task import Target
 from rrc.loop import closed_loop
 from rrc.loop.closed_loop import ReachTrace

@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 from scipy.spatial.transform import Rotation
 
-from rrc.control.controller import make_controller
+from rrc.control.factory import make_controller
 from rrc.law.task import Target
 from rrc.loop.closed_loop import ReachTrace, run_reach
 from rrc.loop.events import detect_events, episodes

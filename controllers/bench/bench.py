@@ -35,7 +35,9 @@ from typing import Any
 import mink
 import numpy as np
 
-from rrc.control.controller import CONTROLLER_NAMES, make_controller, row_solver
+from rrc.control.controller import row_solver
+from rrc.control.factory import make_controller
+from rrc.control.names import CONTROLLER_NAMES
 from rrc.law.task import Target
 from rrc.loop.closed_loop import run_reach
 from rrc.models import get_robot

@@ -15,7 +15,7 @@ from rrc.common.files import output_file, write_json_atomic
 
 def add_parser(commands: Any) -> None:
     """Register ``rrc reach`` on the ``rrc`` subcommands."""
-    from rrc.control.controller import CONTROLLER_NAMES
+    from rrc.control.names import CONTROLLER_NAMES
     from rrc.law.params import POLICY_NAMES
     from rrc.models import ROBOT_NAMES
 
@@ -58,7 +58,7 @@ def _target_position(robot_planar: bool, values: np.ndarray) -> np.ndarray:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``rrc reach``; returns the exit code."""
-    from rrc.control.controller import make_controller
+    from rrc.control.factory import make_controller
     from rrc.law.task import Target, task_mask
     from rrc.loop.closed_loop import ReachSettings, run_reach
     from rrc.loop.metrics import summarize
@@ -127,7 +127,7 @@ def _planned_reach(args: argparse.Namespace, robot: Any, target: Any, start: np.
     planned = run_plan(plan, robot, start, obstacles, controller=args.controller,
                        overrides=overrides, settings=settings, mask=mask)
     if args.rerun is not None:  # the run, the obstacles, the plan and its roadmap
-        from rrc.control.controller import make_controller
+        from rrc.control.factory import make_controller
         from rrc.recording.plan_recording import record_planned_reach
 
         controller = planned.controller or make_controller(args.controller, robot, mask,

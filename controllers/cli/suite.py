@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
                                                    f"(got {args.measured_tolerance})")
     bounds = Bounds(measured_tolerance=args.measured_tolerance)
     if args.controller is not None:
-        from rrc.control.controller import CONTROLLER_NAMES
+        from rrc.control.names import CONTROLLER_NAMES
 
         if args.controller not in CONTROLLER_NAMES:
             raise UnknownName("--controller", args.controller, CONTROLLER_NAMES)

@@ -1,11 +1,4 @@
-"""Named controllers: the guarded law and the textbook baselines, bound to a robot.
-
-- ``guarded`` (default): adaptive damping, singularity guard, position-limit
-  braking, velocity and acceleration caps, null-space posture.
-- ``pinv``: the seed's truncated pseudo-inverse, no guards (shows the spikes).
-- ``dls``: constant-damping least squares, no guards.
-- ``mink``, ``servo``: peer controllers (mink's QP, MoveIt Servo's law) on the
-  same loop and measurements (``controllers/control/peers/``).
+"""A controller: the resolved-rate law bound to a robot, and what the closed loop asks of one.
 
 Every controller has ``solve(q, target, qdot_prev) -> Solution``; the closed
 loop (``controllers/loop/closed_loop.py``) needs nothing else. A controller may also
@@ -21,22 +14,12 @@ from typing import Protocol
 
 import numpy as np
 
-from rrc.common.errors import InvalidInput, UnknownName
-from rrc.control.peers import PEER_NAMES, make_peer
+from rrc.common.errors import InvalidInput
 from rrc.law.params import ControllerParams
 from rrc.law.resolved_rate import Limits, resolved_rate_row, resolved_rate_step
 from rrc.law.solution import Solution, pack
 from rrc.law.task import Target
 from rrc.models import Kinematics, Robot
-
-#: The base parameters of each named controller (before user overrides).
-PRESETS: dict[str, dict[str, object]] = {
-    "guarded": {"policy": "adaptive", "guarded": True},
-    "pinv": {"policy": "pinv", "guarded": False},
-    "dls": {"policy": "dls", "guarded": False},
-}
-
-CONTROLLER_NAMES = tuple(PRESETS) + PEER_NAMES
 
 
 class Controller(Protocol):
@@ -51,6 +34,31 @@ class Controller(Protocol):
     def solve(self, q: np.ndarray, target: Target, qdot_prev: np.ndarray) -> Solution:
         """Return the command for joint positions ``q`` [rad] toward ``target``."""
         ...
+
+
+def controller_limits(robot: Robot, params: ControllerParams) -> Limits:
+    """The joint bounds a controller of ``robot`` with ``params`` enforces.
+
+    The caps and the posture default to the robot's (its caps, its home); every
+    controller, the peers included, is measured against these.
+
+    Raises:
+        InvalidInput: A cap or posture vector has the wrong length for ``robot``.
+    """
+    n = robot.nq
+    for field_name in ("velocity_caps", "acceleration_caps", "posture"):
+        value = getattr(params, field_name)
+        if value is not None and value.shape != (n,):
+            raise InvalidInput(field_name, f"needs {n} numbers for {robot.name} "
+                                           f"(got {value.shape[0]})")
+    return Limits.create(
+        lower=robot.lower,
+        upper=robot.upper,
+        velocity=robot.velocity_caps if params.velocity_caps is None else params.velocity_caps,
+        acceleration=robot.acceleration_caps if params.acceleration_caps is None
+        else params.acceleration_caps,
+        posture=robot.home if params.posture is None else params.posture,
+    )
 
 
 class ResolvedRateController:
@@ -69,21 +77,8 @@ class ResolvedRateController:
         self.params = params
         self.mask = mask
         self.kinematics = Kinematics(robot)
+        self.limits = controller_limits(robot, params)
         n = robot.nq
-        for field_name in ("velocity_caps", "acceleration_caps", "posture"):
-            value = getattr(params, field_name)
-            if value is not None and value.shape != (n,):
-                raise InvalidInput(field_name, f"needs {n} numbers for {robot.name} "
-                                               f"(got {value.shape[0]})")
-        self.limits = Limits.create(
-            lower=robot.lower,
-            upper=robot.upper,
-            velocity=robot.velocity_caps if params.velocity_caps is None
-            else params.velocity_caps,
-            acceleration=robot.acceleration_caps if params.acceleration_caps is None
-            else params.acceleration_caps,
-            posture=robot.home if params.posture is None else params.posture,
-        )
         # One step now, so that compiling the law's kernels (first use on a machine,
         # then loaded from numba's cache) is not counted in a reach's loop time.
         # (Arrays of the same kinds as in the loop: q and qdot_prev writable.)
@@ -116,26 +111,3 @@ def row_solver(controller: Controller) -> RowSolver:
         return pack(controller.solve(q, target, qdot_prev))
 
     return solve_row
-
-
-def make_controller(name: str, robot: Robot, mask: str, **overrides: object
-                    ) -> Controller:
-    """Build a named controller for ``robot``.
-
-    Args:
-        name: One of ``CONTROLLER_NAMES``.
-        robot: The robot.
-        mask: Task mask name.
-        **overrides: ``ControllerParams`` fields to change (e.g. ``velocity_caps``);
-            for a peer also its own parameters (see ``rrc.control.peers.make_peer``).
-
-    Raises:
-        UnknownName: ``name`` or an override is not known.
-        InvalidInput: An override is out of range.
-    """
-    if name in PEER_NAMES:
-        return make_peer(name, robot, mask, **overrides)
-    if name not in PRESETS:
-        raise UnknownName("controller", name, CONTROLLER_NAMES)
-    params = ControllerParams().with_overrides(**{**PRESETS[name], **overrides})
-    return ResolvedRateController(name, robot, params, mask)

@@ -55,8 +55,9 @@ from shapely.geometry import Point, Polygon
 from shapely.geometry import box as shapely_box
 
 from rrc.common.errors import InvalidInput, UnknownName
-from rrc.control.controller import PRESETS, Controller, make_controller
-from rrc.control.peers import USED_PARAMS
+from rrc.control.controller import Controller
+from rrc.control.factory import USED_PARAMS, make_controller
+from rrc.control.names import PRESETS
 from rrc.law.solution import Solution
 from rrc.law.task import TASK_ROWS, Target
 from rrc.loop.closed_loop import ReachRun, ReachSettings, ReachTrace, run_reach
@@ -257,7 +258,7 @@ def run_plan(plan: ReachPlan, robot: Robot, start: ArrayLike | None = None,
         robot: The arm.
         start: Initial joint positions [rad]; default: home.
         obstacles: The obstacles the plan was made for (placed in the scene).
-        controller: Controller name (``rrc.control.controller.make_controller``).
+        controller: Controller name (``rrc.control.factory.make_controller``).
         overrides: Controller parameter overrides; a waypoint's posture replaces
             ``posture`` where the controller takes one.
         settings: End conditions of the final waypoint; default ``ReachSettings()``.

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rrc.control.peers import PEER_NAMES
+from rrc.control.names import PEER_NAMES
 from rrc.loop.closed_loop import ReachRun
 from rrc.models import Robot
 from rrc.suite.gate import Bounds, Violation

@@ -92,7 +92,7 @@ def run_job(job: Job) -> ReachOutcome:
 
 def _run_checked(job: Job
                  ) -> tuple[dict[str, Any], list[Violation], str | None, float | None]:
-    from rrc.control.controller import make_controller
+    from rrc.control.factory import make_controller
     from rrc.loop.closed_loop import run_reach
     from rrc.loop.metrics import accel_ratios, speed_ratios, summarize
     from rrc.models import get_robot

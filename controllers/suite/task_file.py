@@ -262,7 +262,7 @@ def _suite(where: _Where, data: dict[str, Any], controller_override: str | None)
         reaches.append(reach)
 
     # The controller and its parameters must build, for every mask the file uses.
-    from rrc.control.controller import make_controller
+    from rrc.control.factory import make_controller
 
     for mask in sorted({reach.mask for reach in reaches}):
         try:

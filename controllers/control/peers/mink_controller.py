@@ -62,8 +62,8 @@ import mujoco
 import numpy as np
 
 from rrc.common.errors import InvalidInput, UnknownName
-from rrc.control.controller import ResolvedRateController
-from rrc.control.peers import check_step_inputs, peer_limits
+from rrc.control.controller import ResolvedRateController, controller_limits
+from rrc.control.peers.step_inputs import check_step_inputs
 from rrc.law.params import ControllerParams
 from rrc.law.solution import Solution
 from rrc.law.task import Target, speed_limit_scale
@@ -142,7 +142,7 @@ class MinkController:
         if mask == "planar_xy" and not robot.planar:
             raise InvalidInput("mask", f"planar_xy weights the TCP's own x, y axes; "
                                        f"{robot.name} is not planar")
-        self.limits = peer_limits(robot, params)
+        self.limits = controller_limits(robot, params)
         # The pinv baseline measures the step like every other controller does.
         self._reference = ResolvedRateController(
             "pinv", robot, params.with_overrides(policy="pinv", guarded=False), mask)

@@ -48,7 +48,8 @@ import numpy as np
 from scipy.linalg import lapack
 
 from rrc.common.errors import InvalidInput
-from rrc.control.peers import check_step_inputs, peer_limits
+from rrc.control.controller import controller_limits
+from rrc.control.peers.step_inputs import check_step_inputs
 from rrc.law import guards
 from rrc.law.params import ControllerParams
 from rrc.law.solution import Solution
@@ -193,7 +194,7 @@ class ServoController:
         self.params = params
         self.mask = mask
         self.servo_params = servo_params or ServoParams()
-        self.limits = peer_limits(robot, params)
+        self.limits = controller_limits(robot, params)
         self.kinematics = Kinematics(robot)
         self._rows = list(TASK_ROWS[mask])
         margin = self.servo_params.joint_limit_margin
