@@ -2,12 +2,13 @@
 
 example-robot-data ships no Python module: its URDFs and meshes are data files
 installed under ``<site-packages>/cmeel.prefix/share/example-robot-data/``. The
-folder is found at run time from the installed distribution's file list.
+folder is found at run time: there, else from the installed distribution's file list.
 """
 
 from __future__ import annotations
 
 import functools
+import sysconfig
 from importlib import metadata
 from pathlib import Path
 from xml.etree import ElementTree
@@ -28,6 +29,10 @@ def share_dir() -> Path:
     Raises:
         ModelError: The distribution is not installed or holds no package folder.
     """
+    # Where the wheel puts it (beside this environment's packages): no file list to read.
+    usual = Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share"
+    if (usual / PACKAGE / "package.xml").is_file():
+        return usual
     try:
         dist = metadata.distribution(DISTRIBUTION)
     except metadata.PackageNotFoundError:

@@ -15,9 +15,8 @@ import numpy as np
 
 from rrc.common.errors import UnknownName
 from rrc.models import example_robot_data
+from rrc.models.names import ROBOT_NAMES
 from rrc.models.robot import Robot, load_pinocchio_model
-
-ROBOT_NAMES = ("planar2", "panda", "ur5")
 
 PI = math.pi
 
@@ -31,7 +30,7 @@ PANDA_STRETCHED_Q4 = -(math.atan(0.0825 / 0.316) + math.atan(0.0825 / 0.384))
 UR5_SHOULDER_Q2 = math.atan2(-0.425, -(0.39225 + 0.09465))
 
 
-def get_robot(name: str) -> Robot:
+def load_robot(name: str) -> Robot:
     """The robot called `name` (one shared, read-only instance per name).
 
     Args:

@@ -28,7 +28,7 @@ PACKAGE_SCHEME = "package://"
 class Robot:
     """A fixed-base serial arm and everything a controller needs to know about it.
 
-    Arrays are stored read-only; `get_robot` shares one instance per name.
+    Arrays are stored read-only; `load_robot` shares one instance per name.
 
     Attributes:
         name: Registry name (``"planar2"``, ``"panda"``, ``"ur5"``).

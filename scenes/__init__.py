@@ -1,9 +1,15 @@
 """The simulated world: a MuJoCo scene per robot and a velocity-commanded simulation."""
 
-from pathlib import Path
+from __future__ import annotations
 
-from rrc.scenes.scene import build_scene, compile_scene
-from rrc.scenes.simulation import Simulation
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from rrc.common.lazy import lazy_names
+
+if TYPE_CHECKING:
+    from rrc.scenes.scene import build_scene, compile_scene
+    from rrc.scenes.simulation import Simulation
 
 #: The committed reach suites (TOML task files and the baseline), shipped with the package.
 SUITES_FOLDER = Path(__file__).resolve().parent / "suites"
@@ -11,3 +17,7 @@ SUITES_FOLDER = Path(__file__).resolve().parent / "suites"
 OBSTACLES_FOLDER = Path(__file__).resolve().parent / "obstacles"
 
 __all__ = ["OBSTACLES_FOLDER", "SUITES_FOLDER", "Simulation", "build_scene", "compile_scene"]
+__getattr__, __dir__ = lazy_names(__name__, {
+    "build_scene": "rrc.scenes.scene", "compile_scene": "rrc.scenes.scene",
+    "Simulation": "rrc.scenes.simulation",
+})

@@ -40,16 +40,15 @@ import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import mujoco
 import numpy as np
-import shapely
-from shapely.geometry import Polygon
-from shapely.geometry import box as shapely_box
-from shapely.geometry.polygon import orient
 
 from rrc.common.errors import InvalidInput
+
+if TYPE_CHECKING:  # shapely loads where footprints are made (a reach without obstacles skips it)
+    from shapely.geometry import Polygon
 
 #: The static body every obstacle geom sits on.
 OBSTACLE_BODY = "obstacles"
@@ -99,7 +98,9 @@ class BoxObstacle:
     def footprint(self) -> Polygon:
         """The box seen from above, a rectangle in the world x-y plane [m]."""
         (x, y, _), (sx, sy, _) = self.center, self.size
-        return shapely_box(x - sx / 2, y - sy / 2, x + sx / 2, y + sy / 2)
+        from shapely.geometry import box
+
+        return box(x - sx / 2, y - sy / 2, x + sx / 2, y + sy / 2)
 
 
 @dataclass(frozen=True)
@@ -124,6 +125,9 @@ class PrismObstacle:
 
     def footprint(self) -> Polygon:
         """The polygon, counter-clockwise [m]."""
+        from shapely.geometry import Polygon
+        from shapely.geometry.polygon import orient
+
         return orient(Polygon(self.polygon), sign=1.0)
 
     def convex_pieces(self) -> list[np.ndarray]:
@@ -135,6 +139,9 @@ class PrismObstacle:
         footprint = self.footprint()
         if _is_convex(footprint):
             return [_vertices(footprint)]
+        import shapely
+        from shapely.geometry import Polygon
+
         triangles = list(shapely.get_parts(shapely.constrained_delaunay_triangles(footprint)))
         pieces: list[Polygon] = []
         for triangle in triangles:
@@ -322,6 +329,8 @@ def _is_convex(polygon: Polygon) -> bool:
 
 
 def _vertices(polygon: Polygon) -> np.ndarray:
+    from shapely.geometry.polygon import orient
+
     return np.asarray(orient(polygon, sign=1.0).exterior.coords)[:-1]
 
 
@@ -384,6 +393,9 @@ def _polygon(source: str, field: str, value: object) -> tuple[tuple[float, float
     points = tuple(_numbers(source, f"{field}[{k}]", point, 2) for k, point in enumerate(value))
     if len(points) > 3 and points[0] == points[-1]:
         points = points[:-1]  # a closing repeat of the first vertex is tolerated
+    import shapely
+    from shapely.geometry import Polygon
+
     polygon = Polygon(points)
     if not polygon.is_valid:
         raise _invalid(source, field, f"is not a simple polygon "

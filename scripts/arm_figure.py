@@ -16,7 +16,7 @@ from rerun.chunk import RrdReader  # noqa: E402
 
 from rrc.control.factory import make_controller  # noqa: E402
 from rrc.law.task import Target, task_mask  # noqa: E402
-from rrc.models import get_robot  # noqa: E402
+from rrc.models import load_robot  # noqa: E402
 from rrc.recording import blueprint as paths  # noqa: E402
 from rrc.recording.arm_geometry import rotation_matrices  # noqa: E402
 from rrc.recording.recording import record_reach  # noqa: E402
@@ -30,7 +30,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=2, help="arm poses drawn (first, ..., last)")
     args = parser.parse_args(argv)
 
-    robot = get_robot(args.robot)
+    robot = load_robot(args.robot)
     law = make_controller("guarded", robot, task_mask(robot.planar, False))
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "reach.rrd"

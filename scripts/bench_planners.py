@@ -13,7 +13,7 @@ from rrc.law.task import Target
 from rrc.loop.closed_loop import ReachSettings
 from rrc.loop.metrics import summarize
 from rrc.loop.planned_reach import PLANNER_NAMES, plan_reach, prm_settings_for, run_plan
-from rrc.models import get_robot
+from rrc.models import load_robot
 from rrc.scenes.obstacles import load_obstacle_file
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -42,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
         if scene.task is None:
             print(f"{path}: no [task] table, skipped", file=sys.stderr)
             continue
-        robot = get_robot(scene.task.robot)
+        robot = load_robot(scene.task.robot)
         start = (robot.named_configurations[scene.task.start]
                  if isinstance(scene.task.start, str)
                  else None if scene.task.start is None else np.array(scene.task.start))

@@ -14,7 +14,7 @@ import rerun as rr
 from rrc.control.factory import make_controller
 from rrc.law.task import Target, task_mask
 from rrc.loop.closed_loop import ReachRun, ReachSettings, run_reach
-from rrc.models import get_robot
+from rrc.models import load_robot
 from rrc.recording.recording import (
     close_recording,
     log_reach,
@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=15, help="timed pairs, interleaved")
     args = parser.parse_args(argv)
 
-    robot = get_robot(args.robot)
+    robot = load_robot(args.robot)
     position = np.array(args.target + [0.0] * (3 - len(args.target)))
     law = make_controller(args.controller, robot, task_mask(robot.planar, False))
     target = Target(position)

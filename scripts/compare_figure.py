@@ -14,7 +14,7 @@ import numpy as np  # noqa: E402
 from rrc.control.factory import make_controller  # noqa: E402
 from rrc.law.task import Target  # noqa: E402
 from rrc.loop.closed_loop import ReachSettings, run_reach  # noqa: E402
-from rrc.models import get_robot  # noqa: E402
+from rrc.models import load_robot  # noqa: E402
 
 #: The gauntlet's "wrist-cross" reach (scenes/suites/singular_ur5.toml): q5 crosses 0.
 TARGET, RPY = np.array([0.4869, 0.1878, 0.5385]), np.array([0.0, 1.2708, 1.5708])
@@ -28,7 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=3.0, help="timeout per reach [s]")
     args = parser.parse_args(argv)
 
-    robot = get_robot("ur5")
+    robot = load_robot("ur5")
     target = Target.from_rpy(TARGET, RPY)
     figure, (rates, sigmas) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True,
                                            constrained_layout=True)

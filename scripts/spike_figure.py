@@ -15,7 +15,7 @@ from rrc.control.factory import make_controller  # noqa: E402
 from rrc.law.task import Target  # noqa: E402
 from rrc.loop.closed_loop import run_reach  # noqa: E402
 from rrc.loop.events import detect_events  # noqa: E402
-from rrc.models import get_robot  # noqa: E402
+from rrc.models import load_robot  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -24,7 +24,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="docs/spike.png", help="PNG to write")
     args = parser.parse_args(argv)
 
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     target = Target(np.array([1.0, 1.0, 0.0]))
     start = robot.named_configurations["stretched"]
     figure, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True, constrained_layout=True)

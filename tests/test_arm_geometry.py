@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from rrc.common.errors import ModelError
-from rrc.models import ROBOT_NAMES, get_robot
+from rrc.models import ROBOT_NAMES, load_robot
 from rrc.recording.arm_geometry import (
     DEFAULT_RGBA,
     _vertex_normals,
@@ -28,7 +28,7 @@ KINDS = {int(mujoco.mjtGeom.mjGEOM_BOX): "box", int(mujoco.mjtGeom.mjGEOM_CAPSUL
 def test_geometry_moved_by_link_poses_is_the_scenes_geometry(name):
     """At seeded random q, every robot geom of the simulated scene (mesh vertices, primitive
     centres, axes and sizes) equals the link-frame geometry moved by ``link_poses``."""
-    robot = get_robot(name)
+    robot = load_robot(name)
     geometry = arm_geometry(robot)
     simulation = Simulation(robot)
     model, data = simulation.model, simulation.data
@@ -76,7 +76,7 @@ def test_geometry_moved_by_link_poses_is_the_scenes_geometry(name):
 
 @pytest.mark.parametrize("name", ROBOT_NAMES)
 def test_links_are_the_rigid_groups_and_only_the_base_is_fixed(name):
-    robot = get_robot(name)
+    robot = load_robot(name)
     geometry = arm_geometry(robot)
     model = geometry.model
     q = np.random.default_rng(3).uniform(robot.lower, robot.upper, (4, robot.nq))
@@ -93,7 +93,7 @@ def test_links_are_the_rigid_groups_and_only_the_base_is_fixed(name):
 
 @pytest.mark.parametrize("name", ROBOT_NAMES)
 def test_meshes_are_well_formed(name):
-    for link in arm_geometry(get_robot(name)).links:
+    for link in arm_geometry(load_robot(name)).links:
         if link.mesh is None:
             continue
         mesh = link.mesh
@@ -119,15 +119,15 @@ def test_vertex_normals_of_a_tetrahedron_point_outward():
 
 
 def test_colours_default_to_light_grey_and_keep_the_sources():
-    panda = arm_geometry(get_robot("panda"))
+    panda = arm_geometry(load_robot("panda"))
     assert np.all(panda.links[1].mesh.colors == DEFAULT_RGBA)
-    planar2 = arm_geometry(get_robot("planar2"))  # its MJCF colours its capsules
+    planar2 = arm_geometry(load_robot("planar2"))  # its MJCF colours its capsules
     colors = {tuple(link.primitives["capsule"].colors[0]) for link in planar2.links}
     assert len(colors) == 2 and tuple(DEFAULT_RGBA) not in colors
 
 
 def test_a_geom_that_cannot_be_drawn_is_a_model_error(monkeypatch):
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     spec = robot.mujoco_spec()
     spec.worldbody.add_body(name="stand").add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE,
                                                    size=[1, 1, 0.1])

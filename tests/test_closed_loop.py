@@ -12,7 +12,7 @@ from rrc.law.guards import GUARD_NAMES
 from rrc.law.task import Target
 from rrc.loop.closed_loop import ReachSettings, run_reach
 from rrc.loop.metrics import summarize
-from rrc.models import get_robot
+from rrc.models import load_robot
 from tests.failing_controller import FailAt, HugeCommandAt
 
 MEASURED_TOLERANCE = 0.05  # MuJoCo's qvel may exceed the commanded cap by 5% (servo lag)
@@ -20,7 +20,7 @@ MEASURED_TOLERANCE = 0.05  # MuJoCo's qvel may exceed the commanded cap by 5% (s
 
 @pytest.mark.parametrize("robot_name", ["planar2", "panda", "ur5"])
 def test_demo_reach_succeeds_within_bounds(robot_name):
-    robot = get_robot(robot_name)
+    robot = load_robot(robot_name)
     mask = "planar_xy" if robot.planar else "position"
     run = run_reach(make_controller("guarded", robot, mask), Target(robot.demo_target))
     summary = summarize(run)
@@ -40,7 +40,7 @@ def test_demo_reach_succeeds_within_bounds(robot_name):
     ("planar2", "stretched", None),
 ])
 def test_reach_from_exact_singularity(robot_name, start, rpy):
-    robot = get_robot(robot_name)
+    robot = load_robot(robot_name)
     target = Target.from_rpy(robot.demo_target, None if rpy is None else np.array(rpy))
     mask = "planar_xy" if robot.planar else ("pose" if rpy is not None else "position")
     run = run_reach(make_controller("guarded", robot, mask), target,
@@ -54,7 +54,7 @@ def test_reach_from_exact_singularity(robot_name, start, rpy):
 
 
 def test_unreachable_target_converges_to_closest_point_without_oscillating():
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     target = Target([3.0, 0.5, 0.0])
     run = run_reach(make_controller("guarded", robot, "planar_xy"), target,
                     settings=ReachSettings(duration=10.0))
@@ -72,7 +72,7 @@ def test_unreachable_target_converges_to_closest_point_without_oscillating():
 
 
 def test_pinv_through_singularity_spikes_guarded_does_not():
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     target = Target([1.0, 1.0, 0.0])
     start = robot.named_configurations["stretched"]
     pinv = summarize(run_reach(make_controller("pinv", robot, "planar_xy"), target, start))
@@ -83,7 +83,7 @@ def test_pinv_through_singularity_spikes_guarded_does_not():
 
 
 def test_same_reach_twice_gives_the_same_numbers():
-    robot = get_robot("panda")
+    robot = load_robot("panda")
     controller = make_controller("guarded", robot, "pose")
     target = Target.from_rpy(robot.demo_target, np.array([np.pi, 0.0, 0.3]))
     first = run_reach(controller, target)
@@ -100,7 +100,7 @@ def test_trace_columns_are_the_solutions_fields_step_by_step(controller_name):
     # The loop keeps packed rows (guarded: the kernel's; a peer: pack(solve())) and cuts
     # the trace's columns out afterwards; solving again at the recorded states must give
     # the same fields, exactly.
-    robot = get_robot("ur5")
+    robot = load_robot("ur5")
     controller = make_controller(controller_name, robot, "pose")
     target = Target.from_rpy(robot.demo_target, np.array([np.pi, 0.0, 0.3]))
     run = run_reach(controller, target, robot.named_configurations["wrist_singular"])
@@ -127,7 +127,7 @@ def test_trace_columns_are_the_solutions_fields_step_by_step(controller_name):
 @given(seed=st.integers(0, 2**31 - 1), robot_name=st.sampled_from(["panda", "ur5"]),
        pose=st.booleans())
 def test_guarded_loop_never_exceeds_caps_from_random_starts(seed, robot_name, pose):
-    robot = get_robot(robot_name)
+    robot = load_robot(robot_name)
     rng = np.random.default_rng(seed)
     start = rng.uniform(np.maximum(robot.lower, -np.pi), np.minimum(robot.upper, np.pi))
     target = Target.from_rpy(rng.uniform([-0.8, -0.8, 0.0], [0.8, 0.8, 1.0]),
@@ -141,7 +141,7 @@ def test_guarded_loop_never_exceeds_caps_from_random_starts(seed, robot_name, po
 
 def test_target_behind_a_joint_limit_brakes_at_the_limit():
     # (0.1, 0.05) needs the elbow folded past its 2.9 rad limit: the arm must stop there.
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     run = run_reach(make_controller("guarded", robot, "planar_xy"), Target([0.1, 0.05, 0.0]),
                     settings=ReachSettings(duration=6.0))
     summary = summarize(run)
@@ -153,7 +153,7 @@ def test_target_behind_a_joint_limit_brakes_at_the_limit():
 
 
 def _planar2_failing_at(step: int, error: type[BaseException]) -> FailAt:
-    return FailAt(make_controller("guarded", get_robot("planar2"), "planar_xy"), step, error)
+    return FailAt(make_controller("guarded", load_robot("planar2"), "planar_xy"), step, error)
 
 
 def test_an_exception_in_the_loop_carries_the_steps_run():
@@ -166,7 +166,7 @@ def test_an_exception_in_the_loop_carries_the_steps_run():
 
 
 def test_a_run_stopped_before_its_first_step_has_one_neutral_row():
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     run = run_reach(_planar2_failing_at(0, KeyboardInterrupt), Target([1.2, 0.9, 0.0]))
     assert run.end_reason == "interrupted" and run.steps == 1
     assert np.array_equal(run.trace.q[0], robot.home)
@@ -179,7 +179,7 @@ def test_a_mujoco_warning_in_the_run_is_reported_and_fails_the_gate(tmp_path, mo
     from rrc.suite.gate import Bounds, check_bounds
     from rrc.suite.task_file import ReachSpec
 
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     law = make_controller("guarded", robot, "planar_xy")
     target = Target([1.2, 0.8, 0.0])
     settings = ReachSettings(duration=0.2)
@@ -202,12 +202,12 @@ def test_a_simulation_of_another_robot_or_rate_is_refused():
     from rrc.common.errors import InvalidInput
     from rrc.scenes.simulation import Simulation
 
-    law = make_controller("guarded", get_robot("panda"), "position")
+    law = make_controller("guarded", load_robot("panda"), "position")
     target = Target([0.4, 0.2, 0.4])
     with pytest.raises(InvalidInput, match="simulation: simulates ur5; the controller drives "
                                            "panda"):
-        run_reach(law, target, simulation=Simulation(get_robot("ur5")))
+        run_reach(law, target, simulation=Simulation(load_robot("ur5")))
     # 4 ms a control step under a 2 ms law: the acceleration cap and the trace's times lie.
     with pytest.raises(InvalidInput, match="steps 0.004 s per control step; the controller's "
                                            "dt is 0.002 s"):
-        run_reach(law, target, simulation=Simulation(get_robot("panda"), control_dt=0.004))
+        run_reach(law, target, simulation=Simulation(load_robot("panda"), control_dt=0.004))

@@ -10,7 +10,8 @@ from hypothesis import strategies as st
 from rrc.common.errors import InvalidInput, NonFiniteInput, UnknownName
 from rrc.law import guards
 from rrc.law.inverse_policies import POLICY_CODES, damped_gains, inverse_gains
-from rrc.law.params import PARAM_RANGE, POLICY_NAMES, ControllerParams
+from rrc.law.names import POLICY_NAMES
+from rrc.law.params import PARAM_RANGE, ControllerParams
 from rrc.law.resolved_rate import Limits, resolved_rate_step
 from rrc.law.task import Target
 from tests.planar_kinematics import PlanarKinematics
@@ -293,9 +294,9 @@ def test_rotation_error_equals_pinocchio_log3(axis, angle, base):
 
 def test_controller_solve_accepts_lists_and_rejects_wrong_lengths():
     from rrc.control.factory import make_controller
-    from rrc.models import get_robot
+    from rrc.models import load_robot
 
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     controller = make_controller("guarded", robot, "planar_xy")
     solution = controller.solve([0.4, 1.2], Target([1.2, 0.9, 0.0]), [0.0, 0.0])
     assert np.all(np.abs(solution.qdot) <= robot.velocity_caps)

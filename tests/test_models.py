@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from rrc.common.errors import InvalidInput, ModelError, UnknownName
-from rrc.models import ROBOT_NAMES, Kinematics, Robot, example_robot_data, get_robot
+from rrc.models import ROBOT_NAMES, Kinematics, Robot, example_robot_data, load_robot
 from rrc.scenes import Simulation
 
 N_RANDOM = 50
@@ -15,7 +15,7 @@ N_RANDOM = 50
 
 @pytest.fixture(scope="module", params=ROBOT_NAMES)
 def robot(request) -> Robot:
-    return get_robot(request.param)
+    return load_robot(request.param)
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +41,7 @@ def random_configurations(robot: Robot, count: int, seed: int) -> np.ndarray:
 
 def test_unknown_robot_lists_the_names():
     with pytest.raises(UnknownName) as caught:
-        get_robot("kuka")
+        load_robot("kuka")
     assert caught.value.allowed == ROBOT_NAMES
     for name in ROBOT_NAMES:
         assert name in str(caught.value)
@@ -49,18 +49,33 @@ def test_unknown_robot_lists_the_names():
 
 
 def test_get_robot_is_cached_and_read_only(robot):
-    assert get_robot(robot.name) is robot
+    assert load_robot(robot.name) is robot
     with pytest.raises(ValueError):
         robot.home[0] = 1.0
     with pytest.raises(TypeError):
         robot.named_configurations["new"] = robot.home  # type: ignore[index]
 
 
-def test_missing_example_robot_data_is_a_model_error(monkeypatch):
+def test_the_usual_folder_and_the_distribution_file_list_agree(monkeypatch, tmp_path):
+    example_robot_data.share_dir.cache_clear()
+    usual = example_robot_data.share_dir()
+    monkeypatch.setattr(example_robot_data.sysconfig, "get_paths",
+                        lambda: {"purelib": str(tmp_path)})  # not there: the file list
+    example_robot_data.share_dir.cache_clear()
+    try:
+        assert example_robot_data.share_dir() == usual
+    finally:
+        monkeypatch.undo()
+        example_robot_data.share_dir.cache_clear()
+
+
+def test_missing_example_robot_data_is_a_model_error(monkeypatch, tmp_path):
     def not_installed(name):
         raise metadata.PackageNotFoundError(name)
 
     example_robot_data.share_dir.cache_clear()
+    monkeypatch.setattr(example_robot_data.sysconfig, "get_paths",
+                        lambda: {"purelib": str(tmp_path)})
     monkeypatch.setattr(example_robot_data.metadata, "distribution", not_installed)
     try:
         with pytest.raises(ModelError, match="pip install example-robot-data"):
@@ -77,7 +92,7 @@ def test_missing_robot_file_is_a_model_error():
 
 
 def test_robot_validates_its_fields():
-    planar = get_robot("planar2")
+    planar = load_robot("planar2")
     fields = {name: getattr(planar, name) for name in planar.__dataclass_fields__}
     with pytest.raises(InvalidInput, match="velocity_caps"):
         Robot(**{**fields, "velocity_caps": np.array([2.0, 0.0])})
@@ -91,7 +106,7 @@ def test_robot_validates_its_fields():
 
 
 def test_published_caps():
-    panda, ur5, planar = get_robot("panda"), get_robot("ur5"), get_robot("planar2")
+    panda, ur5, planar = load_robot("panda"), load_robot("ur5"), load_robot("planar2")
     np.testing.assert_array_equal(panda.velocity_caps, [2.175] * 4 + [2.61] * 3)
     np.testing.assert_array_equal(panda.acceleration_caps, [15, 7.5, 10, 12.5, 15, 20, 20])
     np.testing.assert_array_equal(ur5.velocity_caps, [np.pi] * 6)
@@ -125,7 +140,7 @@ def test_home_is_not_singular(robot, kinematics):
 
 
 def test_planar2_stretched():
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     position, _ = Kinematics(robot).tcp_pose([0.0, 0.0])
     np.testing.assert_allclose(position, [2.0, 0.0, 0.0], atol=1e-12)
     jacobian = Kinematics(robot).tcp_jacobian([0.0, 0.0])
@@ -182,7 +197,7 @@ def test_same_mass_in_both_models(robot):
 
 
 def test_panda_fingers_locked_but_kept():
-    robot = get_robot("panda")
+    robot = load_robot("panda")
     model = robot.pinocchio_model()
     assert not model.existJointName("panda_finger_joint1")
     assert model.existFrame("panda_leftfinger")

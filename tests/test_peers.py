@@ -11,11 +11,12 @@ from rrc.common.errors import InvalidInput, NonFiniteInput, UnknownName
 from rrc.control.factory import make_controller
 from rrc.control.names import CONTROLLER_NAMES
 from rrc.control.peers.servo import ServoParams, singularity_scale
+from rrc.law.names import TASK_ROWS
 from rrc.law.svd import jacobian_svd
-from rrc.law.task import TASK_ROWS, Target, task_error
+from rrc.law.task import Target, task_error
 from rrc.loop.closed_loop import ReachSettings, run_reach
 from rrc.loop.metrics import summarize
-from rrc.models import Kinematics, get_robot
+from rrc.models import Kinematics, load_robot
 
 PEERS = ("mink", "servo")
 PLANAR_UPPER_Q2 = 2.9  # planar2's joint2 limit [rad] (models/planar2.xml)
@@ -32,7 +33,7 @@ def _condition(kinematics, q, rows):
 
 @pytest.fixture(scope="module")
 def planar():
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     return robot, Kinematics(robot)
 
 
@@ -51,7 +52,7 @@ def planar_mink(planar):
 @pytest.mark.parametrize("robot_name", ["planar2", "panda", "ur5"])
 @pytest.mark.parametrize("name", PEERS)
 def test_peer_reaches_demo_target_within_caps(name, robot_name):
-    robot = get_robot(robot_name)
+    robot = load_robot(robot_name)
     run = run_reach(make_controller(name, robot, _mask(robot)), Target(robot.demo_target))
     summary = summarize(run)
     assert summary["controller"] == name
@@ -72,7 +73,7 @@ def test_peer_reaches_demo_target_within_caps(name, robot_name):
 
 @pytest.mark.parametrize("name", PEERS)
 def test_peer_reaches_a_pose(name):
-    robot = get_robot("panda")
+    robot = load_robot("panda")
     target = Target.from_rpy(robot.demo_target, np.array([np.pi, 0.0, 0.0]))
     summary = summarize(run_reach(make_controller(name, robot, "pose"), target))
     assert summary["success"]
@@ -97,7 +98,7 @@ def test_peer_rejects_non_finite_inputs(name, planar):
                                              st.floats(-1e-3, 1e-3)),
        x=st.floats(-2.5, 2.5), y=st.floats(-2.5, 2.5))
 def test_peer_never_returns_nan(name, q1, q2, x, y):
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     controller = _cached(name)
     solution = controller.solve(np.array([q1, q2]), Target([x, y, 0.0]), np.zeros(2))
     for field in (solution.qdot, solution.qdot_demanded, solution.sigma, solution.twist):
@@ -111,14 +112,14 @@ _CONTROLLERS: dict[str, object] = {}
 
 def _cached(name):
     if name not in _CONTROLLERS:
-        _CONTROLLERS[name] = make_controller(name, get_robot("planar2"), "planar_xy")
+        _CONTROLLERS[name] = make_controller(name, load_robot("planar2"), "planar_xy")
     return _CONTROLLERS[name]
 
 
 # --- Selection and parameters -------------------------------------------------------------
 
 def test_peers_are_selectable_and_check_their_overrides():
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     assert set(PEERS) <= set(CONTROLLER_NAMES)
     servo = make_controller("servo", robot, "planar_xy", lower_singularity_threshold=10.0,
                             velocity_caps=np.array([1.0, 1.0]))
@@ -133,7 +134,7 @@ def test_peers_are_selectable_and_check_their_overrides():
     with pytest.raises(InvalidInput, match="hard_stop"):
         make_controller("servo", robot, "planar_xy", hard_stop_singularity_threshold=10.0)
     with pytest.raises(InvalidInput, match="planar"):
-        make_controller("mink", get_robot("panda"), "planar_xy")
+        make_controller("mink", load_robot("panda"), "planar_xy")
     with pytest.raises(InvalidInput, match="gain"):  # mink's per-step gain must stay <= 1
         make_controller("mink", robot, "planar_xy", gain=600.0)
     with pytest.raises(UnknownName):
@@ -141,7 +142,7 @@ def test_peers_are_selectable_and_check_their_overrides():
 
 
 def test_pose_task_needs_an_orientation():
-    robot = get_robot("panda")
+    robot = load_robot("panda")
     for name in PEERS:
         with pytest.raises(InvalidInput, match="orientation"):
             make_controller(name, robot, "pose").solve(robot.home, Target(robot.demo_target),
@@ -152,7 +153,7 @@ def test_pose_task_needs_an_orientation():
 
 def test_servo_far_from_singularities_is_the_undamped_pseudo_inverse():
     for robot_name in ("planar2", "panda", "ur5"):
-        robot = get_robot(robot_name)
+        robot = load_robot(robot_name)
         for mask in (("planar_xy",) if robot.planar else ("position", "pose")):
             kinematics = Kinematics(robot)
             position, rotation, jacobian = kinematics.update(robot.home)

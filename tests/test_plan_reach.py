@@ -30,7 +30,7 @@ from rrc.loop.planned_reach import (
     run_plan,
     run_planned_reach,
 )
-from rrc.models import get_robot
+from rrc.models import load_robot
 from rrc.planners.path import NoPathReason
 from rrc.scenes.obstacles import load_obstacle_file
 from rrc.scenes.simulation import Simulation
@@ -54,7 +54,7 @@ TASKS = [
 @functools.cache
 def _task(scene: str):
     loaded = load_obstacle_file(OBSTACLES / f"{scene}.toml")
-    robot = get_robot(loaded.task.robot)
+    robot = load_robot(loaded.task.robot)
     start = loaded.task.start
     start = robot.named_configurations[start] if isinstance(start, str) else np.array(start)
     return robot, start, Target(np.array(loaded.task.target)), loaded.obstacles
@@ -164,18 +164,18 @@ def test_no_path_is_named_and_runs_nothing():
 
 
 def test_unreachable_target_is_named():
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     plan = plan_reach(robot, Target(np.array([3.0, 0.0, 0.0])), None, (), "prm")
     assert not plan.success and plan.reason.startswith("goal unreachable")
 
 
 def test_unknown_planner_lists_the_names():
     with pytest.raises(InvalidInput, match="visibility, vcd, prm"):
-        plan_reach(get_robot("planar2"), Target(np.array([1.0, 1.0, 0.0])), None, (), "rrt")
+        plan_reach(load_robot("planar2"), Target(np.array([1.0, 1.0, 0.0])), None, (), "rrt")
 
 
 def test_run_reach_continues_without_reset():
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     simulation = Simulation(robot)
     controller = make_controller("guarded", robot, "planar_xy")
     first = run_reach(controller, Target(np.array([1.2, 0.9, 0.0])),

@@ -10,7 +10,7 @@ import pytest
 
 from rrc.cli import main
 from rrc.common.errors import InvalidInput
-from rrc.models import get_robot
+from rrc.models import load_robot
 from rrc.scenes.obstacles import (
     OBSTACLE_BODY,
     BoxObstacle,
@@ -94,7 +94,7 @@ def test_names_default_to_kind_and_index(tmp_path):
 def test_committed_files_load_with_a_task_and_compile_without_warnings(path):
     scene = load_obstacle_file(path)
     assert scene.obstacles and scene.task is not None
-    robot = get_robot(scene.task.robot)
+    robot = load_robot(scene.task.robot)
     model = compile_scene(robot, obstacles=scene.obstacles)
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, 0)
@@ -104,7 +104,7 @@ def test_committed_files_load_with_a_task_and_compile_without_warnings(path):
 
 
 def test_obstacles_are_named_colliding_geoms_on_a_static_body():
-    robot = get_robot("panda")
+    robot = load_robot("panda")
     obstacles = (BoxObstacle("crate", (0.5, 0.2, 0.3), (0.1, 0.2, 0.3)),
                  PrismObstacle("ell", ((0.0, 0.5), (0.4, 0.5), (0.4, 0.6), (0.1, 0.6),
                                        (0.1, 0.9), (0.0, 0.9)), (0.1, 0.4)))
@@ -137,6 +137,6 @@ def test_obstacles_are_named_colliding_geoms_on_a_static_body():
 
 
 def test_no_obstacles_leaves_the_scene_unchanged():
-    robot = get_robot("ur5")
+    robot = load_robot("ur5")
     assert build_scene(robot, obstacles=None).to_xml() == build_scene(robot).to_xml()
     assert build_scene(robot, obstacles=()).to_xml() == build_scene(robot).to_xml()

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from rrc.common.errors import InvalidInput
-from rrc.models import get_robot
+from rrc.models import load_robot
 from rrc.planners.path import NoPathReason
 from rrc.planners.prm import (
     RESOLUTION,
@@ -32,7 +32,7 @@ SMALL = PrmSettings(samples=150, max_samples=450, seed=3)
 
 @pytest.fixture(scope="module")
 def panda():
-    return get_robot("panda")
+    return load_robot("panda")
 
 
 @pytest.fixture(scope="module")
@@ -54,14 +54,14 @@ def panda_goal(panda, panda_checker):
 def test_no_self_pair_is_excluded_at_home_and_home_is_free(name):
     # Measured: no robot geom pair touches at home, so nothing beyond MuJoCo's own
     # parent-child filter is excluded; home is free with the clearance.
-    checker = CollisionChecker(get_robot(name))
+    checker = CollisionChecker(load_robot(name))
     assert checker.excluded_pairs == ()
-    assert checker.is_free(get_robot(name).home)
+    assert checker.is_free(load_robot(name).home)
 
 
 @pytest.mark.parametrize("name", ["panda", "ur5"])
 def test_checker_agrees_with_mj_forward_on_a_fresh_data(name):
-    robot = get_robot(name)
+    robot = load_robot(name)
     checker = CollisionChecker(robot, clearance=0.0)
     model = compile_scene(robot)
     data = mujoco.MjData(model)
@@ -137,7 +137,7 @@ def test_outside_the_joint_limits_is_a_named_no_path(panda, panda_checker):
 
 
 def test_goal_on_another_island_is_a_named_no_path():
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     checker = CollisionChecker(robot, PLANAR_SPLIT)
     start, goal = np.array([0.8, 0.5]), np.array([-0.8, 0.5])
     assert checker.is_free(start) and checker.is_free(goal)
@@ -150,7 +150,7 @@ def test_goal_on_another_island_is_a_named_no_path():
 
 
 def test_direct_segment_skips_the_roadmap():
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     result = plan_prm(CollisionChecker(robot), robot.home, robot.home + 0.3)
     assert result.success and len(result.waypoints) == 2 and len(result.nodes) == 0
 
@@ -162,14 +162,14 @@ def test_non_convex_prism_is_cut_into_convex_geoms():
                (2.15, -0.15), (1.5, -0.15))
     prism = PrismObstacle("u", u_shape, (-0.1, 0.1))
     assert len(prism.convex_pieces()) >= 2
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     checker = CollisionChecker(robot, (prism,), clearance=0.0)
     assert checker.is_free([0.0, 0.0])  # stretched along +x, inside the notch
     assert not checker.is_free([0.12, 0.0])  # through the U's upper arm
 
 
 def test_min_sigma_makes_singular_configurations_not_free():
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     checker = CollisionChecker(robot, min_sigma=0.02)
     assert not checker.is_free([0.3, 0.0])  # stretched: sigma_min = 0
     assert "singularity" in checker.why_not_free([0.3, 0.0])
@@ -191,6 +191,6 @@ def test_settings_are_validated():
     with pytest.raises(InvalidInput, match="resolution"):
         PrmSettings(resolution=-0.1)
     with pytest.raises(InvalidInput, match="clearance"):
-        CollisionChecker(get_robot("planar2"), clearance=float("nan"))
+        CollisionChecker(load_robot("planar2"), clearance=float("nan"))
     with pytest.raises(InvalidInput, match="start"):
-        plan_prm(CollisionChecker(get_robot("planar2")), [0.0], [0.0, 0.0])
+        plan_prm(CollisionChecker(load_robot("planar2")), [0.0], [0.0, 0.0])

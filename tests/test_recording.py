@@ -21,7 +21,7 @@ from rrc.law.task import Target
 from rrc.loop import closed_loop
 from rrc.loop.closed_loop import ReachTrace
 from rrc.loop.events import detect_events
-from rrc.models import get_robot
+from rrc.models import load_robot
 from rrc.recording import blueprint as paths
 from rrc.recording import recording
 from rrc.recording.arm_geometry import arm_geometry, link_poses
@@ -77,7 +77,7 @@ def _events(path: Path) -> list[tuple[int, str, str]]:
 
 
 def _record(tmp_path: Path, name: str, start: str | None, target, **kwargs):
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     law = make_controller(name, robot, "planar_xy")
     path = tmp_path / f"{name}-{start}.rrd"
     start_q = robot.named_configurations[start] if start else None
@@ -97,7 +97,7 @@ def singular_guarded(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def far_guarded(tmp_path_factory):
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     return _record(tmp_path_factory.mktemp("far"), "guarded", None, robot.demo_target[:2])
 
 
@@ -219,7 +219,7 @@ def test_3d_frames_are_decimated_and_follow_the_trace(singular_guarded):
     assert np.array_equal(steps, expected)
     np.testing.assert_allclose(np.array(tcp).reshape(-1, 3), run.trace.tcp_position[expected],
                                atol=1e-6)  # float32 in 3D
-    geometry = arm_geometry(get_robot("planar2"))
+    geometry = arm_geometry(load_robot("planar2"))
     positions, quaternions = link_poses(geometry, run.trace.q[expected])
     for i, link in enumerate(geometry.links):  # each link moved by its pose, every frame
         entity = paths.link_entity(link.body)
@@ -239,7 +239,7 @@ def test_3d_frames_are_decimated_and_follow_the_trace(singular_guarded):
 def test_link_geometry_is_stored_once_in_the_link_frame(singular_guarded):
     """planar2's capsules: rerun's run from their origin along +z, MuJoCo's are centred."""
     path = singular_guarded[0]
-    geometry = arm_geometry(get_robot("planar2"))
+    geometry = arm_geometry(load_robot("planar2"))
     static = {chunk.entity_path: chunk.to_record_batch() for chunk in RrdReader(path).stream()
               if chunk.is_static}
     for link in geometry.links:
@@ -263,7 +263,7 @@ def test_link_geometry_is_stored_once_in_the_link_frame(singular_guarded):
 
 def test_a_mujoco_warning_ends_the_event_log_as_an_error(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # MuJoCo logs its warning to ./MUJOCO_LOG.TXT
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     law = make_controller("guarded", robot, "planar_xy")
     path = tmp_path / "warned.rrd"
     run = recording.record_reach(path, HugeCommandAt(law, 5), Target([1.2, 0.8, 0.0]),
@@ -275,7 +275,7 @@ def test_a_mujoco_warning_ends_the_event_log_as_an_error(tmp_path, monkeypatch):
 
 
 def test_a_panda_recording_holds_its_meshes_and_a_fixed_base(tmp_path):
-    robot = get_robot("panda")
+    robot = load_robot("panda")
     law = make_controller("guarded", robot, "position")
     path = tmp_path / "panda.rrd"
     run = recording.record_reach(path, law, Target(robot.demo_target),
@@ -421,7 +421,7 @@ def test_a_file_that_cannot_be_created_is_one_line_on_the_real_stderr(capfd):
 
 
 def test_recording_id_is_deterministic():
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     law = make_controller("guarded", robot, "planar_xy")
     target = Target(np.array([1.0, 1.0, 0.0]))
     first = recording.recording_id(law, target, None, None)

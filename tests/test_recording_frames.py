@@ -11,7 +11,7 @@ from rrc.control.factory import make_controller
 from rrc.law.task import Target
 from rrc.loop.closed_loop import ReachTrace, run_reach
 from rrc.loop.events import detect_events, episodes
-from rrc.models import Kinematics, get_robot
+from rrc.models import Kinematics, load_robot
 from rrc.recording.batch_kinematics import BatchKinematics
 from rrc.recording.reach_frames import (
     ELLIPSOID_JOINT_STEP,
@@ -27,7 +27,7 @@ WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 @pytest.mark.parametrize("name", ["planar2", "panda", "ur5"])
 def test_batch_kinematics_matches_pinocchio(name):
-    robot = get_robot(name)
+    robot = load_robot(name)
     kinematics = Kinematics(robot)
     model, data = kinematics.model, kinematics.data
     rng = np.random.default_rng(7)
@@ -69,7 +69,7 @@ def test_ellipsoid_axes_are_a_rotation_and_reproduce_the_jacobian(rows):
 
 
 def test_frames_of_a_planar_reach_use_the_recorded_sigma():
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     law = make_controller("guarded", robot, "planar_xy")
     run = run_reach(law, Target(np.array([1.0, 1.0, 0.0])), robot.named_configurations["stretched"])
     frames = compute_frames(run, law.kinematics, 10, law.limits, law.params)

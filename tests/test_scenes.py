@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from rrc.common.errors import InvalidInput
-from rrc.models import ROBOT_NAMES, Robot, get_robot
+from rrc.models import ROBOT_NAMES, Robot, load_robot
 from rrc.scenes import build_scene, compile_scene
 from rrc.scenes.arm import ARMATURE, SERVO_BANDWIDTH
 from rrc.scenes.scene import PREFIX, TIMESTEP
@@ -13,7 +13,7 @@ from rrc.scenes.scene import PREFIX, TIMESTEP
 
 @pytest.fixture(scope="module", params=ROBOT_NAMES)
 def robot(request) -> Robot:
-    return get_robot(request.param)
+    return load_robot(request.param)
 
 
 @pytest.fixture(scope="module")
@@ -101,7 +101,7 @@ def test_table_where_it_fits(robot, model):
 
 
 def test_panda_meshes_load_and_fingers_are_welded():
-    model = compile_scene(get_robot("panda"))
+    model = compile_scene(load_robot("panda"))
     assert model.nmesh == 9 and model.neq == 0
     assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, PREFIX + "panda_finger_joint1") == -1
     finger = model.body(PREFIX + "panda_leftfinger")
@@ -136,7 +136,7 @@ SRDFS = {"panda": "panda_description/srdf/panda.srdf", "ur5": "ur_description/sr
 
 @pytest.mark.parametrize("name", sorted(SRDFS))
 def test_scene_excludes_exactly_the_srdf_collision_matrix(name):
-    robot = get_robot(name)
+    robot = load_robot(name)
     model = compile_scene(robot)
     pairs = {frozenset((PREFIX + a, PREFIX + b)) for a, b in robot.disabled_collisions}
     assert len(pairs) == len(robot.disabled_collisions) > 0
@@ -152,7 +152,7 @@ def test_panda_never_pairs_never_touch_so_excluding_them_changes_no_contact():
 
     from rrc.models import example_robot_data
 
-    robot = get_robot("panda")
+    robot = load_robot("panda")
     root = ElementTree.parse(example_robot_data.robot_file(SRDFS["panda"])).getroot()
     never = {frozenset((PREFIX + e.get("link1"), PREFIX + e.get("link2")))
              for e in root.iter("disable_collisions") if e.get("reason") == "Never"}

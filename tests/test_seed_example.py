@@ -6,11 +6,11 @@ import numpy as np
 
 from rrc.cli import main
 from rrc.law.svd import jacobian_svd, null_space_basis
-from rrc.models import Kinematics, get_robot
+from rrc.models import Kinematics, load_robot
 
 
 def _xy_jacobian_at_zero() -> np.ndarray:
-    _, _, jacobian = Kinematics(get_robot("planar2")).update(np.zeros(2))
+    _, _, jacobian = Kinematics(load_robot("planar2")).update(np.zeros(2))
     return jacobian[:2]
 
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from rrc.common.errors import InvalidInput, NonFiniteInput
-from rrc.models import ROBOT_NAMES, Kinematics, Robot, get_robot
+from rrc.models import ROBOT_NAMES, Kinematics, Robot, load_robot
 from rrc.scenes import Simulation
 from rrc.scenes.arm import SERVO_BANDWIDTH, SERVO_DAMPING_RATIO
 from rrc.scenes.simulation import _selector
@@ -15,7 +15,7 @@ DURATION = 0.3  # [s]
 
 @pytest.fixture(scope="module", params=ROBOT_NAMES)
 def robot(request) -> Robot:
-    return get_robot(request.param)
+    return load_robot(request.param)
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +24,7 @@ def simulation(robot) -> Simulation:
 
 
 def test_control_dt_must_be_a_positive_multiple_of_the_timestep():
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     for bad in (0.0, -0.002, 0.003, 0.001, float("nan")):
         with pytest.raises(InvalidInput, match="control_dt"):
             Simulation(robot, control_dt=bad)
@@ -125,7 +125,7 @@ def test_no_contacts_at_home_nor_at_the_named_configurations(robot, simulation):
 
 @pytest.mark.parametrize(("name", "joint", "angle"), [("panda", 1, 0.5), ("ur5", 1, -0.97)])
 def test_arm_contacts_name_the_table(name, joint, angle):
-    robot = get_robot(name)
+    robot = load_robot(name)
     simulation = Simulation(robot)
     q = robot.home.copy()
     q[joint] = angle  # leans the arm forward into the table

@@ -69,11 +69,11 @@ def test_committed_suites_cover_what_the_issue_asks():
     reaches = [(suite.robot, reach) for suite in suites for reach in suite.reaches]
     assert len(reaches) >= 40
     assert {robot for robot, _ in reaches} == {"planar2", "panda", "ur5"}
-    from rrc.models import get_robot
+    from rrc.models import load_robot
 
     for name in ("planar2", "panda", "ur5"):  # every exact singular configuration is a start
         used = {reach.start_label for robot, reach in reaches if robot == name}
-        assert set(get_robot(name).named_configurations) <= used, name
+        assert set(load_robot(name).named_configurations) <= used, name
     expectations = [reach.expect for _, reach in reaches]
     assert expectations.count("closest") >= 8 and expectations.count("hold") >= 8
     assert sum(reach.limit_within is not None for _, reach in reaches) >= 6

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
+from rrc.law.names import TASK_ROWS
 from rrc.law.svd import jacobian_svd
-from rrc.law.task import TASK_ROWS
-from rrc.models import Kinematics, get_robot
+from rrc.models import Kinematics, load_robot
 from rrc.suite.task_file import load_suites
 
 SUITES = Path(__file__).resolve().parents[1] / "scenes" / "suites"
@@ -29,7 +29,7 @@ CLOSEST = [pytest.param(robot, reach, id=f"{robot}-{reach.name}") for robot, rea
 
 def _distance_to_workspace(robot_name: str, target: np.ndarray, starts: int = 16) -> float:
     """min |p(q) - target| over the joint limits: bounded least squares from seeded starts."""
-    robot = get_robot(robot_name)
+    robot = load_robot(robot_name)
     kinematics = Kinematics(robot)
     rng = np.random.default_rng(0)
     low, high = np.maximum(robot.lower, -np.pi), np.minimum(robot.upper, np.pi)
@@ -55,7 +55,7 @@ def test_stated_residual_is_the_distance_to_the_workspace(robot, reach):
 @pytest.mark.parametrize("robot,label", sorted({(r, reach.start_label) for r, reach in REACHES
                                                 if reach.sigma_below == 1e-9}))
 def test_singular_starts_are_exactly_singular(robot, label):
-    arm = get_robot(robot)
+    arm = load_robot(robot)
     _, _, jacobian = Kinematics(arm).update(arm.named_configurations[label])
     rows = TASK_ROWS["planar_xy" if arm.planar else "pose"]
     assert jacobian_svd(jacobian[list(rows)]).sigma[-1] < 1e-9

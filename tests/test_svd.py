@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from rrc.law.svd import bidiagonal_svd, decompose, jacobian_svd
-from rrc.models import Kinematics, get_robot
+from rrc.models import Kinematics, load_robot
 
 SHAPES = st.tuples(st.integers(1, 7), st.integers(1, 8))
 ENTRIES = st.floats(-10.0, 10.0, allow_nan=False, allow_infinity=False)
@@ -75,7 +75,7 @@ def test_jacobian_svd_is_square_and_spans_the_null_space(a):
 def test_singular_values_at_named_singularities_are_tiny_and_relative(name):
     # At an exact singularity dgesvj's smallest singular value is at rounding level
     # (never a spurious 1e-8 from squaring), and the vectors stay orthonormal.
-    robot = get_robot(name)
+    robot = load_robot(name)
     kinematics = Kinematics(robot)
     for q in robot.named_configurations.values():
         jacobian = kinematics.update(q)[2]
@@ -97,3 +97,30 @@ def test_entries_far_from_one_are_rescaled_exactly(magnitude):
     assert np.allclose(Vt @ Vt.T, np.eye(3), atol=1e-12)
     assert np.allclose(np.abs(U), np.abs(reference_U), atol=1e-5)
     assert np.allclose(np.abs(Vt), np.abs(reference_Vt), atol=1e-5)
+
+
+LAPACK_SCRIPT = """
+import sys
+from rrc.law import lapack
+dgesvj = lapack.address("dgesvj")
+import numba.np.arraymath  # numba's array library imports cython_blas by name
+print("scipy.linalg" in sys.modules)
+import scipy.linalg
+from numba.extending import get_cython_function_address
+assert get_cython_function_address("scipy.linalg.cython_lapack", "dgesvj") == dgesvj
+assert scipy.linalg.cython_lapack is sys.modules["scipy.linalg.cython_lapack"]
+assert scipy.linalg.cython_blas is sys.modules["scipy.linalg.cython_blas"]
+import numpy as np
+assert np.allclose(scipy.linalg.svd(np.diag([3.0, 2.0]))[1], [3.0, 2.0])
+print("ok")
+"""
+
+
+def test_lapack_loads_without_scipy_linalg_and_scipy_linalg_still_works_after():
+    """The law's LAPACK is SciPy's (same addresses); ``scipy.linalg`` is intact when imported."""
+    import subprocess
+    import sys
+
+    process = subprocess.run([sys.executable, "-c", LAPACK_SCRIPT], capture_output=True,
+                             text=True, check=False)
+    assert process.stdout.split() == ["False", "ok"], process.stderr

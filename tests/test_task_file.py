@@ -11,7 +11,7 @@ import pytest
 
 from rrc.cli import main
 from rrc.common.errors import InvalidInput, TaskFileError
-from rrc.models import get_robot
+from rrc.models import load_robot
 from rrc.suite.task_file import load_suite, load_suites, planar_residual
 
 SUITES = Path(__file__).resolve().parents[1] / "scenes" / "suites"
@@ -77,7 +77,7 @@ def test_controller_override_replaces_the_files(tmp_path):
 
 
 def test_planar_residual_is_the_distance_to_the_annulus():
-    robot = get_robot("planar2")
+    robot = load_robot("planar2")
     p = np.array([3.0, 0.5, 0.0])
     closest = 2.0 * p / np.linalg.norm(p)
     assert planar_residual(robot, p) == pytest.approx(np.linalg.norm(p - closest), abs=1e-12)

@@ -40,7 +40,7 @@ from rrc.control.factory import make_controller
 from rrc.control.names import CONTROLLER_NAMES
 from rrc.law.task import Target
 from rrc.loop.closed_loop import run_reach
-from rrc.models import get_robot
+from rrc.models import load_robot
 from rrc.scenes import SUITES_FOLDER
 from rrc.scenes.simulation import Simulation
 
@@ -65,7 +65,7 @@ def machine() -> dict[str, Any]:
 
 
 def _target(robot_name: str, mask: str) -> Target:
-    robot = get_robot(robot_name)
+    robot = load_robot(robot_name)
     if mask == "pose":
         return Target.from_rpy(robot.demo_target, np.array([np.pi, 0.0, 0.0]))
     return Target(robot.demo_target)
@@ -93,7 +93,7 @@ def step_times(robot_name: str, mask: str, repeats: int = 15, configurations: in
     The configurations come from a guarded reach to the demo target, so every
     controller is timed on the same, realistic states.
     """
-    robot = get_robot(robot_name)
+    robot = load_robot(robot_name)
     target = _target(robot_name, mask)
     run = run_reach(make_controller("guarded", robot, mask), target)
     picks = np.linspace(0, run.steps - 1, configurations).astype(int)
@@ -158,7 +158,7 @@ def loop_rate(robot_name: str = "panda", repeats: int = 5) -> dict[str, float]:
     """
     from rrc.recording.recording import record_reach, release_threads
 
-    robot = get_robot(robot_name)
+    robot = load_robot(robot_name)
     controller = make_controller("guarded", robot, "position")
     target = Target(robot.demo_target)
     simulation = Simulation(robot, control_dt=controller.params.dt)

@@ -20,8 +20,10 @@ from rrc.common.errors import RrcError
 def build_parser() -> Parser:
     """The ``rrc`` argument parser."""
     from rrc.cli import bench, inspect, reach, suite
+    from rrc.common.version import __version__
 
     parser = Parser(prog="rrc", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"rrc {__version__}")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     for command in (reach, inspect, suite, bench):
         command.add_parser(commands)

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
-from typing import NoReturn
-
-import numpy as np
+from typing import TYPE_CHECKING, NoReturn
 
 from rrc.common.errors import InvalidInput
+
+if TYPE_CHECKING:
+    import numpy as np
 
 EXIT_REACHED, EXIT_NOT_REACHED, EXIT_BAD_INPUT = 0, 1, 2
 #: Ctrl-C outside a reach's loop (or during a suite): one line on stderr, 128 + SIGINT.
@@ -31,6 +32,8 @@ def floats(field: str, values: Sequence[str] | None) -> np.ndarray | None:
     """
     if values is None:
         return None
+    import numpy as np
+
     try:
         array = np.array([float(v) for v in values])
     except ValueError:

@@ -5,15 +5,13 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-import numpy as np
-
 from rrc.cli.arguments import floats
 from rrc.common.errors import InvalidInput
 
 
 def add_parser(commands: Any) -> None:
     """Register ``rrc inspect`` on the ``rrc`` subcommands."""
-    from rrc.law.task import TASK_ROWS
+    from rrc.law.names import TASK_ROWS
     from rrc.models import ROBOT_NAMES
 
     inspect = commands.add_parser("inspect", help="print the Jacobian SVD at a configuration")
@@ -29,11 +27,11 @@ def add_parser(commands: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``rrc inspect``; returns the exit code."""
+    from rrc.law.names import TASK_ROWS
     from rrc.law.svd import condition_number, jacobian_svd, manipulability, null_space_basis
-    from rrc.law.task import TASK_ROWS
-    from rrc.models import Kinematics, get_robot
+    from rrc.models import Kinematics, load_robot
 
-    robot = get_robot(args.robot)
+    robot = load_robot(args.robot)
     q = floats("--q", args.q)
     if q.shape != (robot.nq,):
         raise InvalidInput("--q", f"needs {robot.nq} joint positions [rad] for {robot.name} "
@@ -44,6 +42,8 @@ def run(args: argparse.Namespace) -> int:
     jacobian = jacobian_full[list(TASK_ROWS[mask])]
     svd = jacobian_svd(jacobian)
     null = null_space_basis(svd, args.eps)
+    import numpy as np
+
     with np.printoptions(precision=6, suppress=True, linewidth=120):
         print(f"robot {robot.name}, TCP frame {robot.tcp_frame}, task rows {mask} "
               f"{list(TASK_ROWS[mask])}")

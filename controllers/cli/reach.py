@@ -4,19 +4,20 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from rrc.cli.arguments import EXIT_NOT_REACHED, EXIT_REACHED, floats
 from rrc.common.errors import InvalidInput
 from rrc.common.files import output_file, write_json_atomic
 
+if TYPE_CHECKING:
+    import numpy as np
+
 
 def add_parser(commands: Any) -> None:
     """Register ``rrc reach`` on the ``rrc`` subcommands."""
     from rrc.control.names import CONTROLLER_NAMES
-    from rrc.law.params import POLICY_NAMES
+    from rrc.law.names import POLICY_NAMES
     from rrc.models import ROBOT_NAMES
 
     reach = commands.add_parser("reach", help="run one headless reach in MuJoCo")
@@ -49,6 +50,8 @@ def add_parser(commands: Any) -> None:
 
 def _target_position(robot_planar: bool, values: np.ndarray) -> np.ndarray:
     if robot_planar and values.size == 2:
+        import numpy as np
+
         return np.append(values, 0.0)
     if values.size != 3:
         allowed = "2 or 3 numbers (x y [z]) [m]" if robot_planar else "3 numbers x y z [m]"
@@ -62,9 +65,9 @@ def run(args: argparse.Namespace) -> int:
     from rrc.law.task import Target, task_mask
     from rrc.loop.closed_loop import ReachSettings, run_reach
     from rrc.loop.metrics import summarize
-    from rrc.models import get_robot
+    from rrc.models import load_robot
 
-    robot = get_robot(args.robot)
+    robot = load_robot(args.robot)
     target_values = floats("--target", args.target)
     position = (robot.demo_target if target_values is None
                 else _target_position(robot.planar, target_values))
@@ -81,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     if args.policy is not None:
         overrides["policy"] = args.policy
     if args.rate is not None:
-        if not args.rate > 0 or not np.isfinite(args.rate):
+        if not (0 < args.rate < float("inf")):
             raise InvalidInput("--rate", f"must be > 0 [Hz] (got {args.rate})")
         overrides["dt"] = 1.0 / args.rate
     controller = make_controller(args.controller, robot, mask, **overrides)

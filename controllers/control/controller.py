@@ -15,8 +15,14 @@ from typing import Protocol
 import numpy as np
 
 from rrc.common.errors import InvalidInput
+from rrc.law.kernel_cache import announce_compile
 from rrc.law.params import ControllerParams
-from rrc.law.resolved_rate import Limits, resolved_rate_row, resolved_rate_step
+from rrc.law.resolved_rate import (
+    Limits,
+    law_kernel_ready,
+    resolved_rate_row,
+    resolved_rate_step,
+)
 from rrc.law.solution import Solution, pack
 from rrc.law.task import Target
 from rrc.models import Kinematics, Robot
@@ -84,6 +90,8 @@ class ResolvedRateController:
         # (Arrays of the same kinds as in the loop: q and qdot_prev writable.)
         home = np.array(robot.home)
         position, rotation = self.kinematics.tcp_pose(home)
+        if not law_kernel_ready():
+            announce_compile()
         self.solve(home, Target(position, rotation), np.zeros(n))
 
     def solve(self, q: np.ndarray, target: Target, qdot_prev: np.ndarray) -> Solution:

@@ -7,8 +7,8 @@ from dataclasses import fields
 from rrc.common.errors import InvalidInput, UnknownName
 from rrc.control.controller import Controller, ResolvedRateController
 from rrc.control.names import CONTROLLER_NAMES, PEER_NAMES, PRESETS
+from rrc.law.names import TASK_ROWS
 from rrc.law.params import ControllerParams
-from rrc.law.task import TASK_ROWS
 from rrc.models import Robot
 
 #: The ``ControllerParams`` fields each peer reads; overriding any other one is an error.
@@ -20,14 +20,16 @@ USED_PARAMS: dict[str, tuple[str, ...]] = {
 }
 
 
-def make_controller(name: str, robot: Robot, mask: str, **overrides: object
+def make_controller(name: str, robot: Robot, mask: str | None = None, **overrides: object
                     ) -> Controller:
     """Build a named controller for ``robot``.
 
     Args:
         name: One of ``CONTROLLER_NAMES``.
         robot: The robot.
-        mask: Task mask name.
+        mask: Task mask name, a key of ``TASK_ROWS``: ``planar_xy``, ``position`` or
+            ``pose`` (the TCP's orientation too: targets need a rotation). Default:
+            ``planar_xy`` for a planar arm, else ``position``.
         **overrides: ``ControllerParams`` fields to change (e.g. ``velocity_caps``);
             for a peer also its own parameters (see ``make_peer``).
 
@@ -35,6 +37,8 @@ def make_controller(name: str, robot: Robot, mask: str, **overrides: object
         UnknownName: ``name`` or an override is not known.
         InvalidInput: An override is out of range.
     """
+    if mask is None:
+        mask = "planar_xy" if robot.planar else "position"
     if name in PEER_NAMES:
         return make_peer(name, robot, mask, **overrides)
     if name not in PRESETS:

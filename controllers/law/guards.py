@@ -23,13 +23,14 @@ Compiled with numba (they run inside the control step); callable from Python too
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from rrc.law.kernel_cache import kernel
 
 #: Guard names in the order their scales are recorded (``Solution.scales``).
 GUARD_NAMES = ("singularity", "position_limit", "velocity_cap", "acceleration")
 
 
-@njit(cache=True)
+@kernel
 def singularity_caps(sigma: np.ndarray, gains: np.ndarray, sigma_rate: np.ndarray,
                      sigma_guard: float, singular_speed: float) -> np.ndarray:
     """Task-speed caps along each singular direction: the singularity guard.
@@ -61,7 +62,7 @@ def singularity_caps(sigma: np.ndarray, gains: np.ndarray, sigma_rate: np.ndarra
     return caps
 
 
-@njit(cache=True)
+@kernel
 def cap_coefficients(coefficients: np.ndarray, caps: np.ndarray, demanded: np.ndarray
                      ) -> tuple[np.ndarray, float]:
     """Clip task speeds to their caps; the scale compares the caps with the demand.
@@ -84,7 +85,7 @@ def cap_coefficients(coefficients: np.ndarray, caps: np.ndarray, demanded: np.nd
     return clipped, scale
 
 
-@njit(cache=True)
+@kernel
 def velocity_cap(qdot: np.ndarray, caps: np.ndarray) -> tuple[np.ndarray, float]:
     """Scale the whole command so that |q_dot_i| <= cap_i, keeping its direction.
 
@@ -101,7 +102,7 @@ def velocity_cap(qdot: np.ndarray, caps: np.ndarray) -> tuple[np.ndarray, float]
     return qdot / worst, 1.0 / worst
 
 
-@njit(cache=True)
+@kernel
 def position_limit_brake(qdot: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                          acceleration_caps: np.ndarray) -> tuple[np.ndarray, float]:
     """Hold each joint's speed toward a limit to ``sqrt(2 a_max d)``.
@@ -128,7 +129,7 @@ def position_limit_brake(qdot: np.ndarray, q: np.ndarray, lower: np.ndarray, upp
     return braked, scale
 
 
-@njit(cache=True)
+@kernel
 def acceleration_limit(qdot: np.ndarray, qdot_prev: np.ndarray, acceleration_caps: np.ndarray,
                        dt: float) -> tuple[np.ndarray, float]:
     """Move from the previous command toward ``qdot`` by at most a_max dt per joint.

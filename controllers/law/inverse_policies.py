@@ -17,9 +17,9 @@ Compiled with numba (it runs inside the control step); callable from Python too.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
-from rrc.law.params import POLICY_NAMES
+from rrc.law.kernel_cache import kernel
+from rrc.law.names import POLICY_NAMES
 
 #: Policy names and the codes the compiled law uses (their index in ``POLICY_NAMES``).
 POLICY_CODES = {name: code for code, name in enumerate(POLICY_NAMES)}
@@ -27,14 +27,14 @@ PINV, DLS, ADAPTIVE, FILTERED = (POLICY_CODES[n] for n in ("pinv", "dls", "adapt
                                                             "filtered"))
 
 
-@njit(cache=True)
+@kernel
 def damping_ramp(sigma: float, threshold: float) -> float:
     """0 at and above ``threshold``, rising smoothly (C1) to 1 at sigma = 0."""
     x = min(max(sigma / threshold, 0.0), 1.0)
     return (1.0 - x * x) ** 2
 
 
-@njit(cache=True)
+@kernel
 def damped_gains(sigma: np.ndarray, lam: np.ndarray, eps: float) -> np.ndarray:
     """``sigma_i / (sigma_i^2 + lambda_i^2)``; undamped values below ``eps`` get 0.
 
@@ -52,7 +52,7 @@ def damped_gains(sigma: np.ndarray, lam: np.ndarray, eps: float) -> np.ndarray:
     return gains
 
 
-@njit(cache=True)
+@kernel
 def inverse_gains(sigma: np.ndarray, policy: int, eps: float, damping: float,
                   damping_max: float, sigma_damping: float) -> tuple[np.ndarray, float]:
     """Inverse gains of one policy.

@@ -5,35 +5,45 @@ numba keys each cached kernel on its own source file only. The law's kernel
 row layout's constants into itself, so after an edit to ``guards.py`` alone it
 would still load its old machine code from the cache: a silent stale law.
 
-``install`` (``controllers`` calls it on import, before any kernel is defined)
-puts ``KernelSourcesLocator`` first among numba's cache locators: for the
-kernel modules (``KERNEL_MODULES``) it keeps numba's usual ``__pycache__``
-files but stamps them with the SHA-256 of every kernel source, read when the
-kernel is defined. numba loads a cached kernel only when its stamp equals the
-current one, so an edit to any of them recompiles every kernel (once,
-15-20 s), and a process that was started before an edit and saves its kernels
-after it stamps them with the sources it really compiled: they are never
-taken for the new ones. Where numba's locator list is not where this expects
-it (another numba), ``refresh`` deletes the cached kernels on a source change
-instead.
+Every kernel is defined with ``@kernel`` (``numba.njit(cache=True)``, after
+``install``): the first definition puts this module's locators first among
+numba's, so importing ``rrc`` itself changes nothing. For the kernel modules
+(``KERNEL_MODULES``) they keep numba's usual files but stamp them with the
+SHA-256 of every kernel source, read when the first kernel is defined. numba
+loads a cached kernel only when its stamp equals the current one, so an edit to
+any of them recompiles every kernel (once, 15-20 s), and a process that was
+started before an edit and saves its kernels after it stamps them with the
+sources it really compiled: they are never taken for the new ones.
+
+Where the kernels live, as numba would put them: in ``$NUMBA_CACHE_DIR`` when it
+is set; else next to the sources (``__pycache__``) when that folder is writable,
+as in a checkout or a user's own environment; else (a read-only site-packages)
+in numba's user-wide cache folder (``~/.cache/numba``), stamped the same way. Where
+numba's locator list is not where this expects it (another numba), ``refresh``
+deletes the in-tree cached kernels on a source change instead.
 """
 
 from __future__ import annotations
 
 import functools
 import hashlib
+import logging
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
+from numba import njit
 from numba.core import caching
 
-#: Modules under ``controllers/`` whose code or constants end up in a compiled kernel.
-KERNEL_MODULES = ("guards", "inverse_policies", "null_space", "params", "resolved_rate",
-                  "solution", "svd", "task")
+#: Modules of ``rrc.law`` whose code or constants end up in a compiled kernel.
+KERNEL_MODULES = ("guards", "inverse_policies", "lapack", "names", "null_space", "params",
+                  "resolved_rate", "solution", "svd", "task")
 
 FOLDER = Path(__file__).resolve().parent
 MARKER = "kernels.sha256"
+
+LOGGER = logging.getLogger("rrc")
 
 
 def sources_digest(folder: Path, modules: tuple[str, ...] = KERNEL_MODULES) -> str:
@@ -45,8 +55,8 @@ def sources_digest(folder: Path, modules: tuple[str, ...] = KERNEL_MODULES) -> s
     return digest.hexdigest()
 
 
-class KernelSourcesLocator(caching.InTreeCacheLocator):
-    """numba's in-tree cache for the kernel modules, stamped with all their sources' digest."""
+class _KernelSources:
+    """A numba locator for the kernel modules only, stamped with all their sources' digest."""
 
     folder = FOLDER
     modules = KERNEL_MODULES
@@ -64,6 +74,18 @@ class KernelSourcesLocator(caching.InTreeCacheLocator):
         return super().from_function(py_func, py_file)
 
 
+class KernelSourcesDirLocator(_KernelSources, caching.UserProvidedCacheLocator):
+    """The kernels in ``$NUMBA_CACHE_DIR``, when the user set it (numba's own first choice)."""
+
+
+class KernelSourcesLocator(_KernelSources, caching.InTreeCacheLocator):
+    """The kernels next to their sources (``__pycache__``), when that folder is writable."""
+
+
+class KernelSourcesUserLocator(_KernelSources, caching.UserWideCacheLocator):
+    """The kernels in numba's user-wide cache folder: a read-only install's fallback."""
+
+
 @functools.cache
 def _digest_once(folder: Path, modules: tuple[str, ...]) -> str:
     """``sources_digest``, read once per process (when the first kernel is defined)."""
@@ -71,18 +93,58 @@ def _digest_once(folder: Path, modules: tuple[str, ...]) -> str:
 
 
 def install() -> bool:
-    """Put ``KernelSourcesLocator`` first among numba's locators; True if it could.
+    """Put the kernel locators first among numba's locators; True if it could.
 
-    Without numba's locator list (another version), falls back to ``refresh``.
+    numba tries them in its own order: ``$NUMBA_CACHE_DIR`` when set, next to the
+    sources, then the user-wide folder. Without numba's locator list (another
+    version), falls back to ``refresh``.
     """
     impl = getattr(caching, "CacheImpl", None) or getattr(caching, "_CacheImpl", None)
     classes = getattr(impl, "_locator_classes", None)
-    if not isinstance(classes, list) or not hasattr(caching, "InTreeCacheLocator"):
+    if not isinstance(classes, list):
         refresh()
         return False
-    if KernelSourcesLocator not in classes:
-        classes.insert(0, KernelSourcesLocator)
+    for position, locator in enumerate((KernelSourcesDirLocator, KernelSourcesLocator,
+                                        KernelSourcesUserLocator)):
+        if locator not in classes:
+            classes.insert(position, locator)
     return True
+
+
+@functools.cache
+def _installed() -> bool:
+    return install()
+
+
+def kernel(function: Callable) -> Callable:
+    """``numba.njit(cache=True)`` for a function of a kernel module, its cache stamped.
+
+    Use it for every kernel of ``KERNEL_MODULES``; the locators are installed
+    before the first one is defined.
+    """
+    _installed()
+    return njit(cache=True)(function)
+
+
+def is_ready(dispatcher: Callable) -> bool:
+    """True when a call of ``dispatcher`` (a ``@kernel``) will not compile it.
+
+    That is when this process has compiled or loaded it already, or the cache holds
+    machine code for its current sources. False also when numba's cache internals are
+    not where this expects them (then a compile may be announced that does not come).
+    """
+    if getattr(dispatcher, "overloads", None):
+        return True
+    try:
+        return bool(dispatcher._cache._cache_file._load_index())
+    except (AttributeError, OSError, ValueError, EOFError):
+        return False
+
+
+def announce_compile() -> None:
+    """Say in one line (logger ``rrc``: on stderr unless logging is set up) that kernels compile."""
+    LOGGER.warning("rrc: compiling the control law's kernels (once after an install or an "
+                   "edit, 15-40 s); later runs load them from the cache")
 
 
 def refresh(folder: Path | None = None, modules: tuple[str, ...] = KERNEL_MODULES) -> bool:

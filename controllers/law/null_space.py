@@ -11,16 +11,17 @@ callable from Python too.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from rrc.law.kernel_cache import kernel
 
 
-@njit(cache=True)
+@kernel
 def posture_velocity(q: np.ndarray, posture: np.ndarray, gain: float) -> np.ndarray:
     """Joint velocity toward a posture [rad/s]: ``-gain (q - posture)``, gain in [1/s]."""
     return gain * (posture - q)
 
 
-@njit(cache=True)
+@kernel
 def limit_avoidance_velocity(q: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                              margin: float, gain: float) -> np.ndarray:
     """Joint velocity pushing away from position limits [rad/s].
@@ -33,7 +34,7 @@ def limit_avoidance_velocity(q: np.ndarray, lower: np.ndarray, upper: np.ndarray
     return gain * (push_up - push_down)
 
 
-@njit(cache=True)
+@kernel
 def project_null(Vt: np.ndarray, rank: int, z: np.ndarray) -> np.ndarray:
     """Project a joint velocity ``z`` [rad/s] onto the null space of ``Vt[:rank]``'s rows.
 

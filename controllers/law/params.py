@@ -15,9 +15,7 @@ from functools import cached_property
 import numpy as np
 
 from rrc.common.errors import InvalidInput, UnknownName
-
-#: Inverse policies, by name. See ``controllers/law/inverse_policies.py``.
-POLICY_NAMES = ("pinv", "dls", "adaptive", "filtered")
+from rrc.law.names import POLICY_NAMES
 
 #: Layout of ``ControllerParams.vector``, the numbers as the compiled law reads them.
 VECTOR_FIELDS = ("dt", "gain", "max_linear_speed", "max_angular_speed", "policy", "pinv_eps",

@@ -32,11 +32,12 @@ from __future__ import annotations
 from typing import NamedTuple, Protocol
 
 import numpy as np
-from numba import njit
 
 from rrc.common.errors import InvalidInput, NonFiniteInput
 from rrc.law import guards
 from rrc.law.inverse_policies import inverse_gains
+from rrc.law.kernel_cache import is_ready, kernel
+from rrc.law.names import TASK_SLICES
 from rrc.law.null_space import limit_avoidance_velocity, posture_velocity, project_null
 from rrc.law.params import (
     P_DAMPING,
@@ -76,7 +77,7 @@ from rrc.law.solution import (
     unpack,
 )
 from rrc.law.svd import CONDITION_FLOOR, decompose, rank
-from rrc.law.task import TASK_SLICES, Target, twist_speed_scale
+from rrc.law.task import Target, twist_speed_scale
 from rrc.law.task import rotation_error as rotation_error_of
 
 
@@ -181,6 +182,11 @@ def resolved_rate_row(kinematics: KinematicsLike, q: np.ndarray, target: Target,
     return row
 
 
+def law_kernel_ready() -> bool:
+    """True when the next step will not compile the law's kernel (``kernel_cache.is_ready``)."""
+    return is_ready(_law)
+
+
 # Rows of ``Limits.table``.
 _LOWER, _UPPER, _VELOCITY, _ACCELERATION, _POSTURE, _BRAKE = range(6)
 
@@ -194,7 +200,7 @@ def _raise_bad_input(q: np.ndarray, qdot_prev: np.ndarray, n: int) -> None:
             raise NonFiniteInput(name)
 
 
-@njit(cache=True)
+@kernel
 def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, jacobian_rate,
          have_rate):
     """Steps 2-6 of the law (see the module docstring) on ``jacobian_full[:task_rows]``.
@@ -293,7 +299,7 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
     return _pack(qdot, qdot_demanded, qdot_null, info, twist, sigma, position, U, Vt)
 
 
-@njit(cache=True)
+@kernel
 def _pack(qdot, qdot_demanded, qdot_null, info, twist, sigma, position, U, Vt):
     """The packed row; ``info[I_BINDING]`` set from the guard scales."""
     binding, smallest = NO_BINDING, 1.0
@@ -306,7 +312,7 @@ def _pack(qdot, qdot_demanded, qdot_null, info, twist, sigma, position, U, Vt):
                            U.ravel(), Vt.ravel()))
 
 
-@njit(cache=True)
+@kernel
 def _mul(A, x):
     """``A @ x`` for small matrices of any memory layout."""
     out = np.zeros(A.shape[0])
@@ -316,7 +322,7 @@ def _mul(A, x):
     return out
 
 
-@njit(cache=True)
+@kernel
 def _tmul(A, x):
     """``A.T @ x`` for small matrices of any memory layout."""
     out = np.zeros(A.shape[1])

@@ -23,19 +23,23 @@ from typing import NamedTuple
 
 import llvmlite.binding as llvm
 import numpy as np
-from numba import njit, types
-from numba.extending import get_cython_function_address
+from numba import types
+
+from rrc.law import lapack
+from rrc.law.kernel_cache import kernel
 
 #: Condition numbers are reported as sigma_max / max(sigma_min, CONDITION_FLOOR).
 CONDITION_FLOOR = 1e-12
 # ``decompose`` rescales a matrix whose largest entry lies outside this range.
 _SAFE_LOW, _SAFE_HIGH = 2.0 ** -200, 2.0 ** 200
 
+
+
+
 # LAPACK's dgesvj and dgesvd from SciPy's bundled LAPACK, bound by symbol name so
 # that the compiled kernels stay cacheable (the addresses are resolved at load time).
 for _name in ("dgesvj", "dgesvd"):
-    llvm.add_symbol(f"rrc_{_name}", get_cython_function_address("scipy.linalg.cython_lapack",
-                                                                _name))
+    llvm.add_symbol(f"rrc_{_name}", lapack.address(_name))
 _dgesvj = types.ExternalFunction("rrc_dgesvj", types.void(*([types.voidptr] * 14)))
 _dgesvd = types.ExternalFunction("rrc_dgesvd", types.void(*([types.voidptr] * 14)))
 _JOBS = (ord("G"), ord("U"), ord("V"))  # dgesvj: general matrix, left and right vectors
@@ -62,7 +66,7 @@ def jacobian_svd(jacobian: np.ndarray) -> JacobianSvd:
     return JacobianSvd(U, sigma, orthonormal_rows(Vt, Vt.shape[1]))
 
 
-@njit(cache=True)
+@kernel
 def decompose(jacobian: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``U (m, m), sigma (k,), Vt (k, n)`` of a finite (m, n) matrix, k = min(m, n).
 
@@ -100,7 +104,7 @@ def decompose(jacobian: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return orthonormal_rows(a, rows).T.copy(), sigma, v.copy()
 
 
-@njit(cache=True)
+@kernel
 def _tall(jacobian: np.ndarray, half: float, rest: float) -> tuple[np.ndarray, bool]:
     """The tall one of ``J`` and ``J^T`` times ``half * rest``, as LAPACK reads it.
 
@@ -119,7 +123,7 @@ def _tall(jacobian: np.ndarray, half: float, rest: float) -> tuple[np.ndarray, b
     return a, wide
 
 
-@njit(cache=True)
+@kernel
 def bidiagonal_svd(jacobian: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``decompose``'s factors by LAPACK's ``dgesvd`` (QR iteration): the fallback.
 
@@ -145,7 +149,7 @@ def bidiagonal_svd(jacobian: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     return orthonormal_rows(u_a, rows).T.copy(), sigma, np.ascontiguousarray(vt_a.T)
 
 
-@njit(cache=True)
+@kernel
 def orthonormal_rows(thin: np.ndarray, count: int) -> np.ndarray:
     """(count, d) orthonormal rows: ``thin``'s (k, d) rows, then completed (count >= k).
 
@@ -190,7 +194,7 @@ def orthonormal_rows(thin: np.ndarray, count: int) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@kernel
 def _dot(a: np.ndarray, b: np.ndarray) -> float:
     total = 0.0
     for i in range(a.shape[0]):
@@ -208,7 +212,7 @@ def condition_number(sigma: np.ndarray) -> float:
     return float(sigma[0] / max(sigma[-1], CONDITION_FLOOR))
 
 
-@njit(cache=True)
+@kernel
 def rank(sigma: np.ndarray, eps: float) -> int:
     """Number of singular values at or above ``eps`` (``sigma`` descending)."""
     count = 0

@@ -11,22 +11,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
-from numba import njit
 
 from rrc.common.errors import InvalidInput, NonFiniteInput
-
-#: Task masks by name: the twist rows each one controls.
-TASK_ROWS: dict[str, tuple[int, ...]] = {
-    "planar_xy": (0, 1),
-    "position": (0, 1, 2),
-    "pose": (0, 1, 2, 3, 4, 5),
-}
-
-#: The same rows as slices (each mask is a run of rows from the first): views, not copies.
-TASK_SLICES: dict[str, slice] = {
-    name: slice(rows[0], rows[-1] + 1) for name, rows in TASK_ROWS.items()
-}
-assert all(rows == tuple(range(len(rows))) for rows in TASK_ROWS.values())
+from rrc.law.kernel_cache import kernel
+from rrc.law.names import TASK_ROWS
 
 #: A target with a coordinate farther than this from the base (the world origin) is bad
 #: input [m]: no arm here reaches 2 m, and an error near 1e308 m would overflow the law.
@@ -100,7 +88,7 @@ def task_mask(planar: bool, orientation: bool) -> str:
     return "pose" if orientation else "position"
 
 
-@njit(cache=True)
+@kernel
 def rotation_error(target_rotation: np.ndarray, rotation: np.ndarray) -> np.ndarray:
     """``log3(R_target R^T)``: the world-frame rotation vector from ``rotation`` to the target.
 
@@ -161,7 +149,7 @@ def speed_limit_scale(twist: np.ndarray, mask: str, max_linear: float, max_angul
                              min(len(TASK_ROWS[mask]), 3), max_linear, max_angular)
 
 
-@njit(cache=True)
+@kernel
 def twist_speed_scale(twist: np.ndarray, n_linear: int, max_linear: float, max_angular: float
                       ) -> float:
     """Scale that brings a masked twist within the task-space speed limits.

@@ -19,6 +19,7 @@ import numpy as np
 from rrc.common.errors import InvalidInput, NonFiniteInput
 from rrc.control.controller import Controller, row_solver
 from rrc.law.guards import GUARD_NAMES
+from rrc.law.names import TASK_ROWS
 from rrc.law.params import ControllerParams
 from rrc.law.solution import (
     I_ACCELERATION,
@@ -34,7 +35,7 @@ from rrc.law.solution import (
     RowLayout,
     row_layout,
 )
-from rrc.law.task import TASK_ROWS, Target
+from rrc.law.task import Target
 from rrc.scenes.simulation import Simulation
 
 #: Longest reach timeout [s]: 300,000 control steps at 500 Hz, a trace of ~300 MB for

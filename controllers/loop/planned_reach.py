@@ -58,8 +58,9 @@ from rrc.common.errors import InvalidInput, UnknownName
 from rrc.control.controller import Controller
 from rrc.control.factory import USED_PARAMS, make_controller
 from rrc.control.names import PRESETS
+from rrc.law.names import TASK_ROWS
 from rrc.law.solution import Solution
-from rrc.law.task import TASK_ROWS, Target
+from rrc.law.task import Target
 from rrc.loop.closed_loop import ReachRun, ReachSettings, ReachTrace, run_reach
 from rrc.models import Kinematics, Robot
 from rrc.planners.path import NoPathReason, PlanResult

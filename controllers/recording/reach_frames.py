@@ -23,10 +23,10 @@ from typing import NamedTuple
 
 import numpy as np
 
+from rrc.law.names import TASK_ROWS
 from rrc.law.null_space import limit_avoidance_velocity, posture_velocity
 from rrc.law.params import ControllerParams
 from rrc.law.resolved_rate import Limits
-from rrc.law.task import TASK_ROWS
 from rrc.loop.closed_loop import ReachRun
 from rrc.models import Kinematics
 from rrc.recording.batch_kinematics import BatchKinematics

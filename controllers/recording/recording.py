@@ -37,7 +37,8 @@ from rerun.chunk import Chunk
 from rrc.common.errors import InvalidInput
 from rrc.control.controller import Controller
 from rrc.law.guards import GUARD_NAMES
-from rrc.law.task import TASK_ROWS, Target
+from rrc.law.names import TASK_ROWS
+from rrc.law.task import Target
 from rrc.loop.closed_loop import ReachRun, ReachSettings, run_reach
 from rrc.loop.events import Event, detect_events
 from rrc.models import Kinematics

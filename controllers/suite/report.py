@@ -1,14 +1,27 @@
-"""A suite run judged: each reach paired with its baseline entry, and the JSON report."""
+"""A suite run judged: each reach paired with its baseline entry, and the JSON report.
+
+``check_suites`` is the whole gate in one call (what ``rrc suite`` does, without
+writing any file): load the task files, run every reach, check its hard bounds, compare
+it with a baseline.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any, NamedTuple
 
-from rrc.suite.baseline import REGRESSION_TOLERANCES, Regression, baseline_metrics, compare
+from rrc.suite.baseline import (
+    REGRESSION_TOLERANCES,
+    Regression,
+    baseline_metrics,
+    compare,
+    read_baseline,
+)
 from rrc.suite.gate import Bounds
-from rrc.suite.runner import ReachOutcome
-from rrc.suite.task_file import ReachSpec, SuiteFile
+from rrc.suite.runner import ReachOutcome, run_suites
+from rrc.suite.task_file import ReachSpec, SuiteFile, load_suites
 
 EXIT_PASSED, EXIT_FAILED = 0, 1
 REPORT_SCHEMA = 1
@@ -121,3 +134,57 @@ def updated_baseline(results: Sequence[ReachResult], old: dict[str, dict[str, An
         entries[result.outcome.key] = {"controller": result.suite.controller,
                                        **baseline_metrics(result.outcome.metrics)}
     return entries
+
+
+class SuiteCheck(NamedTuple):
+    """Suites run through the gate.
+
+    Attributes:
+        suites: The task files, validated.
+        results: One per reach, in file order.
+        report: The JSON report (``build_report``).
+    """
+
+    suites: tuple[SuiteFile, ...]
+    results: tuple[ReachResult, ...]
+    report: dict[str, Any]
+
+    @property
+    def passed(self) -> bool:
+        """No reach broke a hard bound or regressed."""
+        return all(result.passed for result in self.results)
+
+
+def check_suites(files: Sequence[str | Path], *, controller: str | None = None, jobs: int = 1,
+                 bounds: Bounds | None = None, baseline: str | Path | None = None,
+                 plots: str | Path | None = None, rerun: str | Path | None = None,
+                 progress: Callable[[int, int, str], None] | None = None) -> SuiteCheck:
+    """Load the suite files, run every reach, check it, compare it with ``baseline``.
+
+    Args:
+        files: Suite task files (TOML).
+        controller: Run every file with this controller instead of its own.
+        jobs: Worker processes; 1 runs in this process.
+        bounds: Slack on the hard bounds; default ``Bounds()``.
+        baseline: A baseline file to compare with (None: regressions not checked).
+        plots: Folder for one PNG per reach, or None.
+        rerun: Folder for one rerun recording per reach, or None.
+        progress: Called with (done, total, key) after each reach finishes.
+
+    Raises:
+        TaskFileError: A file is malformed (nothing runs).
+        InvalidInput: The baseline is not one.
+        RunInterrupted: Ctrl-C during the run.
+    """
+    bounds = bounds or Bounds()
+    suites = tuple(load_suites(files, controller))  # all valid before anything runs
+    entries = None if baseline is None else read_baseline(Path(baseline))
+    wall_start = time.perf_counter()
+    outcomes = run_suites(suites, jobs=jobs, bounds=bounds, plots=plots, rerun=rerun,
+                          progress=progress)
+    wall_time = time.perf_counter() - wall_start
+    results = gate(suites, outcomes, entries)
+    report = build_report(results, files=[s.path for s in suites], controller=controller,
+                          bounds=bounds, baseline=None if baseline is None else str(baseline),
+                          jobs=jobs, wall_time_s=wall_time)
+    return SuiteCheck(suites, tuple(results), report)

@@ -95,11 +95,11 @@ def _run_checked(job: Job
     from rrc.control.factory import make_controller
     from rrc.loop.closed_loop import run_reach
     from rrc.loop.metrics import accel_ratios, speed_ratios, summarize
-    from rrc.models import get_robot
+    from rrc.models import load_robot
     from rrc.suite.gate import check_bounds
 
     suite, reach = job.suite, job.reach
-    robot = get_robot(suite.robot)
+    robot = load_robot(suite.robot)
     controller = make_controller(suite.controller, robot, reach.mask,
                                  **params_arrays(suite.params))
     start = np.array(reach.start)

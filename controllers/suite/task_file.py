@@ -68,7 +68,7 @@ from rrc.common.errors import InvalidInput, TaskFileError
 from rrc.law.params import ControllerParams
 from rrc.law.task import Target
 from rrc.loop.closed_loop import ReachSettings
-from rrc.models import Kinematics, Robot, get_robot
+from rrc.models import Kinematics, Robot, load_robot
 
 EXPECTATIONS = ("reach", "closest", "hold")
 
@@ -231,7 +231,7 @@ def _suite(where: _Where, data: dict[str, Any], controller_override: str | None)
     _known_keys(where, data, FILE_KEYS, "")
     robot_name = _string(where, "robot", _required(where, data, "robot"))
     try:
-        robot = get_robot(robot_name)
+        robot = load_robot(robot_name)
     except InvalidInput as error:
         raise where.wrap(error) from None
     controller = _string(where, "controller", data.get("controller", "guarded"))

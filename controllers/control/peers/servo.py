@@ -51,10 +51,11 @@ from rrc.common.errors import InvalidInput
 from rrc.control.controller import controller_limits
 from rrc.control.peers.step_inputs import check_step_inputs
 from rrc.law import guards
+from rrc.law.names import TASK_ROWS
 from rrc.law.params import ControllerParams
 from rrc.law.solution import Solution
 from rrc.law.svd import CONDITION_FLOOR, JacobianSvd, jacobian_svd
-from rrc.law.task import TASK_ROWS, Target, speed_limit_scale, task_error
+from rrc.law.task import Target, speed_limit_scale, task_error
 from rrc.models import Kinematics, Robot
 
 _FLOAT_MAX = float(np.finfo(float).max)
