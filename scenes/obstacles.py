@@ -28,24 +28,24 @@ so a non-convex polygon is cut into convex pieces first). The geoms collide with
 the robot like the table does; being static, they never collide with the table,
 the floor or each other.
 
-Every error is an ``InvalidInput`` whose ``field`` names the offending key
-(``obstacles[1].size``) and whose one-line message starts with the file.
+Every error is a ``DataFileError`` (an ``InvalidInput``) whose ``field`` names the
+offending key (``obstacles[1].size``) and whose one-line message starts with the file
+(``rrc.common.toml_file``, as for suite files).
 """
 
 from __future__ import annotations
 
-import math
 import re
-import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import mujoco
 import numpy as np
 
-from rrc.common.errors import InvalidInput
+from rrc.common.toml_file import Fields, read_toml, shown
+from rrc.common.toml_file import kind as kind_of
 
 if TYPE_CHECKING:  # shapely loads where footprints are made (a reach without obstacles skips it)
     from shapely.geometry import Polygon
@@ -71,7 +71,7 @@ MAX_COORDINATE = 100.0
 MIN_SIZE = 1e-4
 MIN_AREA = 1e-8
 
-_NAME = re.compile(r"[A-Za-z0-9_-]+")
+_NAME = re.compile(r"[A-Za-z0-9_-]{1,100}")
 _RGBA = (0.8, 0.25, 0.2, 1.0)
 
 
@@ -210,23 +210,15 @@ def load_obstacle_file(path: str | Path) -> ObstacleFile:
             key is missing, unknown or malformed (field e.g. ``obstacles[2].z``).
     """
     source = str(path)
-    try:
-        data = tomllib.loads(Path(path).read_text())
-    except OSError as error:
-        raise _invalid(source, "obstacles file", f"cannot be read ({error.strerror})") from None
-    except tomllib.TOMLDecodeError as error:
-        raise _invalid(source, "obstacles file", f"is not valid TOML ({error})") from None
-    except UnicodeDecodeError:
-        raise _invalid(source, "obstacles file", "is not UTF-8 text") from None
-    _known_keys(source, data, FILE_KEYS, "")
+    data = read_toml(path)
+    fields = Fields(source)
+    fields.known_keys(data, FILE_KEYS)
     if "obstacles" not in data:
-        raise _invalid(source, "obstacles", "missing: add at least one [[obstacles]] table "
-                                            "(or obstacles = [] for none)")
+        raise fields.error("obstacles", "is required: add at least one [[obstacles]] table "
+                                        "(or obstacles = [] for none)")
     obstacles = parse_obstacles(data["obstacles"], source)
-    task = _task(source, data["task"]) if "task" in data else None
-    description = data.get("description", "")
-    if not isinstance(description, str):
-        raise _invalid(source, "description", f"must be a string (got {_kind(description)})")
+    task = _task(fields, data["task"]) if "task" in data else None
+    description = fields.string("description", data.get("description", ""))
     return ObstacleFile(path=source, obstacles=obstacles, task=task, description=description)
 
 
@@ -248,44 +240,41 @@ def parse_obstacles(tables: object, source: str = "obstacles") -> tuple[SceneObs
     Raises:
         InvalidInput: A table is malformed; the field names it, e.g. ``obstacles[0].size``.
     """
+    fields = Fields(source)
     if not isinstance(tables, list):
-        raise _invalid(source, "obstacles", "must be an array of tables [[obstacles]] "
-                                            f"(got {_kind(tables)})")
+        raise fields.error("obstacles", "must be an array of tables [[obstacles]] "
+                                        f"(got {kind_of(tables)})")
     obstacles: list[SceneObstacle] = []
     names: set[str] = set()
-    for i, table in enumerate(tables):
+    for i, raw in enumerate(tables):
         where = f"obstacles[{i}]"
-        if not isinstance(table, Mapping):
-            raise _invalid(source, where, f"must be a table (got {_kind(table)})")
-        kind = table.get("kind")
-        if kind is None:
-            raise _invalid(source, f"{where}.kind", f"missing; one of {', '.join(KIND_KEYS)}")
-        if kind not in KIND_KEYS:
-            raise _invalid(source, f"{where}.kind",
-                           f"unknown {kind!r}; allowed: {', '.join(KIND_KEYS)}")
-        _known_keys(source, table, KIND_KEYS[kind], f"{where}.")
+        table = fields.table(where, raw)
+        kind = fields.choice(f"{where}.kind", fields.required(table, "kind", f"{where}."),
+                             tuple(KIND_KEYS))
+        fields.known_keys(table, KIND_KEYS[kind], f"{where}.")
         name = table.get("name", f"{kind}{i}")
         if not isinstance(name, str) or not _NAME.fullmatch(name):
-            raise _invalid(source, f"{where}.name", "must be a non-empty string of letters, "
-                                                    f"digits, _ or - (got {name!r})")
+            raise fields.error(f"{where}.name", "must be 1-100 letters, digits, _ or - "
+                                                f"(got {shown(name)})")
         if name in names:
-            raise _invalid(source, f"{where}.name", f"{name!r} is used twice")
+            raise fields.error(f"{where}.name", f"{name!r} is used twice")
         names.add(name)
         if kind == "box":
-            center = _numbers(source, f"{where}.center", _required(source, table, where,
-                                                                    "center"), 3)
-            size = _numbers(source, f"{where}.size", _required(source, table, where, "size"), 3)
+            center = _coordinates(fields, f"{where}.center",
+                                  fields.required(table, "center", f"{where}."), 3)
+            size = _coordinates(fields, f"{where}.size",
+                                fields.required(table, "size", f"{where}."), 3)
             if min(size) < MIN_SIZE:
-                raise _invalid(source, f"{where}.size", f"every edge length must be >= "
-                                                        f"{MIN_SIZE:g} m (got {list(size)})")
+                raise fields.error(f"{where}.size", f"every edge length must be >= "
+                                                    f"{MIN_SIZE:g} m (got {list(size)})")
             obstacles.append(BoxObstacle(name=name, center=center, size=size))
         else:
-            polygon = _polygon(source, f"{where}.polygon",
-                               _required(source, table, where, "polygon"))
-            z = _numbers(source, f"{where}.z", _required(source, table, where, "z"), 2)
+            polygon = _polygon(fields, f"{where}.polygon",
+                               fields.required(table, "polygon", f"{where}."))
+            z = _coordinates(fields, f"{where}.z", fields.required(table, "z", f"{where}."), 2)
             if not z[1] - z[0] >= MIN_SIZE:
-                raise _invalid(source, f"{where}.z", f"needs bottom < top, at least {MIN_SIZE:g} "
-                                                     f"m apart (got {list(z)})")
+                raise fields.error(f"{where}.z", f"needs bottom < top, at least {MIN_SIZE:g} "
+                                                 f"m apart (got {list(z)})")
             obstacles.append(PrismObstacle(name=name, polygon=polygon, z=z))
     return tuple(obstacles)
 
@@ -334,63 +323,17 @@ def _vertices(polygon: Polygon) -> np.ndarray:
     return np.asarray(orient(polygon, sign=1.0).exterior.coords)[:-1]
 
 
-def _invalid(source: str, field: str, message: str) -> InvalidInput:
-    """An ``InvalidInput`` for ``field`` whose message starts with ``source``."""
-    error = InvalidInput(field, message)
-    error.args = (f"{source}: {error.args[0]}",)
-    return error
+def _coordinates(fields: Fields, field: str, value: object, size: int) -> tuple[float, ...]:
+    """``size`` finite coordinates or lengths within ``MAX_COORDINATE`` [m]."""
+    return fields.numbers(field, value, (size,), "[m]", maximum=MAX_COORDINATE)
 
 
-def _kind(value: object) -> str:
-    if isinstance(value, bool):
-        return f"a boolean ({str(value).lower()})"
-    if isinstance(value, int | float):
-        return f"a number ({value})"
-    if isinstance(value, str):
-        return f"a string ({value!r})"
-    if isinstance(value, list):
-        return f"an array of {len(value)}"
-    if isinstance(value, Mapping):
-        return "a table"
-    return type(value).__name__
-
-
-def _known_keys(source: str, table: Mapping[str, Any], allowed: Sequence[str], prefix: str
-                ) -> None:
-    for key in table:
-        if key not in allowed:
-            raise _invalid(source, f"{prefix}{key}",
-                           f"unknown key; allowed: {', '.join(allowed)}")
-
-
-def _required(source: str, table: Mapping[str, Any], where: str, key: str) -> Any:
-    if key not in table:
-        raise _invalid(source, f"{where}.{key}", "missing")
-    return table[key]
-
-
-def _number(value: object) -> float | None:
-    """``value`` as a finite float within ``MAX_COORDINATE``, or None."""
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        return None
-    number = float(value)
-    return number if math.isfinite(number) and abs(number) <= MAX_COORDINATE else None
-
-
-def _numbers(source: str, field: str, value: object, size: int) -> tuple[float, ...]:
-    numbers = [_number(v) for v in value] if isinstance(value, list) else []
-    if len(numbers) != size or None in numbers:
-        raise _invalid(source, field, f"must be {size} finite numbers within "
-                                      f"+-{MAX_COORDINATE:g} [m] (got {_kind(value)}"
-                                      f"{': ' + str(value) if isinstance(value, list) else ''})")
-    return tuple(numbers)  # type: ignore[arg-type]
-
-
-def _polygon(source: str, field: str, value: object) -> tuple[tuple[float, float], ...]:
+def _polygon(fields: Fields, field: str, value: object) -> tuple[tuple[float, float], ...]:
     if not isinstance(value, list) or len(value) < 3:
-        raise _invalid(source, field, "must be an array of at least 3 points [x, y] [m] "
-                                      f"(got {_kind(value)})")
-    points = tuple(_numbers(source, f"{field}[{k}]", point, 2) for k, point in enumerate(value))
+        raise fields.error(field, "must be an array of at least 3 points [x, y] [m] "
+                                  f"(got {kind_of(value)})")
+    points = tuple(_coordinates(fields, f"{field}[{k}]", point, 2)
+                   for k, point in enumerate(value))
     if len(points) > 3 and points[0] == points[-1]:
         points = points[:-1]  # a closing repeat of the first vertex is tolerated
     import shapely
@@ -398,38 +341,30 @@ def _polygon(source: str, field: str, value: object) -> tuple[tuple[float, float
 
     polygon = Polygon(points)
     if not polygon.is_valid:
-        raise _invalid(source, field, f"is not a simple polygon "
-                                      f"({shapely.is_valid_reason(polygon)})")
+        raise fields.error(field, f"is not a simple polygon "
+                                  f"({shapely.is_valid_reason(polygon)})")
     if polygon.area < MIN_AREA:
-        raise _invalid(source, field, f"has (almost) zero area ({polygon.area:.3g} m^2): "
-                                      "collinear or repeated vertices?")
+        raise fields.error(field, f"has (almost) zero area ({polygon.area:.3g} m^2): "
+                                  "collinear or repeated vertices?")
     return points  # type: ignore[return-value]
 
 
-def _task(source: str, table: object) -> ObstacleTask:
-    if not isinstance(table, Mapping):
-        raise _invalid(source, "task", f"must be a table (got {_kind(table)})")
-    _known_keys(source, table, TASK_KEYS, "task.")
-    robot = _required(source, table, "task", "robot")
-    if not isinstance(robot, str):
-        raise _invalid(source, "task.robot", f"must be a robot name (got {_kind(robot)})")
-    target = _numbers(source, "task.target", _required(source, table, "task", "target"), 3)
+def _task(fields: Fields, value: object) -> ObstacleTask:
+    table = fields.table("task", value)
+    fields.known_keys(table, TASK_KEYS, "task.")
+    robot = fields.string("task.robot", fields.required(table, "robot", "task."))
+    target = _coordinates(fields, "task.target", fields.required(table, "target", "task."), 3)
     start = table.get("start")
     if start is not None and not isinstance(start, str):
         if not isinstance(start, list) or not start:
-            raise _invalid(source, "task.start", "must be joint positions [rad] or a named "
-                                                 f"configuration (got {_kind(start)})")
-        start = _numbers(source, "task.start", start, len(start))
+            raise fields.error("task.start", "must be joint positions [rad] or a named "
+                                             f"configuration (got {kind_of(start)})")
+        start = fields.numbers("task.start", start, (len(start),), "[rad]")
     planners = table.get("planners", [])
-    if not isinstance(planners, list) or not all(isinstance(p, str) for p in planners):
-        raise _invalid(source, "task.planners", f"must be an array of names (got "
-                                                f"{_kind(planners)})")
-    for name in planners:
-        if name not in TASK_PLANNERS:
-            raise _invalid(source, "task.planners",
-                           f"unknown {name!r}; allowed: {', '.join(TASK_PLANNERS)}")
-    description = table.get("description", "")
-    if not isinstance(description, str):
-        raise _invalid(source, "task.description", f"must be a string (got {_kind(description)})")
-    return ObstacleTask(robot=robot, target=target, start=start, planners=tuple(planners),
+    if not isinstance(planners, list):
+        raise fields.error("task.planners", f"must be an array of names (got "
+                                            f"{kind_of(planners)})")
+    planners = tuple(fields.choice("task.planners", name, TASK_PLANNERS) for name in planners)
+    description = fields.string("task.description", table.get("description", ""))
+    return ObstacleTask(robot=robot, target=target, start=start, planners=planners,
                         description=description)

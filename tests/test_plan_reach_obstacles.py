@@ -51,7 +51,7 @@ MALFORMED = [
     ('obstacles = 3\n', "obstacles"),
     ('[[obstacle]]\nkind = "box"\n', "obstacle"),
     ('description = "no obstacles key"\n', "obstacles"),
-    ('[[obstacles]\nkind = "box"\n', "obstacles file"),  # not TOML
+    ('[[obstacles]\nkind = "box"\n', "syntax"),  # not TOML
     (BOX.replace("0.3]\nsize", "nan]\nsize"), "obstacles[0].center"),
 ]
 
@@ -78,7 +78,7 @@ def test_cli_reports_a_malformed_file_in_one_line_exit_2(tmp_path, capsys):
 
 
 def test_missing_file_is_bad_input(tmp_path):
-    with pytest.raises(InvalidInput, match="obstacles file: cannot be read"):
+    with pytest.raises(InvalidInput, match="file: cannot read it"):
         load_obstacle_file(tmp_path / "nope.toml")
 
 

@@ -80,7 +80,7 @@ def test_files_without_obstacles_are_unchanged():
 
 
 @pytest.mark.parametrize("obstacles,extra,task,field,fragment", [
-    ("nowhere.toml", "", None, "obstacles", "cannot be read"),
+    ("nowhere.toml", "", None, "obstacles", "cannot read it"),
     ("{bad}", "", None, "obstacles", "obstacles[0].size"),
     ("{post}", 'plan = "rrt"\n', "a", "plan", "unknown 'rrt'; allowed: visibility, vcd, prm"),
     ("{post}", 'plan = 3\n', "a", "plan", "must be a string"),

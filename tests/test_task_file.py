@@ -137,7 +137,7 @@ MALFORMED = [
     pytest.param(_replace('name = "out"', 'name = "stretch-1"'), "stretch-1", "name",
                  "is used twice", id="duplicate-name"),
     pytest.param(_replace('name = "out"', 'name = "out here"'), "out here", "name",
-                 "must be letters, digits", id="bad-name"),
+                 "must be 1-100 letters, digits", id="bad-name"),
     pytest.param(_replace('name = "out"\ntarget = [1.3, 0.0, 0.4]', 'name = "out"'), "out",
                  "target", "is required", id="missing-target"),
     pytest.param(_replace("residual = 0.35431\n", ""), "out", "residual",

@@ -33,7 +33,8 @@ class UnknownName(InvalidInput):
 
     def __init__(self, field: str, name: str, allowed: Iterable[str]):
         self.allowed = tuple(allowed)
-        super().__init__(field, f"unknown {name!r}; allowed: {', '.join(self.allowed)}")
+        shown = repr(name) if len(repr(name)) <= 40 else repr(name)[:37] + "..."
+        super().__init__(field, f"unknown {shown}; allowed: {', '.join(self.allowed)}")
 
 
 class NonFiniteInput(InvalidInput):
@@ -47,23 +48,42 @@ class ModelError(RrcError):
     """A robot description could not be found or built (an installation problem)."""
 
 
-class TaskFileError(InvalidInput):
-    """A suite task file (TOML) is malformed: the message names the file, the reach and the field.
+class DataFileError(InvalidInput):
+    """A data file (TOML: a suite, obstacles, a robot) is malformed.
+
+    The message names the file, where in it (a reach, an obstacle) and the field:
+    ``suite.toml: reach 'wrist-flip': target: needs 3 numbers x y z [m] (got 2)``.
+
+    Args:
+        path: The file, as the user named it.
+        section: Where in the file (e.g. ``reach 'wrist-flip'``), or None for the
+            file level.
+        field: The offending key (``target``, ``params.velocity_caps``...).
+        message: What is wrong and what is allowed, one line.
+    """
+
+    def __init__(self, path: str, section: str | None, field: str, message: str):
+        self.path = path
+        self.section = section
+        super().__init__(field, message)
+        where = f"{path}: " + (f"{section}: " if section is not None else "")
+        self.args = (where + self.args[0],)
+
+
+class TaskFileError(DataFileError):
+    """A suite task file is malformed; its sections are reaches.
 
     Args:
         path: The file, as the user named it.
         task: The reach's name (or ``"#3"`` when it has none yet), or None for a
             file-level field.
-        field: The offending key (``target``, ``params.velocity_caps``...).
+        field: The offending key.
         message: What is wrong and what is allowed, one line.
     """
 
     def __init__(self, path: str, task: str | None, field: str, message: str):
-        self.path = path
         self.task = task
-        super().__init__(field, message)
-        where = f"{path}: " + (f"reach {task!r}: " if task is not None else "")
-        self.args = (where + self.args[0],)
+        super().__init__(path, None if task is None else f"reach {task!r}", field, message)
 
 
 class RunInterrupted(KeyboardInterrupt):

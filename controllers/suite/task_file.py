@@ -54,9 +54,7 @@ Every problem raises `TaskFileError` naming the file, the reach and the field.
 
 from __future__ import annotations
 
-import math
 import re
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -65,6 +63,7 @@ from typing import Any
 import numpy as np
 
 from rrc.common.errors import InvalidInput, TaskFileError
+from rrc.common.toml_file import Fields, read_toml, shown
 from rrc.law.params import ControllerParams
 from rrc.law.task import Target
 from rrc.loop.closed_loop import ReachSettings
@@ -87,7 +86,8 @@ VECTOR_PARAMS = ("velocity_caps", "acceleration_caps", "posture")
 PARAM_KEYS = tuple(f.name for f in fields(ControllerParams) if f.name not in CONTROLLER_CHOSEN)
 
 DEFAULT_RESIDUAL_TOLERANCE = 1e-3  # [m]
-NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+#: Reach names (they key reports and baselines, and name the plot and recording files).
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,99}")
 
 
 @dataclass(frozen=True)
@@ -163,21 +163,6 @@ class SuiteFile:
         return f"{self.name}/{reach.name}"
 
 
-class _Where:
-    """Where a value sits (file and reach), to raise errors that say so."""
-
-    def __init__(self, path: str, task: str | None = None):
-        self.path = path
-        self.task = task
-
-    def error(self, field: str, message: str) -> TaskFileError:
-        return TaskFileError(self.path, self.task, field, message)
-
-    def wrap(self, error: InvalidInput, prefix: str = "") -> TaskFileError:
-        """Re-raise a validation error from a constructor with this location."""
-        message = str(error).removeprefix(f"{error.field}: ")
-        return self.error(prefix + error.field, message)
-
 
 def load_suites(paths: Sequence[str | Path], controller: str | None = None
                 ) -> list[SuiteFile]:
@@ -213,39 +198,29 @@ def load_suite(path: str | Path, controller: str | None = None) -> SuiteFile:
     Raises:
         TaskFileError: The file is unreadable or malformed.
     """
-    where = _Where(str(path))
-    try:
-        text = Path(path).read_bytes()
-    except OSError as error:
-        raise where.error("file", f"cannot read it ({error.strerror})") from None
-    try:
-        data = tomllib.loads(text.decode("utf-8"))
-    except UnicodeDecodeError:
-        raise where.error("file", "is not UTF-8 text") from None
-    except tomllib.TOMLDecodeError as error:
-        raise where.error("syntax", str(error)) from None
-    return _suite(where, data, controller)
+    data = read_toml(path, TaskFileError)
+    return _suite(Fields(str(path), None, TaskFileError), data, controller)
 
 
-def _suite(where: _Where, data: dict[str, Any], controller_override: str | None) -> SuiteFile:
-    _known_keys(where, data, FILE_KEYS, "")
-    robot_name = _string(where, "robot", _required(where, data, "robot"))
+def _suite(where: Fields, data: dict[str, Any], controller_override: str | None) -> SuiteFile:
+    where.known_keys(data, FILE_KEYS, "")
+    robot_name = where.string("robot", where.required(data, "robot"))
     try:
         robot = load_robot(robot_name)
     except InvalidInput as error:
         raise where.wrap(error) from None
-    controller = _string(where, "controller", data.get("controller", "guarded"))
+    controller = where.string("controller", data.get("controller", "guarded"))
     controller = controller_override or controller
-    description = _string(where, "description", data.get("description", ""))
+    description = where.string("description", data.get("description", ""))
     start, start_label = _start(where, robot, data.get("start", "home"))
     obstacles_file, obstacles = _obstacles(where, data.get("obstacles"))
     params = _params(where, robot, data.get("params", {}))
-    defaults = _table(where, "settings", data.get("settings", {}))
-    _known_keys(where, defaults, SETTINGS_KEYS, "settings.")
+    defaults = where.table("settings", data.get("settings", {}))
+    where.known_keys(defaults, SETTINGS_KEYS, "settings.")
     for key, value in defaults.items():
-        _number(where, f"settings.{key}", value)
+        where.number(f"settings.{key}", value)
 
-    raw_reaches = _required(where, data, "reach")
+    raw_reaches = where.required(data, "reach")
     if not isinstance(raw_reaches, list) or not all(isinstance(r, dict) for r in raw_reaches):
         raise where.error("reach", "must be an array of tables ([[reach]] sections)")
     if not raw_reaches:
@@ -275,11 +250,11 @@ def _suite(where: _Where, data: dict[str, Any], controller_override: str | None)
                      obstacles=obstacles)
 
 
-def _obstacles(where: _Where, value: object) -> tuple[str | None, tuple[Any, ...]]:
+def _obstacles(where: Fields, value: object) -> tuple[str | None, tuple[Any, ...]]:
     """The file-level ``obstacles``: the path as written and the obstacles it holds."""
     if value is None:
         return None, ()
-    written = _string(where, "obstacles", value)
+    written = where.string("obstacles", value)
     if not written:
         raise where.error("obstacles", "must name an obstacle file (relative to this file)")
     from rrc.scenes.obstacles import load_obstacle_file
@@ -298,44 +273,40 @@ def params_arrays(params: Mapping[str, Any]) -> dict[str, Any]:
             for key, value in params.items()}
 
 
-def _params(where: _Where, robot: Robot, raw: object) -> dict[str, Any]:
-    table = _table(where, "params", raw)
+def _params(where: Fields, robot: Robot, raw: object) -> dict[str, Any]:
+    table = where.table("params", raw)
     for key in table:
         if key in CONTROLLER_CHOSEN:
             raise where.error(f"params.{key}", "is chosen by the controller; set `controller` "
                                                "(or rrc suite --controller) instead")
-    _known_keys(where, table, PARAM_KEYS, "params.")
+    where.known_keys(table, PARAM_KEYS, "params.")
     params: dict[str, Any] = {}
     for key, value in table.items():
         field = f"params.{key}"
         if key in VECTOR_PARAMS:
-            params[key] = _numbers(where, field, value, (robot.nq,),
+            params[key] = where.numbers(field, value, (robot.nq,),
                                    f"(one per joint of {robot.name})")
         else:
-            params[key] = _number(where, field, value)
+            params[key] = where.number(field, value)
     return params
 
 
-def _reach(where: _Where, robot: Robot, index: int, raw: dict[str, Any],
+def _reach(where: Fields, robot: Robot, index: int, raw: dict[str, Any],
            defaults: dict[str, Any], file_start: tuple[float, ...], file_label: str,
            has_obstacles: bool = False) -> ReachSpec:
     name = raw.get("name")
-    here = _Where(where.path, name if isinstance(name, str) and name else f"#{index}")
-    name = _string(here, "name", _required(here, raw, "name"))
+    here = where.at(name if isinstance(name, str) and 0 < len(name) <= 100 else f"#{index}")
+    name = here.string("name", here.required(raw, "name"))
     if not NAME_PATTERN.fullmatch(name):
-        raise here.error("name", f"must be letters, digits, '-', '_' or '.', starting with a "
-                                 f"letter or digit (got {name!r})")
-    _known_keys(here, raw, REACH_KEYS, "")
-    note = _string(here, "note", raw.get("note", ""))
-    expect = _string(here, "expect", raw.get("expect", "reach"))
-    if expect not in EXPECTATIONS:
-        raise here.error("expect", f"unknown {expect!r}; allowed: {', '.join(EXPECTATIONS)}")
+        raise here.error("name", f"must be 1-100 letters, digits, '-', '_' or '.', starting "
+                                 f"with a letter or digit (got {shown(name)})")
+    here.known_keys(raw, REACH_KEYS, "")
+    note = here.string("note", raw.get("note", ""))
+    expect = here.choice("expect", raw.get("expect", "reach"), EXPECTATIONS)
 
     plan = None
     if "plan" in raw:
-        plan = _string(here, "plan", raw["plan"])
-        if plan not in PLAN_NAMES:
-            raise here.error("plan", f"unknown {plan!r}; allowed: {', '.join(PLAN_NAMES)}")
+        plan = here.choice("plan", raw["plan"], PLAN_NAMES)
         if not has_obstacles:
             raise here.error("plan", "plans around obstacles: set the file's `obstacles` "
                                      "(an obstacle file, relative to this file)")
@@ -354,15 +325,15 @@ def _reach(where: _Where, robot: Robot, index: int, raw: dict[str, Any],
                 raise here.error(key, "a hold keeps the start pose; leave target and rpy out")
         mask = "planar_xy" if robot.planar else "pose"
     else:
-        target = _target(here, robot, _required(here, raw, "target"))
+        target = _target(here, robot, here.required(raw, "target"))
         if "rpy" in raw:
             if robot.planar:
                 raise here.error("rpy", f"{robot.name} controls x and y only; leave rpy out")
-            rpy = _numbers(here, "rpy", raw["rpy"], (3,), "roll pitch yaw [rad]")
+            rpy = here.numbers("rpy", raw["rpy"], (3,), "roll pitch yaw [rad]")
         mask = "planar_xy" if robot.planar else ("pose" if rpy is not None else "position")
 
     values = {**defaults, **{k: raw[k] for k in SETTINGS_KEYS if k in raw}}
-    values = {key: _number(here, key, value) for key, value in values.items()}
+    values = {key: here.number(key, value) for key, value in values.items()}
     if expect == "hold":  # held for the whole duration: settled only at its last step
         values["settle_time"] = values.get("duration", ReachSettings.duration)
     try:
@@ -373,11 +344,11 @@ def _reach(where: _Where, robot: Robot, index: int, raw: dict[str, Any],
     residual = None
     residual_tolerance = DEFAULT_RESIDUAL_TOLERANCE
     if expect == "closest":
-        residual_tolerance = _number(here, "residual_tolerance",
+        residual_tolerance = here.number("residual_tolerance",
                                      raw.get("residual_tolerance", residual_tolerance),
                                      minimum=0.0, open_minimum=True)
         if "residual" in raw:
-            residual = _number(here, "residual", raw["residual"], minimum=0.0)
+            residual = here.number("residual", raw["residual"], minimum=0.0)
         elif robot.planar:
             residual = planar_residual(robot, np.array(target))
             if residual <= 0.0:
@@ -392,10 +363,10 @@ def _reach(where: _Where, robot: Robot, index: int, raw: dict[str, Any],
                 raise here.error(key, "only for expect = 'closest'")
     sigma_below = limit_within = None
     if "sigma_below" in raw:
-        sigma_below = _number(here, "sigma_below", raw["sigma_below"], minimum=0.0,
+        sigma_below = here.number("sigma_below", raw["sigma_below"], minimum=0.0,
                               open_minimum=True)
     if "limit_within" in raw:
-        limit_within = _number(here, "limit_within", raw["limit_within"], minimum=0.0,
+        limit_within = here.number("limit_within", raw["limit_within"], minimum=0.0,
                                open_minimum=True)
     return ReachSpec(name=name, note=note, expect=expect, mask=mask, target=target, rpy=rpy,
                      start=start, start_label=start_label, settings=settings,
@@ -418,106 +389,31 @@ def planar_residual(robot: Robot, target: np.ndarray) -> float:
     return max(radius - outer, inner - radius, 0.0)
 
 
-def _start(where: _Where, robot: Robot, value: object) -> tuple[tuple[float, ...], str]:
+def _start(where: Fields, robot: Robot, value: object) -> tuple[tuple[float, ...], str]:
     if isinstance(value, str):
         if value not in robot.named_configurations:
             allowed = ", ".join(robot.named_configurations)
-            raise where.error("start", f"unknown {value!r}; allowed: {allowed} or "
+            raise where.error("start", f"unknown {shown(value)}; allowed: {allowed} or "
                                        f"{robot.nq} joint positions [rad]")
         return tuple(float(x) for x in robot.named_configurations[value]), value
-    q = _numbers(where, "start", value, (robot.nq,), f"joint positions [rad] for {robot.name}",
+    q = where.numbers("start", value, (robot.nq,), f"joint positions [rad] for {robot.name}",
                  also="a configuration name")
     if (outside := robot.limits_violation(q)) is not None:
         raise where.error("start", outside)
     return q, "vector"
 
 
-def _target(where: _Where, robot: Robot, value: object) -> tuple[float, float, float]:
+def _target(where: Fields, robot: Robot, value: object) -> tuple[float, float, float]:
     if robot.planar:
-        xyz = _numbers(where, "target", value, (2, 3), "x y [z = 0] [m]")
+        xyz = where.numbers("target", value, (2, 3), "x y [z = 0] [m]")
         if len(xyz) == 3 and xyz[2] != 0.0:
             raise where.error("target", f"{robot.name} moves in the plane z = 0 "
                                         f"(got z = {xyz[2]})")
         xyz = (xyz[0], xyz[1], 0.0)
     else:
-        xyz = _numbers(where, "target", value, (3,), "x y z [m]")
+        xyz = where.numbers("target", value, (3,), "x y z [m]")
     try:  # the bounds every Target has (rrc.law.task), checked before anything runs
         Target(np.array(xyz))
     except InvalidInput as error:
         raise where.wrap(error) from None
     return xyz
-
-
-def _required(where: _Where, table: dict[str, Any], key: str) -> Any:
-    if key not in table:
-        raise where.error(key, "is required")
-    return table[key]
-
-
-def _known_keys(where: _Where, table: dict[str, Any], allowed: Sequence[str], prefix: str
-                ) -> None:
-    for key in table:
-        if key not in allowed:
-            raise where.error(f"{prefix}{key}", f"unknown key; allowed: {', '.join(allowed)}")
-
-
-def _kind(value: object) -> str:
-    """How the user would name a TOML value's type."""
-    if isinstance(value, bool):
-        return "a boolean"
-    if isinstance(value, int | float):
-        return "a number"
-    if isinstance(value, str):
-        return "a string"
-    if isinstance(value, list):
-        return "an array"
-    if isinstance(value, dict):
-        return "a table"
-    return "a date or time"
-
-
-def _is_number(value: object) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
-
-
-def _table(where: _Where, field: str, value: object) -> dict[str, Any]:
-    if not isinstance(value, dict):
-        raise where.error(field, f"must be a table (got {_kind(value)})")
-    return value
-
-
-def _string(where: _Where, field: str, value: object) -> str:
-    if not isinstance(value, str):
-        raise where.error(field, f"must be a string (got {_kind(value)})")
-    return value
-
-
-def _number(where: _Where, field: str, value: object, *, minimum: float | None = None,
-            open_minimum: bool = False) -> float:
-    if not _is_number(value):
-        raise where.error(field, f"must be a number (got {_kind(value)} {value!r})")
-    number = float(value)
-    if not math.isfinite(number):
-        raise where.error(field, f"must be finite (got {number})")
-    if minimum is not None and (number < minimum or (open_minimum and number == minimum)):
-        raise where.error(field, f"must be {'>' if open_minimum else '>='} {minimum:g} "
-                                 f"(got {number:g})")
-    return number
-
-
-def _numbers(where: _Where, field: str, value: object, sizes: tuple[int, ...], what: str,
-             also: str | None = None) -> tuple[float, ...]:
-    needs = " or ".join(str(s) for s in sizes)
-    if not isinstance(value, list):
-        alternative = f" (or {also})" if also else ""
-        raise where.error(field, f"needs {needs} numbers {what}{alternative} "
-                                 f"(got {_kind(value)})")
-    if len(value) not in sizes:
-        raise where.error(field, f"needs {needs} numbers {what} (got {len(value)})")
-    for i, item in enumerate(value):
-        if not _is_number(item):
-            raise where.error(field, f"entry {i + 1} must be a number (got {_kind(item)} "
-                                     f"{item!r})")
-        if not math.isfinite(item):
-            raise where.error(field, f"entry {i + 1} must be finite (got {item})")
-    return tuple(float(item) for item in value)
