@@ -20,6 +20,21 @@ def test_scripts_bench_runs():
     assert process.stdout.count("mink.solve_ik") == 2
 
 
+def test_scripts_bench_startup_times_every_command_and_a_non_editable_install():
+    process = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_startup.py"),
+                              "--runs", "1", "--install"], capture_output=True, text=True,
+                             timeout=600, check=False, cwd=ROOT)
+    assert process.returncode == 0, process.stderr
+    lines = process.stdout.splitlines()
+    assert lines[0].startswith("measured ") and "cores" in lines[0]
+    for name in ("rrc --help", "rrc --version", "rrc reach --robot panda (cached)"):
+        assert any(line.strip().startswith(name) and "wall" in line for line in lines), name
+    # the fresh install compiles (and says so), its second reach loads the cache
+    assert "first reach (compiles)" in process.stdout
+    assert [line.endswith("compile announced: yes") for line in lines
+            if "non-editable" in line] == [True, False]
+
+
 def test_rrc_bench_writes_json_and_markdown(tmp_path, monkeypatch, capsys):
     import rrc.bench.bench as bench
 
