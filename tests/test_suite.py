@@ -273,31 +273,126 @@ def _children(pid: int) -> list[int]:
     return [int(child) for child in path.read_text().split()] if path.exists() else []
 
 
-def test_ctrl_c_on_a_parallel_suite_exits_130_promptly(tmp_path):
-    """A terminal's Ctrl-C (SIGINT to the process group) while two workers run long holds."""
-    import os
-    import signal
+HOLDS = 8
+
+
+def _start_holds(tmp_path: Path):
+    """``rrc suite`` of long Panda holds with two workers, each reach recorded to DIR."""
     import subprocess
     import sys
     import time
 
     suite = tmp_path / "holds.toml"
     suite.write_text('robot = "panda"\n' + "".join(
-        f'[[reach]]\nname = "hold-{i}"\nexpect = "hold"\nduration = 300.0\n' for i in range(4)))
+        f'[[reach]]\nname = "hold-{i}"\nexpect = "hold"\nduration = 300.0\n'
+        for i in range(HOLDS)))
+    recordings = tmp_path / "rrd"
     report = tmp_path / "r.json"
     process = subprocess.Popen([sys.executable, "-m", "rrc", "suite", str(suite),
-                                "--jobs", "2", "--report", str(report)], cwd=ROOT,
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                               start_new_session=True)
-    deadline = time.monotonic() + 60
-    while len(_children(process.pid)) < 2 and time.monotonic() < deadline:
-        time.sleep(0.1)  # until the pool's workers exist (imports done)
-    time.sleep(1.0)  # and have started their holds (a 300 s hold takes ~4 s here)
-    os.killpg(process.pid, signal.SIGINT)
-    begin = time.monotonic()
-    out, err = process.communicate(timeout=60)
+                                "--jobs", "2", "--report", str(report), "--rerun",
+                                str(recordings)], cwd=ROOT, stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 300
+    while len(_started(recordings)) < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)  # until both workers have started a hold (its recording opened)
+    started = _started(recordings)
+    assert len(started) >= 2, process.stderr
+    return process, recordings, report, started
+
+
+def _started(folder: Path) -> list[Path]:
+    """The reaches started: each opens its recording (final or temporary name) at its start."""
+    return sorted(folder.glob("*.rrd*")) + sorted(folder.glob(".*.rrd*")) \
+        if folder.exists() else []
+
+
+def _stopped_early(path: Path) -> bool:
+    """A complete recording (its footer written) of a reach that did not run to its end."""
+    from rerun.chunk import RrdReader
+
+    RrdReader(path).store()  # raises unless the file is whole
+    texts = []
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path == "/events" and not chunk.is_static:
+            texts += [t[0] for t in chunk.to_record_batch().column("TextLog:text").to_pylist()]
+    ends = [text for text in texts if text.startswith("run ended:")]
+    return not ends or ends == [t for t in ends if t.startswith("run ended: interrupted")]
+
+
+@pytest.mark.parametrize("to", ["process group", "parent only"])
+def test_ctrl_c_on_a_parallel_suite_starts_no_queued_reach_and_stops_the_running(tmp_path, to):
+    """Proved by what ran: no recording begun after the interrupt, the running ones ended."""
+    import os
+    import signal
+
+    process, recordings, report, started = _start_holds(tmp_path)
+    if to == "process group":  # what a terminal's Ctrl-C does
+        os.killpg(process.pid, signal.SIGINT)
+    else:
+        os.kill(process.pid, signal.SIGINT)
+    out, err = process.communicate(timeout=600)
     assert process.returncode == 130, err
     lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("rrc suite: interrupted (Ctrl-C) after"), err
+    assert len(lines) == 1 and lines[0].startswith("rrc suite: interrupted (Ctrl-C) after 0 of "
+                                                   f"{HOLDS} reaches"), err
     assert not report.exists()
-    assert time.monotonic() - begin < 10  # no queued hold ran after the interrupt
+    ran = _started(recordings)
+    assert len(ran) <= len(started) + 2 and len(ran) < HOLDS  # at most a race, never the queue
+    finished = sorted(recordings.glob("*.rrd"))
+    assert finished and all(_stopped_early(path) for path in finished)  # not 300 s on
+
+
+@pytest.mark.parametrize("signal_name", ["SIGKILL", "SIGTERM"])
+def test_the_workers_die_with_the_suite(tmp_path, signal_name):
+    """Killing the parent (as `timeout` does) ends its workers; the output pipes close."""
+    import os
+    import signal
+    import time
+
+    process, _recordings, _report, _started_ = _start_holds(tmp_path)
+    workers = _children(process.pid)
+    assert len(workers) >= 2
+    os.kill(process.pid, getattr(signal, signal_name))
+    process.communicate(timeout=120)  # returns once every holder of the pipes is gone
+    deadline = time.monotonic() + 60
+    alive = workers
+    while alive and time.monotonic() < deadline:
+        alive = [pid for pid in workers if Path(f"/proc/{pid}").exists()
+                 and "zombie" not in Path(f"/proc/{pid}/status").read_text().lower()]
+        time.sleep(0.1)
+    assert not alive
+
+
+def test_a_job_carries_its_own_reach_only():
+    """The work sent to a worker grows with the suite, not with its square."""
+    import pickle
+
+    from rrc.suite import runner
+
+    suite = load_suites([ROOT / "scenes" / "suites" / "planar2.toml"])[0]
+    sent = []
+
+    class Recorder:
+        def __init__(self, workers):
+            pass
+
+        def run(self, function, items):
+            sent.extend(items)  # what a pool submits
+            yield 0, None  # then as if interrupted at once
+
+        def stop(self):
+            pass
+
+    original = runner.StoppablePool
+    runner.StoppablePool = Recorder
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            runner.run_suites([suite], jobs=2)
+    finally:
+        runner.StoppablePool = original
+    assert len(sent) == len(suite.reaches)
+    for job, reach in zip(sent, suite.reaches, strict=True):
+        assert job.suite.reaches == (reach,) and job.reach == reach
+        assert job.key == suite.key(reach)
+    whole = len(pickle.dumps(suite))
+    assert all(len(pickle.dumps(job)) < whole / 2 for job in sent)

@@ -35,6 +35,7 @@ import rerun as rr
 from rerun.chunk import Chunk
 
 from rrc.common.errors import InvalidInput
+from rrc.common.signals import deferred
 from rrc.control.controller import Controller
 from rrc.law.guards import GUARD_NAMES
 from rrc.law.names import TASK_ROWS
@@ -175,8 +176,12 @@ def _blueprint_chunks(velocity_cap_max: float | None) -> tuple[Chunk, ...]:
 
 
 def close_recording(stream: rr.RecordingStream) -> None:
-    """Flush everything logged and write the footer; the file is then complete."""
-    stream.disconnect()
+    """Flush everything logged and write the footer; the file is then complete.
+
+    Ctrl-C (SIGINT, SIGTERM) waits until it is done.
+    """
+    with deferred():
+        stream.disconnect()
 
 
 def release_threads() -> None:
@@ -214,10 +219,12 @@ def record_reach(path: Path, controller: Controller, target: Target,
     Returns:
         The run, exactly as ``run_reach`` returns it.
     """
-    stream = open_recording(Path(path), recording_id(controller, target, start, settings),
-                            float(np.max(controller.limits.velocity)))
-    run = None
+    stream, run = None, None
     try:
+        with deferred():  # Ctrl-C waits: a file begun is a file closed whole
+            stream = open_recording(Path(path), recording_id(controller, target, start,
+                                                             settings),
+                                    float(np.max(controller.limits.velocity)))
         log_setup(stream, controller, target)
         run = run_reach(controller, target, start, settings, simulation)
         log_reach(stream, run, controller, frame_every=frame_every)
@@ -229,12 +236,14 @@ def record_reach(path: Path, controller: Controller, target: Target,
                 log_reach(stream, partial, controller, frame_every=frame_every)
             except Exception:  # noqa: BLE001 - the loop's error is the one to report
                 pass
-        _log_failure(stream, error, run or partial)
+        if stream is not None:
+            _log_failure(stream, error, run or partial)
         raise
     finally:
-        close_recording(stream)
-        del stream
-        release_threads()
+        if stream is not None:
+            close_recording(stream)
+            del stream
+            release_threads()
 
 
 def log_setup(stream: rr.RecordingStream, controller: Controller, target: Target) -> None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -19,13 +19,14 @@ import numpy as np
 from rrc.common.errors import RunInterrupted
 from rrc.suite.gate import Bounds, Violation
 from rrc.suite.task_file import ReachSpec, SuiteFile, params_arrays
+from rrc.suite.workers import StoppablePool
 
 
 class Job(NamedTuple):
     """One reach to run, self-contained so a worker process can run it.
 
     Attributes:
-        suite: Its file.
+        suite: Its file (``run_suites`` sends a copy holding this reach only).
         index: The reach's index in ``suite.reaches``.
         bounds: Slack on the hard bounds.
         plots: Folder for its PNG, or None.
@@ -214,6 +215,11 @@ def run_suites(suites: Sequence[SuiteFile], *, jobs: int = 1, bounds: Bounds | N
                progress: Callable[[int, int, str], None] | None = None) -> list[ReachOutcome]:
     """Run every reach of every suite; the outcomes come back in file order.
 
+    With ``jobs > 1`` the reaches run in worker processes (``workers.StoppablePool``):
+    each job carries its own reach only, so the work sent grows with the suite, not with
+    its square. Ctrl-C stops the batch: no queued reach starts, the running ones end as
+    ``interrupted``, and ``RunInterrupted`` says how many finished.
+
     Args:
         suites: Validated suite files.
         jobs: Worker processes; 1 runs in this process.
@@ -221,21 +227,24 @@ def run_suites(suites: Sequence[SuiteFile], *, jobs: int = 1, bounds: Bounds | N
         plots: Folder for one PNG per reach, or None.
         rerun: Folder for one rerun recording per reach, or None.
         progress: Called with (done, total, key) after each reach finishes.
+
+    Raises:
+        RunInterrupted: Ctrl-C (or a reach ended as ``interrupted``).
     """
     bounds = bounds or Bounds()
     folders = [None if f is None else str(f) for f in (plots, rerun)]
     for folder in folders:
         if folder is not None:
             Path(folder).mkdir(parents=True, exist_ok=True)
-    work = [Job(suite, i, bounds, *folders)
-            for suite in suites for i in range(len(suite.reaches))]
+    work = [Job(replace(suite, reaches=(reach,)), 0, bounds, *folders)
+            for suite in suites for reach in suite.reaches]
     outcomes: list[ReachOutcome | None] = [None] * len(work)
     done = 0
 
-    def finished(i: int, outcome: ReachOutcome) -> None:
+    def finished(i: int, outcome: ReachOutcome | None) -> None:
         # A reach ended by Ctrl-C (``run_reach`` keeps its steps) stops the whole batch.
         nonlocal done
-        if outcome.metrics.get("end_reason") == "interrupted":
+        if outcome is None or outcome.metrics.get("end_reason") == "interrupted":
             raise RunInterrupted(done, len(work))
         outcomes[i] = outcome
         done += 1
@@ -247,19 +256,16 @@ def run_suites(suites: Sequence[SuiteFile], *, jobs: int = 1, bounds: Bounds | N
             for i, job in enumerate(work):
                 finished(i, run_job(job))
         else:
-            pool = ProcessPoolExecutor(max_workers=min(jobs, len(work)))
+            pool = StoppablePool(min(jobs, len(work)))
             try:
-                futures = {pool.submit(run_job, job): i for i, job in enumerate(work)}
-                for future in as_completed(futures):
-                    finished(futures[future], future.result())
+                for i, outcome in pool.run(run_job, work):
+                    finished(i, outcome)
             except BaseException:
-                pool.shutdown(wait=False, cancel_futures=True)  # no queued reach starts
+                pool.stop()  # no queued reach starts; the running ones end now
                 raise
-            pool.shutdown()
+            pool.close()
     except RunInterrupted:
         raise
     except KeyboardInterrupt:
         raise RunInterrupted(done, len(work)) from None
     return [outcome for outcome in outcomes if outcome is not None]
-
-
