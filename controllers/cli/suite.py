@@ -19,8 +19,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from rrc.common.errors import InvalidInput, UnknownName
-from rrc.common.files import output_file, write_json_atomic
+from rrc.common.errors import InvalidInput, RunInterrupted, UnknownName
+from rrc.common.files import Output, json_text, locked, output_file, write_files
 
 if TYPE_CHECKING:
     from rrc.suite.report import ReachResult
@@ -54,8 +54,7 @@ def run(args: argparse.Namespace) -> int:
     """Run ``rrc suite``; returns the exit code."""
     from rrc.suite.baseline import baseline_payload, read_baseline
     from rrc.suite.gate import Bounds
-    from rrc.suite.report import EXIT_FAILED, EXIT_PASSED, build_report, gate, updated_baseline
-    from rrc.suite.runner import run_suites
+    from rrc.suite.report import EXIT_FAILED, EXIT_PASSED, check_suites, updated_baseline
     from rrc.suite.task_file import load_suites
 
     if args.jobs < 1:
@@ -79,39 +78,49 @@ def run(args: argparse.Namespace) -> int:
         if file:
             output_file(option, file)
     baseline_path = None if args.baseline is None else Path(args.baseline)
-    old = {} if baseline_path is None else read_baseline(baseline_path)
-    compare_with = None if baseline_path is None or args.update_baseline else old
+    if baseline_path is not None:
+        read_baseline(baseline_path)  # a bad baseline is bad input before anything runs
 
-    wall_start = time.perf_counter()
     progress = _Progress()
     try:
-        outcomes = run_suites(suites, jobs=args.jobs, bounds=bounds, plots=args.plots,
-                              rerun=args.rerun, progress=progress)
+        check = check_suites(suites, controller=args.controller, jobs=args.jobs, bounds=bounds,
+                             baseline=None if args.update_baseline else baseline_path,
+                             plots=args.plots, rerun=args.rerun, progress=progress)
     finally:
         progress.close()
-    wall_time = time.perf_counter() - wall_start
+    results, report = check.results, check.report
+    failed = not check.passed
 
-    results = gate(suites, outcomes, compare_with)
-    report = build_report(results, files=[s.path for s in suites], controller=args.controller,
-                          bounds=bounds, baseline=None if compare_with is None else args.baseline,
-                          jobs=args.jobs, wall_time_s=wall_time)
-    if args.report is not None:
-        write_json_atomic(Path(args.report), report, "--report")
-    if args.junit is not None:
-        from rrc.suite.junit import write_junit
+    # Every output lands whole, all together or none (Ctrl-C waits for the renames).
+    outputs: list[Output] = []
+    update = args.update_baseline and not failed
+    written: tuple[str, ...] = ()
 
-        write_junit(Path(args.junit), results)
-    print_summary(results, report)
+    def landed() -> None:
+        nonlocal written
+        written = tuple(output.option for output in outputs)
 
-    failed = any(not r.passed for r in results)
-    if args.update_baseline:
-        if failed:
-            print(f"baseline not written: hard bounds were violated ({args.baseline} unchanged)")
+    try:
+        if args.report is not None:
+            outputs.append(Output(Path(args.report), json_text(report), "--report"))
+        if args.junit is not None:
+            from rrc.suite.junit import junit_text
+
+            outputs.append(Output(Path(args.junit), junit_text(results), "--junit"))
+        if update:  # merged into the file as it is now: concurrent updates take turns
+            with locked(baseline_path, "--baseline"):
+                current = read_baseline(baseline_path)
+                payload = baseline_payload(updated_baseline(results, current, suites))
+                outputs.append(Output(baseline_path, json_text(payload), "--baseline"))
+                write_files(outputs, landed)
         else:
-            write_json_atomic(baseline_path, baseline_payload(updated_baseline(results, old,
-                                                                               suites)),
-                              "--baseline")
-            print(f"baseline written: {args.baseline} ({len(results)} reaches)")
+            write_files(outputs, landed)
+        print_summary(results, report)
+        if args.update_baseline:
+            print(f"baseline written: {args.baseline} ({len(results)} reaches)" if update else
+                  f"baseline not written: hard bounds were violated ({args.baseline} unchanged)")
+    except KeyboardInterrupt:
+        raise RunInterrupted(len(results), len(results), written) from None
     return EXIT_FAILED if failed else EXIT_PASSED
 
 

@@ -87,7 +87,7 @@ class TaskFileError(DataFileError):
 
 
 class RunInterrupted(KeyboardInterrupt):
-    """Ctrl-C stopped a batch of reaches (a suite) before its end: no report is written.
+    """Ctrl-C stopped a batch of reaches (a suite) before its end, or while it was reported.
 
     A ``KeyboardInterrupt``, so that whatever does not know it still stops; the
     command line prints its message as one line and exits 130.
@@ -95,9 +95,12 @@ class RunInterrupted(KeyboardInterrupt):
     Args:
         done: Reaches finished before the interrupt.
         total: Reaches in the batch.
+        written: The outputs written whole before it (e.g. ``("--report", "--junit")``);
+            empty when none was.
     """
 
-    def __init__(self, done: int, total: int):
-        self.done, self.total = done, total
-        super().__init__(f"interrupted (Ctrl-C) after {done} of {total} reaches; "
-                         f"no report written")
+    def __init__(self, done: int, total: int, written: tuple[str, ...] = ()):
+        self.done, self.total, self.written = done, total, tuple(written)
+        outputs = (f"{', '.join(self.written)} written in full" if self.written
+                   else "no report written")
+        super().__init__(f"interrupted (Ctrl-C) after {done} of {total} reaches; {outputs}")

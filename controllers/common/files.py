@@ -1,27 +1,45 @@
 """Files written so that a reader never sees half of one: a temporary file, then a rename.
 
 Every output of ``rrc`` (JSON results and reports, JUnit XML, baselines, Markdown) goes
-through ``write_text_atomic``; ``output_file`` checks a path before any work is done, so
-an output that cannot be written is bad input, not a traceback after the run.
+through ``write_files``: each file is written next to its target under a temporary name,
+then all are renamed into place together, Ctrl-C held back meanwhile
+(``signals.deferred``), so a set of outputs lands whole or not at all. A new file gets the
+mode the user's umask gives (as ``open`` would); a file written over keeps its mode.
+``output_file`` checks a path before any work is done, so an output that cannot be written
+is bad input, not a traceback after the run. ``locked`` serialises the read-merge-write of
+a file that several runs update (a baseline).
 """
 
 from __future__ import annotations
 
+import contextlib
 import errno
+import fcntl
 import json
 import os
+import stat
 import tempfile
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from rrc.common.errors import InvalidInput
+from rrc.common.signals import deferred
+
+
+class Output(NamedTuple):
+    """One file to write: where, what (UTF-8 text), and the option that named it."""
+
+    path: Path
+    text: str
+    option: str = "output"
 
 
 def output_file(option: str, path: str | Path) -> Path:
     """``path`` checked before any work is done: an output that cannot be written is bad input.
 
     Its folders are created; it must not be a folder itself, and a temporary file
-    must be creatable next to it (what ``write_text_atomic`` renames into place).
+    must be creatable next to it (what ``write_files`` renames into place).
 
     Raises:
         InvalidInput: It cannot be written (field ``option``).
@@ -39,31 +57,115 @@ def output_file(option: str, path: str | Path) -> Path:
     return path
 
 
-def write_json_atomic(path: Path, payload: dict[str, Any], option: str = "output") -> None:
-    """Write ``payload`` to ``path`` atomically: a temporary file, then a rename.
+def json_text(payload: dict[str, Any]) -> str:
+    """``payload`` as the project writes JSON (indented); NaN or inf raises ``ValueError``."""
+    return json.dumps(payload, indent=2, allow_nan=False) + "\n"
 
-    NaN or inf anywhere in the payload raises instead of writing invalid JSON.
-    """
-    write_text_atomic(path, json.dumps(payload, indent=2, allow_nan=False) + "\n", option)
+
+def write_json_atomic(path: Path, payload: dict[str, Any], option: str = "output") -> None:
+    """Write ``payload`` to ``path`` atomically: a temporary file, then a rename."""
+    write_files([Output(Path(path), json_text(payload), option)])
 
 
 def write_text_atomic(path: Path, text: str, option: str = "output") -> None:
-    """Write ``text`` to ``path`` atomically, UTF-8: a temporary file, then a rename.
+    """Write ``text`` to ``path`` atomically, UTF-8: a temporary file, then a rename."""
+    write_files([Output(Path(path), text, option)])
+
+
+def write_files(outputs: Sequence[Output], on_written: Callable[[], None] | None = None
+                ) -> None:
+    """Write every output, all or none: the temporary files first, then the renames.
+
+    Args:
+        outputs: The files.
+        on_written: Called once every file is in place, before a Ctrl-C held back
+            meanwhile is let through (so the caller can say what was written).
 
     Raises:
-        InvalidInput: ``path`` cannot be written (field ``option``); nothing is left behind.
+        InvalidInput: One cannot be written (its option names it); none is written then,
+            and no temporary file is left behind.
     """
+    temporaries: list[tuple[str, Output]] = []
+    try:
+        for output in outputs:
+            temporaries.append((_temporary(output), output))
+        with deferred():  # Ctrl-C waits until every file is in place
+            for temporary, output in temporaries:
+                try:
+                    os.replace(temporary, output.path)  # onto a folder: IsADirectoryError
+                except OSError as error:
+                    raise _cannot(output, error) from None
+            if on_written is not None:
+                on_written()
+    finally:
+        for temporary, _output in temporaries:
+            Path(temporary).unlink(missing_ok=True)
+
+
+def _temporary(output: Output) -> str:
+    """``output`` written under a temporary name next to its path, with the mode it gets."""
+    path = output.path
     tmp = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
+        if path.is_dir():  # found now, not at the rename after the others
+            raise IsADirectoryError(errno.EISDIR, "it is a folder")
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
         with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
-        os.replace(tmp, path)  # onto a folder: IsADirectoryError
+            handle.write(output.text)
+        os.chmod(tmp, _mode(path))
     except BaseException as error:
         if tmp is not None:
             Path(tmp).unlink(missing_ok=True)
         if isinstance(error, OSError):
-            raise InvalidInput(option, f"cannot write {path} "
-                                       f"({error.strerror or error})") from None
+            raise _cannot(output, error) from None
         raise
+    return tmp
+
+
+def _mode(path: Path) -> int:
+    """The mode ``path`` keeps (it exists) or gets (0666 less the umask)."""
+    try:
+        return stat.S_IMODE(os.stat(path).st_mode)
+    except OSError:
+        return 0o666 & ~current_umask()
+
+
+def current_umask() -> int:
+    """This process's umask (read without changing it where Linux tells it)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except OSError:
+        pass
+    mask = os.umask(0o022)  # elsewhere: set and restore (not thread-safe, but brief)
+    os.umask(mask)
+    return mask
+
+
+def _cannot(output: Output, error: OSError) -> InvalidInput:
+    return InvalidInput(output.option, f"cannot write {output.path} "
+                                       f"({error.strerror or error})")
+
+
+@contextlib.contextmanager
+def locked(path: Path, option: str = "output") -> Iterator[None]:
+    """Hold an exclusive lock on ``path`` (a ``.<name>.lock`` file beside it) for the block.
+
+    Runs that read, merge and rewrite the same file take turns instead of losing each
+    other's changes. The lock is the operating system's (``flock``): it goes with the
+    process, also when it is killed.
+    """
+    path = Path(path)
+    lock = path.parent / f".{path.name}.lock"
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handle = open(lock, "a")  # noqa: SIM115 -- closed below, after the block
+    except OSError as error:
+        raise InvalidInput(option, f"cannot lock {path} ({error.strerror or error})") from None
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        yield
+    finally:
+        handle.close()  # releases the lock

@@ -28,47 +28,59 @@ MAX_FILE_BYTES = 16 * 2**20
 SHOWN = 40
 
 
+def read_text(path: str | Path, error_class: type[DataFileError] = DataFileError) -> str:
+    """The UTF-8 text of the data file ``path``, read safely.
+
+    Raises:
+        DataFileError: (or ``error_class``) field ``file``: it is missing, not a regular
+            file (a folder, a device, a pipe), larger than ``MAX_FILE_BYTES``, not UTF-8.
+    """
+    name = str(path)
+
+    def error(message: str) -> DataFileError:
+        return error_class(name, None, "file", message)
+
+    try:
+        status = os.stat(path)
+    except OSError as problem:
+        raise error(f"cannot read it ({problem.strerror or problem})") from None
+    if not stat.S_ISREG(status.st_mode):
+        raise error("is not a regular file (a folder, a device or a pipe)")
+    if status.st_size > MAX_FILE_BYTES:
+        raise error(f"is {status.st_size / 2**20:.0f} MiB; a data file may hold at most "
+                    f"{MAX_FILE_BYTES // 2**20} MiB")
+    try:
+        with open(path, "rb") as handle:
+            raw = handle.read(MAX_FILE_BYTES + 1)
+    except OSError as problem:
+        raise error(f"cannot read it ({problem.strerror or problem})") from None
+    if len(raw) > MAX_FILE_BYTES:  # it grew while being read
+        raise error(f"holds more than {MAX_FILE_BYTES // 2**20} MiB")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise error("is not UTF-8 text") from None
+
+
 def read_toml(path: str | Path, error_class: type[DataFileError] = DataFileError
               ) -> dict[str, Any]:
-    """The TOML document in ``path``, read safely.
+    """The TOML document in ``path``, read safely (``read_text``).
 
     Raises:
         DataFileError: (or ``error_class``) field ``file`` when it cannot be read as a
             data file, ``syntax`` when it is not TOML.
     """
-    name = str(path)
-
-    def error(field: str, message: str) -> DataFileError:
-        return error_class(name, None, field, message)
-
-    try:
-        status = os.stat(path)
-    except OSError as problem:
-        raise error("file", f"cannot read it ({problem.strerror or problem})") from None
-    if not stat.S_ISREG(status.st_mode):
-        raise error("file", "is not a regular file (a folder, a device or a pipe)")
-    if status.st_size > MAX_FILE_BYTES:
-        raise error("file", f"is {status.st_size / 2**20:.0f} MiB; a data file may hold at "
-                            f"most {MAX_FILE_BYTES // 2**20} MiB")
-    try:
-        with open(path, "rb") as handle:
-            raw = handle.read(MAX_FILE_BYTES + 1)
-    except OSError as problem:
-        raise error("file", f"cannot read it ({problem.strerror or problem})") from None
-    if len(raw) > MAX_FILE_BYTES:  # it grew while being read
-        raise error("file", f"holds more than {MAX_FILE_BYTES // 2**20} MiB")
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError:
-        raise error("file", "is not UTF-8 text") from None
+    text = read_text(path, error_class)
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as problem:
-        raise error("syntax", str(problem)) from None
+        raise error_class(str(path), None, "syntax", str(problem)) from None
     except RecursionError:
-        raise error("syntax", "arrays or tables nest too deep to read") from None
+        raise error_class(str(path), None, "syntax",
+                          "arrays or tables nest too deep to read") from None
     except ValueError as problem:  # e.g. an integer of more than 4,300 digits
-        raise error("syntax", f"a value cannot be read ({_cut(str(problem), 80)})") from None
+        raise error_class(str(path), None, "syntax",
+                          f"a value cannot be read ({_cut(str(problem), 80)})") from None
 
 
 def kind(value: object) -> str:
@@ -168,7 +180,7 @@ class Fields:
         """``value`` as a finite float, at least ``minimum``, at most ``maximum`` in magnitude."""
         if not is_number(value):
             raise self.error(field, f"must be a number (got {kind(value)} {shown(value)})")
-        number = _finite(value, maximum)
+        number = as_finite(value, maximum)
         if number is None:
             raise self.error(field, f"must be {_range(maximum)} (got {shown(value)})")
         if minimum is not None and (number < minimum or (open_minimum and number == minimum)):
@@ -192,7 +204,7 @@ class Fields:
             if not is_number(item):
                 raise self.error(field, f"entry {i + 1} must be a number (got {kind(item)} "
                                         f"{shown(item)})")
-            number = _finite(item, maximum)
+            number = as_finite(item, maximum)
             if number is None:
                 raise self.error(field, f"entry {i + 1} must be {_range(maximum)} "
                                         f"(got {shown(item)})")
@@ -200,7 +212,7 @@ class Fields:
         return tuple(numbers)
 
 
-def _finite(value: int | float, maximum: float) -> float | None:
+def as_finite(value: int | float, maximum: float = math.inf) -> float | None:
     """``value`` as a float when finite and within ``maximum``, else None.
 
     An integer too large for a float (TOML integers have any number of digits) is None.

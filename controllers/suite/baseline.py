@@ -8,12 +8,14 @@ before it counts as a regression; the baseline file holds those metrics per reac
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from rrc.common.errors import InvalidInput
+from rrc.common.errors import DataFileError
+from rrc.common.toml_file import as_finite, is_number, kind, read_text, shown
 
 BASELINE_SCHEMA = 1
 
@@ -100,17 +102,56 @@ def read_baseline(path: Path) -> dict[str, dict[str, Any]]:
     Raises:
         InvalidInput: The file is not a baseline.
     """
-    if not path.exists():
+    if not os.path.lexists(path):
         return {}
+    text = read_text(path)
     try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError) as error:
-        raise InvalidInput("--baseline", f"{path}: not readable JSON ({error})") from None
+        data = json.loads(text, parse_constant=_no_constant)
+    except RecursionError:
+        raise _error(path, "syntax", "arrays or objects nest too deep to read") from None
+    except ValueError as error:  # not JSON, NaN or Infinity, too many digits
+        raise _error(path, "syntax", f"not readable JSON ({shown(str(error))})") from None
     if not isinstance(data, dict) or data.get("schema") != BASELINE_SCHEMA \
             or not isinstance(data.get("reaches"), dict):
-        raise InvalidInput("--baseline", f"{path}: not a schema-{BASELINE_SCHEMA} baseline "
-                                         "(needs 'schema' and 'reaches')")
+        raise _error(path, "schema", f"not a schema-{BASELINE_SCHEMA} baseline (needs "
+                                     "'schema' and 'reaches')")
+    for key, entry in data["reaches"].items():
+        _check_entry(path, key, entry)
     return data["reaches"]
+
+
+#: Keys of one baseline entry: the controller, then the metrics.
+ENTRY_KEYS = ("controller", *REGRESSION_TOLERANCES)
+
+
+def _error(path: Path, field: str, message: str) -> DataFileError:
+    error = DataFileError(str(path), None, field, message)
+    error.field = "--baseline"  # the option the user named the file with
+    return error
+
+
+def _no_constant(name: str) -> None:
+    raise ValueError(f"{name} is not a number a baseline may hold")
+
+
+def _check_entry(path: Path, key: str, entry: object) -> None:
+    """One entry: the controller's name and every baselined metric, a finite number or null."""
+    where = f"reaches[{shown(key)}]"
+    if not isinstance(entry, dict):
+        raise _error(path, where, f"must be an object of metrics (got {kind(entry)})")
+    unknown = [name for name in entry if name not in ENTRY_KEYS]
+    if unknown:
+        raise _error(path, f"{where}.{shown(unknown[0])}",
+                     f"unknown key; allowed: {', '.join(ENTRY_KEYS)}")
+    if not isinstance(entry.get("controller"), str):
+        raise _error(path, f"{where}.controller", "must be a controller name")
+    for metric in REGRESSION_TOLERANCES:
+        if metric not in entry:
+            raise _error(path, f"{where}.{metric}", "is required (a number, or null)")
+        value = entry[metric]
+        if value is not None and not (is_number(value) and as_finite(value) is not None):
+            raise _error(path, f"{where}.{metric}", f"must be a finite number or null "
+                                                    f"(got {kind(value)} {shown(value)})")
 
 
 def baseline_payload(entries: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:

@@ -8,6 +8,7 @@ that could not run at all is an ``<error>``.
 
 from __future__ import annotations
 
+import re
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from pathlib import Path
@@ -17,8 +18,21 @@ if TYPE_CHECKING:
     from rrc.suite.report import ReachResult
 
 
+#: Characters XML 1.0 does not allow (control characters, lone surrogates, U+FFFE/F).
+_NOT_XML = re.compile("[^\t\n\r\x20-\ud7ff\ue000-\ufffd\U00010000-\U0010ffff]")
+
+
+def xml_safe(text: str) -> str:
+    r"""``text`` with every character XML 1.0 forbids escaped (``\x1b``, ``\ud800``)."""
+    return _NOT_XML.sub(lambda m: m.group(0).encode("unicode_escape").decode("ascii"), text)
+
+
 def junit_tree(results: Sequence[ReachResult]) -> ET.ElementTree:
-    """The JUnit document of ``results``, files and reaches in run order."""
+    """The JUnit document of ``results``, files and reaches in run order.
+
+    Every name and message goes through ``xml_safe``: a file name holding a control
+    character still gives well-formed XML.
+    """
     root = ET.Element("testsuites", name="rrc suite")
     suites: dict[str, ET.Element] = {}
     counts: dict[str, list[int]] = {}
@@ -26,18 +40,20 @@ def junit_tree(results: Sequence[ReachResult]) -> ET.ElementTree:
     for result in results:
         name = result.suite.name
         if name not in suites:
-            suites[name] = ET.SubElement(root, "testsuite", name=name, file=result.suite.path)
+            suites[name] = ET.SubElement(root, "testsuite", name=xml_safe(name),
+                                         file=xml_safe(result.suite.path))
             counts[name] = [0, 0, 0, 0]  # tests, failures, errors; time in ms
         outcome = result.outcome
-        case = ET.SubElement(suites[name], "testcase", name=result.spec.name,
-                             classname=f"rrc.suite.{name}", file=result.suite.path,
-                             time=f"{outcome.wall_time_s:.3f}")
-        lines = [v.message for v in outcome.violations]
-        lines += [f"regression {r.message}" for r in result.regressions]
+        case = ET.SubElement(suites[name], "testcase", name=xml_safe(result.spec.name),
+                             classname=xml_safe(f"rrc.suite.{name}"),
+                             file=xml_safe(result.suite.path), time=f"{outcome.wall_time_s:.3f}")
+        lines = [xml_safe(v.message) for v in outcome.violations]
+        lines += [xml_safe(f"regression {r.message}") for r in result.regressions]
         errors = [v for v in outcome.violations if v.bound == "error"]
         counts[name][0] += 1
         if errors:
-            element = ET.SubElement(case, "error", message=errors[0].message, type="error")
+            element = ET.SubElement(case, "error", message=xml_safe(errors[0].message),
+                                    type="error")
             element.text = "\n".join(lines)
             counts[name][2] += 1
         elif lines:
@@ -74,9 +90,14 @@ def _number(value: float | None, scale: float = 1.0) -> str:
     return "nan" if value is None else f"{value * scale:.4g}"
 
 
+def junit_text(results: Sequence[ReachResult]) -> str:
+    """The JUnit XML of ``results`` as text (UTF-8, with its declaration)."""
+    xml = ET.tostring(junit_tree(results).getroot(), encoding="utf-8", xml_declaration=True)
+    return xml.decode("utf-8")
+
+
 def write_junit(path: Path, results: Sequence[ReachResult]) -> None:
-    """Write the JUnit XML of ``results`` to ``path`` atomically (``cli.write_text_atomic``)."""
+    """Write the JUnit XML of ``results`` to ``path`` atomically."""
     from rrc.common.files import write_text_atomic
 
-    xml = ET.tostring(junit_tree(results).getroot(), encoding="utf-8", xml_declaration=True)
-    write_text_atomic(path, xml.decode("utf-8"), "--junit")
+    write_text_atomic(path, junit_text(results), "--junit")

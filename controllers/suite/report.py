@@ -155,15 +155,17 @@ class SuiteCheck(NamedTuple):
         return all(result.passed for result in self.results)
 
 
-def check_suites(files: Sequence[str | Path], *, controller: str | None = None, jobs: int = 1,
+def check_suites(files: Sequence[str | Path | SuiteFile], *, controller: str | None = None,
+                 jobs: int = 1,
                  bounds: Bounds | None = None, baseline: str | Path | None = None,
                  plots: str | Path | None = None, rerun: str | Path | None = None,
                  progress: Callable[[int, int, str], None] | None = None) -> SuiteCheck:
     """Load the suite files, run every reach, check it, compare it with ``baseline``.
 
     Args:
-        files: Suite task files (TOML).
-        controller: Run every file with this controller instead of its own.
+        files: Suite task files (TOML), or suites already loaded (``load_suites``).
+        controller: Run every file with this controller instead of its own (files only:
+            loaded suites carry theirs).
         jobs: Worker processes; 1 runs in this process.
         bounds: Slack on the hard bounds; default ``Bounds()``.
         baseline: A baseline file to compare with (None: regressions not checked).
@@ -177,7 +179,9 @@ def check_suites(files: Sequence[str | Path], *, controller: str | None = None, 
         RunInterrupted: Ctrl-C during the run.
     """
     bounds = bounds or Bounds()
-    suites = tuple(load_suites(files, controller))  # all valid before anything runs
+    suites = tuple(file for file in files if isinstance(file, SuiteFile))
+    if len(suites) != len(files):  # all valid before anything runs
+        suites = tuple(load_suites(files, controller))
     entries = None if baseline is None else read_baseline(Path(baseline))
     wall_start = time.perf_counter()
     outcomes = run_suites(suites, jobs=jobs, bounds=bounds, plots=plots, rerun=rerun,
