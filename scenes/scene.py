@@ -24,6 +24,19 @@ TABLE = "table"
 CAMERA = "overview"
 TIMESTEP = 0.002  # [s]
 
+
+def control_substeps(control_dt: float, field: str = "control_dt") -> int:
+    """MuJoCo timesteps in one control period of ``control_dt`` [s] (a whole number of them).
+
+    Raises:
+        InvalidInput: ``control_dt`` is not a positive multiple of ``TIMESTEP`` (field ``field``).
+    """
+    ratio = float(control_dt) / TIMESTEP
+    if not (np.isfinite(ratio) and round(ratio) >= 1 and abs(ratio - round(ratio)) < 1e-9):
+        raise InvalidInput(field, f"must be a positive multiple of the simulation's timestep "
+                                  f"{TIMESTEP} s (got {control_dt})")
+    return round(ratio)
+
 TABLE_CENTER = (0.6, 0.0, 0.05)  # [m]; the top is at z = 0.1 m, clear of the arms at home
 TABLE_HALF_SIZE = (0.25, 0.4, 0.05)  # [m]
 PLANAR_FLOOR_Z = -0.1  # a planar arm lies in z = 0; its floor sits below its links [m]

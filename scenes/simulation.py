@@ -12,7 +12,7 @@ from rrc.common.errors import InvalidInput, NonFiniteInput
 from rrc.models.robot import Robot
 from rrc.scenes.arm import TCP_SITE
 from rrc.scenes.obstacles import SceneObstacle
-from rrc.scenes.scene import PREFIX, TARGET, compile_scene
+from rrc.scenes.scene import PREFIX, TARGET, compile_scene, control_substeps
 
 
 class Simulation:
@@ -46,15 +46,8 @@ class Simulation:
         self.robot = robot
         self.model = compile_scene(robot, table=table, obstacles=obstacles)
         self.data = mujoco.MjData(self.model)
-        timestep = self.model.opt.timestep
-        ratio = float(control_dt) / timestep
-        if not (np.isfinite(ratio) and round(ratio) >= 1 and abs(ratio - round(ratio)) < 1e-9):
-            raise InvalidInput(
-                "control_dt",
-                f"must be a positive multiple of the timestep {timestep} s, got {control_dt}",
-            )
-        self.n_substeps = round(ratio)
-        self.control_dt = self.n_substeps * timestep
+        self.n_substeps = control_substeps(control_dt)
+        self.control_dt = self.n_substeps * self.model.opt.timestep
 
         model, data = self.model, self.data
         joints = [model.joint(PREFIX + name).id for name in robot.joint_names]

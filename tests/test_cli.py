@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from rrc.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
 
 FIELDS = {
     "robot", "controller", "success", "steps", "sim_time_s", "wall_time_s",
@@ -127,3 +131,94 @@ def test_ctrl_c_before_the_loop_is_one_line_and_exit_130(monkeypatch, capsys):
     monkeypatch.setattr(controller, "make_controller", interrupt)
     assert main(["reach", "--robot", "planar2"]) == 130
     assert capsys.readouterr().err.strip().splitlines() == ["rrc reach: interrupted (Ctrl-C)"]
+
+
+def _rrc(*argv: str, **kwargs) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "rrc", *argv], capture_output=True, text=True,
+                          timeout=300, check=False, **kwargs)
+
+
+def test_a_reader_that_leaves_early_is_one_line_not_a_traceback():
+    # `true` leaves at once: every line rrc writes meets a closed pipe (as with `| head -1`
+    # once head has its line).
+    process = subprocess.run(f"{sys.executable} -m rrc inspect --robot panda --q 0 0 0 -1.5 0 "
+                             "1.5 0 | true; exit ${PIPESTATUS[0]}", shell=True,
+                             capture_output=True, text=True, timeout=120, check=False,
+                             executable="/bin/bash")
+    assert process.returncode == 2
+    lines = process.stderr.strip().splitlines()
+    assert len(lines) == 1 and "broken pipe" in lines[0], process.stderr
+
+
+@pytest.mark.parametrize("argv,fragment", [
+    (["--start-name", "stretched", "--start", "0", "0"], "--start-name: give --start or"),
+    (["--controller", "pinv", "--policy", "adaptive"], "policy: the 'pinv' controller is"),
+    (["--controller", "dls", "--policy", "pinv"], "policy: the 'dls' controller is"),
+    (["--controller", "mink", "--policy", "dls"], "policy: is not used by the mink"),
+])
+def test_combinations_that_make_no_sense_are_bad_input(argv, fragment):
+    process = _rrc("reach", "--robot", "planar2", *argv)
+    assert process.returncode == 2
+    lines = process.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"rrc reach: error: {fragment}"), lines
+
+
+def test_the_result_records_the_policy_and_every_changed_parameter(tmp_path):
+    out = tmp_path / "r.json"
+    assert main(["reach", "--robot", "planar2", "--policy", "filtered", "--caps", "1", "1.5",
+                 "--json", str(out), "--quiet"]) == 0
+    result = json.loads(out.read_text())
+    assert result["controller"] == "guarded" and result["policy"] == "filtered"
+    assert result["params"] == {"policy": "filtered", "velocity_caps": [1.0, 1.5]}
+    assert main(["reach", "--robot", "planar2", "--controller", "pinv", "--json", str(out),
+                 "--quiet"]) == 0
+    result = json.loads(out.read_text())
+    assert result["policy"] == "pinv" and result["params"] == {}
+
+
+def test_the_json_fields_are_the_documented_ones(tmp_path):
+    out = tmp_path / "r.json"
+    main(["reach", "--robot", "planar2", "--json", str(out), "--quiet"])
+    fields = set(json.loads(out.read_text()))
+    table = (ROOT / "docs" / "reach.md").read_text().split("### The JSON result", 1)[1]
+    documented = set()
+    for line in table.splitlines():
+        if line.startswith("| `"):
+            documented |= set(re.findall(r"`([a-z_0-9]+)`", line.split("|")[1]))
+    assert fields == documented, (fields - documented, documented - fields)
+    assert len(fields) >= 25
+
+
+def test_the_default_timeout_fits_the_task_and_a_cut_short_reach_says_what_to_pass(tmp_path):
+    out = tmp_path / "r.json"
+    # Far around: at the old fixed 5 s this timed out while moving at the speed limit.
+    main(["reach", "--robot", "planar2", "--start", "0.3", "0.4", "--target", "-2", "2",
+          "--json", str(out), "--quiet"])
+    result = json.loads(out.read_text())
+    assert result["end_reason"] == "stalled" and not result["still_progressing"]
+    assert abs(result["final_position_error_m"] - (8 ** 0.5 - 2)) < 1e-3  # the closest point
+    process = _rrc("reach", "--robot", "planar2", "--start", "0.3", "0.4", "--target", "-2",
+                   "2", "--duration", "2", "--json", str(out))
+    result = json.loads(out.read_text())
+    assert process.returncode == 1 and result["still_progressing"]
+    assert result["suggested_duration_s"] > 2
+    assert f"try --duration {result['suggested_duration_s']:g}" in process.stdout
+
+
+def test_an_obstacle_files_task_gives_the_target_and_start(tmp_path):
+    out = tmp_path / "r.json"
+    process = _rrc("reach", "--robot", "planar2", "--obstacles",
+                   str(ROOT / "scenes" / "obstacles" / "planar2_post.toml"), "--json", str(out))
+    result = json.loads(out.read_text())
+    from rrc.scenes.obstacles import load_obstacle_file
+
+    task = load_obstacle_file(ROOT / "scenes" / "obstacles" / "planar2_post.toml").task
+    assert result["target_position_m"] == list(task.target)
+    assert result["start_q_rad"] == list(task.start)
+    assert "plan none" not in process.stdout and "no plan: straight" in process.stdout
+
+
+def test_a_plan_without_obstacles_warns(tmp_path):
+    process = _rrc("reach", "--robot", "planar2", "--plan", "vcd", "--quiet")
+    assert process.stderr.strip() == ("rrc reach: warning: --plan vcd without --obstacles plans "
+                                      "in an empty scene")

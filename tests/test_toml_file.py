@@ -99,3 +99,13 @@ def test_read_toml_reads_a_good_file(tmp_path):
     path = tmp_path / "ok.toml"
     path.write_text(OBSTACLES)
     assert read_toml(path)["obstacles"][0]["size"] == [0.1, 0.2, 0.3]
+
+
+def test_a_control_period_the_simulation_cannot_step_is_refused_when_the_file_is_read(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text(SUITE.replace('robot = "planar2"', 'robot = "planar2"\n[params]\ndt = 0.0015'))
+    with pytest.raises(TaskFileError, match="params.dt: must be a positive multiple of the "
+                                            "simulation's timestep 0.002 s"):
+        load_suite(path)
+    path.write_text(SUITE.replace('robot = "planar2"', 'robot = "planar2"\n[params]\ndt = 0.004'))
+    assert load_suite(path).params["dt"] == 0.004

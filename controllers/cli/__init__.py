@@ -10,6 +10,7 @@ interrupted (Ctrl-C outside a reach's loop, or during a suite; one line on stder
 
 from __future__ import annotations
 
+import os
 import sys
 from collections.abc import Sequence
 
@@ -34,7 +35,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``rrc``; returns the exit code."""
     name = "rrc"
     try:
-        parser = build_parser()  # imports the commands (~1 s): Ctrl-C may come here too
+        parser = build_parser()
         args = parser.parse_args(argv)
         name = f"rrc {args.command}"
         return args.run(args)
@@ -44,3 +45,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt as error:  # a reach's own loop keeps its steps (run_reach)
         print(f"{name}: {str(error) or 'interrupted (Ctrl-C)'}", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:  # e.g. `rrc inspect ... | head -1`: the reader left early
+        _drop_stdout()
+        print(f"{name}: error: stdout was closed before everything was written (broken "
+              f"pipe)", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+def _drop_stdout() -> None:
+    """Point stdout at /dev/null, so that flushing it at exit raises nothing more."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass

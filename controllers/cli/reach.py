@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -33,7 +34,8 @@ def add_parser(commands: Any) -> None:
     reach.add_argument("--policy", help=f"inverse policy: {', '.join(POLICY_NAMES)}")
     reach.add_argument("--caps", nargs="+", metavar="V", help="joint velocity caps [rad/s]")
     reach.add_argument("--rate", type=float, help="control rate [Hz] (default 500)")
-    reach.add_argument("--duration", type=float, default=5.0, help="timeout [s] (default 5)")
+    reach.add_argument("--duration", type=float, help="timeout [s] (default: fitted to the "
+                       "task, twice the distance at the speed limits + 3 s, within 5-60 s)")
     reach.add_argument("--json", metavar="PATH", help="write the result here (atomically)")
     reach.add_argument("--quiet", action="store_true", help="print nothing")
     reach.add_argument("--rerun", metavar="PATH", help="write a rerun recording (.rrd) of the "
@@ -44,7 +46,8 @@ def add_parser(commands: Any) -> None:
                        "obstacles and follow the waypoints: visibility or vcd (TCP path in a "
                        "plane at the target's height), prm (joint-space roadmap)")
     reach.add_argument("--obstacles", metavar="FILE", help="obstacles (TOML [[obstacles]] "
-                       "tables, e.g. scenes/obstacles/*.toml) placed in the scene")
+                       "tables, e.g. scenes/obstacles/*.toml) placed in the scene; the file's "
+                       "[task] gives the target and start when they are not given here")
     reach.set_defaults(run=run)
 
 
@@ -61,6 +64,8 @@ def _target_position(robot_planar: bool, values: np.ndarray) -> np.ndarray:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``rrc reach``; returns the exit code."""
+    import numpy as np
+
     from rrc.control.factory import make_controller
     from rrc.law.task import Target, task_mask
     from rrc.loop.closed_loop import ReachSettings, run_reach
@@ -68,7 +73,18 @@ def run(args: argparse.Namespace) -> int:
     from rrc.models import load_robot
 
     robot = load_robot(args.robot)
+    if args.start is not None and args.start_name is not None:
+        raise InvalidInput("--start-name", "give --start or --start-name, not both")
+    task = None  # an obstacle file's own [task]: its target and start, unless given here
+    if args.obstacles is not None:
+        from rrc.scenes.obstacles import load_obstacle_file
+
+        task = load_obstacle_file(args.obstacles).task
+        if task is not None and task.robot != robot.name:
+            task = None  # a task for another robot: only its obstacles apply
     target_values = floats("--target", args.target)
+    if target_values is None and task is not None:
+        target_values = np.array(task.target)
     position = (robot.demo_target if target_values is None
                 else _target_position(robot.planar, target_values))
     rpy = floats("--rpy", args.rpy)
@@ -89,13 +105,24 @@ def run(args: argparse.Namespace) -> int:
         overrides["dt"] = 1.0 / args.rate
     controller = make_controller(args.controller, robot, mask, **overrides)
     start = floats("--start", args.start)
-    if start is None and args.start_name is not None:
-        if args.start_name not in robot.named_configurations:
+    start_name = args.start_name
+    if start is None and start_name is None and task is not None and task.start is not None:
+        if isinstance(task.start, str):
+            start_name = task.start
+        else:
+            start = np.array(task.start)
+    if start is None and start_name is not None:
+        if start_name not in robot.named_configurations:
             from rrc.common.errors import UnknownName
 
-            raise UnknownName("--start-name", args.start_name, robot.named_configurations)
-        start = robot.named_configurations[args.start_name]
-    settings = ReachSettings(duration=args.duration)
+            raise UnknownName("--start-name", start_name, robot.named_configurations)
+        start = robot.named_configurations[start_name]
+    duration = args.duration
+    if duration is None:  # fitted to the task: the distance at the speed limits
+        from rrc.loop.reach_time import default_duration
+
+        duration = default_duration(robot, start, target, controller.params)
+    settings = ReachSettings(duration=duration)
     if args.json is not None:  # before the run: a path that cannot be written is bad input
         output_file("--json", args.json)
     if args.spawn and args.rerun is None:
@@ -121,6 +148,9 @@ def run(args: argparse.Namespace) -> int:
 def _planned_reach(args: argparse.Namespace, robot: Any, target: Any, start: np.ndarray | None,
                    mask: str, overrides: dict[str, object], settings: Any) -> int:
     """``rrc reach --plan/--obstacles``: plan around the obstacles, follow the waypoints."""
+    if args.plan is not None and args.obstacles is None:  # every input checked by now
+        print(f"rrc reach: warning: --plan {args.plan} without --obstacles plans in an empty "
+              f"scene", file=sys.stderr)
     from rrc.loop.metrics import summarize
     from rrc.loop.planned_reach import plan_fields, plan_reach, run_plan
     from rrc.scenes.obstacles import load_obstacles
@@ -158,6 +188,10 @@ def _planned_reach(args: argparse.Namespace, robot: Any, target: Any, start: np.
 
 
 def _print_plan(summary: dict[str, Any]) -> None:
+    if summary["planner"] in (None, "none"):
+        print(f"  no plan: straight to the target among the obstacles; arm-obstacle contacts "
+              f"{summary['arm_obstacle_contacts']} steps")
+        return
     length = summary["path_length_m"]
     print(f"  plan {summary['planner']}: {summary['planning_time_s']:.3f} s, "
           + (f"TCP path {length:.3f} m" if length is not None else "no path")
@@ -168,8 +202,14 @@ def _print_plan(summary: dict[str, Any]) -> None:
 
 def _print_summary(summary: dict[str, Any]) -> None:
     reached = "reached" if summary["success"] else f"NOT reached ({summary['end_reason']})"
+    if summary.get("still_progressing"):
+        reached = (f"NOT reached (timeout while still closing in at "
+                   f"{1e3 * summary['closing_speed_m_s']:.1f} mm/s; "
+                   f"try --duration {summary['suggested_duration_s']:g})")
     ttr = summary["time_to_reach_s"]
-    print(f"{summary['robot']} / {summary['controller']}: {reached}"
+    changed = ", ".join(f"{key} {value}" for key, value in summary["params"].items())
+    print(f"{summary['robot']} / {summary['controller']}"
+          + (f" ({changed})" if changed else "") + f": {reached}"
           + (f" in {ttr:.3f} s" if ttr is not None else "")
           + f", {summary['steps']} steps ({summary['sim_time_s']:.3f} s sim, "
             f"{summary['wall_time_s']:.3f} s wall)")

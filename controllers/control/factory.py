@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import fields
 
+import numpy as np
+
 from rrc.common.errors import InvalidInput, UnknownName
 from rrc.control.controller import Controller, ResolvedRateController
 from rrc.control.names import CONTROLLER_NAMES, PEER_NAMES, PRESETS
@@ -43,6 +45,13 @@ def make_controller(name: str, robot: Robot, mask: str | None = None, **override
         return make_peer(name, robot, mask, **overrides)
     if name not in PRESETS:
         raise UnknownName("controller", name, CONTROLLER_NAMES)
+    for key, chosen in PRESETS[name].items():  # what the name means cannot be overridden
+        if key in overrides and overrides[key] != chosen:
+            if key == "policy" and name == "guarded":
+                continue  # the guarded law takes any inverse policy
+            raise InvalidInput(key, f"the {name!r} controller is {key} = {chosen!r} by definition "
+                               f"(got {overrides[key]!r}); for another inverse policy with "
+                               f"the guards use the 'guarded' controller")
     params = ControllerParams().with_overrides(**{**PRESETS[name], **overrides})
     return ResolvedRateController(name, robot, params, mask)
 
@@ -90,3 +99,21 @@ def make_peer(name: str, robot: Robot, mask: str, **overrides: object) -> Contro
                                     f"(it uses: {', '.join(used + peer_fields)})")
     params = ControllerParams().with_overrides(**law_overrides)
     return controller_class(robot, params, mask, peer_class(**peer_overrides))
+
+
+def non_default_params(name: str, params: ControllerParams) -> dict[str, object]:
+    """The law parameters that differ from what controller ``name`` has by default.
+
+    JSON-ready (vectors as lists): what a run's result records, so that two runs under
+    one controller name can be told apart.
+    """
+    base = ControllerParams().with_overrides(**PRESETS.get(name, {}))
+    changed: dict[str, object] = {}
+    for field in fields(ControllerParams):
+        value, default = getattr(params, field.name), getattr(base, field.name)
+        if isinstance(value, np.ndarray) or isinstance(default, np.ndarray):
+            if value is None or default is None or not np.array_equal(value, default):
+                changed[field.name] = None if value is None else value.tolist()
+        elif value != default:
+            changed[field.name] = value
+    return changed

@@ -31,8 +31,11 @@ from typing import Any
 
 import numpy as np
 
+from rrc.control.factory import non_default_params
+from rrc.control.names import PRESETS
 from rrc.law.guards import GUARD_NAMES
 from rrc.loop.closed_loop import ReachRun
+from rrc.loop.reach_time import progress
 
 #: A step is "halted" when the command is below this while the demand is above HALT_DEMAND.
 HALT_COMMAND = 1e-6  # [rad/s]
@@ -55,11 +58,14 @@ def summarize(run: ReachRun) -> dict[str, Any]:
     trace = run.trace
     orientation = run.mask == "pose"
     acted = trace.scales < 1.0
+    moving = progress(run)
     halted = ((np.max(np.abs(trace.qdot), axis=1) < HALT_COMMAND)
               & (np.max(np.abs(trace.qdot_demanded), axis=1) > HALT_DEMAND))
     return {
         "robot": run.robot,
         "controller": run.controller,
+        "policy": run.params.policy if run.controller in PRESETS else None,
+        "params": non_default_params(run.controller, run.params),
         "success": run.reached,
         "end_reason": run.end_reason,
         "steps": run.steps,
@@ -69,6 +75,9 @@ def summarize(run: ReachRun) -> dict[str, Any]:
         "final_orientation_error_rad": float(trace.orientation_error[-1]) if orientation
         else None,
         "time_to_reach_s": run.time_to_reach_s,
+        "closing_speed_m_s": moving.rate_m_s,
+        "still_progressing": moving.still_progressing,
+        "suggested_duration_s": moving.suggested_duration_s,
         "peak_commanded_speed_ratio": float(speed_ratios(trace.qdot, run.velocity_caps).max()),
         "peak_measured_speed_ratio": float(
             speed_ratios(trace.qdot_measured, run.velocity_caps).max()),

@@ -288,6 +288,13 @@ def _params(where: Fields, robot: Robot, raw: object) -> dict[str, Any]:
                                    f"(one per joint of {robot.name})")
         else:
             params[key] = where.number(field, value)
+    if "dt" in params:  # the simulation steps whole timesteps per control period
+        from rrc.scenes.scene import control_substeps
+
+        try:
+            control_substeps(params["dt"], "params.dt")
+        except InvalidInput as error:
+            raise where.wrap(error) from None
     return params
 
 
