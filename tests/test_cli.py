@@ -222,3 +222,24 @@ def test_a_plan_without_obstacles_warns(tmp_path):
     process = _rrc("reach", "--robot", "planar2", "--plan", "vcd", "--quiet")
     assert process.stderr.strip() == ("rrc reach: warning: --plan vcd without --obstacles plans "
                                       "in an empty scene")
+
+
+CTRL_C_IN_IMPORTS = """
+import builtins, sys
+real = builtins.__import__
+def interrupting(name, *args, **kwargs):
+    if name.split(".")[0] == sys.argv[1]:
+        raise KeyboardInterrupt  # Ctrl-C while the heavy library loads
+    return real(name, *args, **kwargs)
+builtins.__import__ = interrupting
+from rrc.cli import main
+sys.exit(main(["reach", "--robot", "planar2"]))
+"""
+
+
+@pytest.mark.parametrize("library", ["numba", "mujoco", "pinocchio", "numpy"])
+def test_ctrl_c_while_a_library_loads_is_one_line_and_exit_130(library):
+    process = subprocess.run([sys.executable, "-c", CTRL_C_IN_IMPORTS, library],
+                             capture_output=True, text=True, timeout=120, check=False)
+    assert process.returncode == 130, process.stderr
+    assert process.stderr.strip().splitlines() == ["rrc reach: interrupted (Ctrl-C)"]

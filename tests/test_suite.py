@@ -396,3 +396,30 @@ def test_a_job_carries_its_own_reach_only():
         assert job.key == suite.key(reach)
     whole = len(pickle.dumps(suite))
     assert all(len(pickle.dumps(job)) < whole / 2 for job in sent)
+
+
+def test_a_plot_marks_each_violation_on_the_panel_of_its_bound():
+    import numpy as np
+
+    from rrc.control.factory import make_controller
+    from rrc.law.task import Target
+    from rrc.loop.closed_loop import ReachSettings, run_reach
+    from rrc.models import load_robot
+    from rrc.suite.gate import Bounds, Violation
+    from rrc.suite.plots import reach_figure
+
+    robot = load_robot("planar2")
+    run = run_reach(make_controller("pinv", robot), Target([1.0, 1.0, 0.0]),
+                    robot.named_configurations["stretched"], ReachSettings(duration=0.5))
+    violations = [Violation("acceleration", "joint2", 3, 10.0, 1.0, 5, "acceleration: ..."),
+                  Violation("expectation", None, None, None, None, 1, "expectation reach: no")]
+    figure = reach_figure(run, robot, "x", violations, Bounds())
+    axes = figure.axes
+    assert [axis.get_ylabel() for axis in axes[:3]][2].startswith(r"$|\Delta")
+    red = [[line for line in axis.get_lines() if line.get_color() == "r"] for axis in axes]
+    assert [len(lines) for lines in red] == [0, 0, 1, 0]  # on the acceleration panel only
+    legend = axes[2].get_legend()
+    assert legend is not None and any("violation: joint joint2, step 3" in text.get_text()
+                                      for text in legend.get_texts())
+    assert any("expectation reach: no" in text.get_text() for text in figure.texts)
+    assert np.isfinite(run.trace.qdot).all()
