@@ -1,6 +1,7 @@
 """Robot descriptions: registry, limits, and Pinocchio against MuJoCo kinematics."""
 
 from importlib import metadata
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -133,6 +134,18 @@ def test_named_singular_configurations_are_singular(robot, kinematics):
     for name, q in robot.named_configurations.items():
         if name != "home":
             assert sigma_min(robot, kinematics, q) < 1e-9, name
+
+
+def test_the_named_singularities_are_of_the_full_pose_task_as_the_docs_say(robot, kinematics):
+    """docs/reach.md: the named configurations are singular for the full pose; the position
+    task (x, y, z) keeps its rank there on the spatial arms (the wrist offsets)."""
+    assert "exact singularities of the full-pose Jacobian" in " ".join(
+        (Path(__file__).resolve().parents[1] / "docs" / "reach.md").read_text().split())
+    if robot.planar:
+        return
+    for name, q in robot.named_configurations.items():
+        position = np.linalg.svd(kinematics.tcp_jacobian(q)[:3], compute_uv=False)[-1]
+        assert position > 0.05, (name, position)
 
 
 def test_home_is_not_singular(robot, kinematics):
