@@ -109,3 +109,12 @@ def test_a_control_period_the_simulation_cannot_step_is_refused_when_the_file_is
         load_suite(path)
     path.write_text(SUITE.replace('robot = "planar2"', 'robot = "planar2"\n[params]\ndt = 0.004'))
     assert load_suite(path).params["dt"] == 0.004
+
+
+def test_values_too_long_to_print_are_named_by_their_kind():
+    from rrc.common.toml_file import shown
+
+    huge = int("f" * 5000, 16)
+    assert shown(huge) == f"an integer of {huge.bit_length()} bits"
+    assert shown([huge]) == "an array of 1"
+    assert shown({"a": [huge]}) == "a table"

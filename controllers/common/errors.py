@@ -7,7 +7,15 @@ and exit code 2. Their message always names the field and what is allowed.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterable
+
+_CONTROL = re.compile(r"[\x00-\x1f\x7f]")
+
+
+def one_line(text: str) -> str:
+    """``text`` with its control characters (a newline in a key, an escape) written out."""
+    return _CONTROL.sub(lambda m: m.group(0).encode("unicode_escape").decode("ascii"), text)
 
 
 class RrcError(Exception):
@@ -25,7 +33,7 @@ class InvalidInput(RrcError, ValueError):
 
     def __init__(self, field: str, message: str):
         self.field = field
-        super().__init__(f"{field}: {message}")
+        super().__init__(one_line(f"{field}: {message}"))
 
 
 class UnknownName(InvalidInput):
@@ -67,7 +75,7 @@ class DataFileError(InvalidInput):
         self.section = section
         super().__init__(field, message)
         where = f"{path}: " + (f"{section}: " if section is not None else "")
-        self.args = (where + self.args[0],)
+        self.args = (one_line(where) + self.args[0],)
 
 
 class TaskFileError(DataFileError):

@@ -99,8 +99,13 @@ def kind(value: object) -> str:
 
 
 def shown(value: object) -> str:
-    """``value``'s repr, cut to ``SHOWN`` characters."""
-    return _cut(repr(value), SHOWN)
+    """``value``'s repr, cut to ``SHOWN`` characters (an integer too long to print: its size)."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 128:
+        return f"an integer of {value.bit_length()} bits"
+    try:
+        return _cut(repr(value), SHOWN)
+    except ValueError:  # an integer inside it too long to print
+        return kind(value)
 
 
 def _cut(text: str, length: int) -> str:
@@ -153,7 +158,8 @@ class Fields:
         """Every key of ``table`` is one of ``allowed``."""
         for key in table:
             if key not in allowed:
-                raise self.error(f"{prefix}{_cut(key, SHOWN)}",
+                name = key if key.isidentifier() else shown(key)
+                raise self.error(f"{prefix}{name}",
                                  f"unknown key; allowed: {', '.join(allowed)}")
 
     def table(self, field: str, value: object) -> dict[str, Any]:

@@ -104,7 +104,7 @@ def read_baseline(path: Path) -> dict[str, dict[str, Any]]:
     """
     if not os.path.lexists(path):
         return {}
-    text = read_text(path)
+    text = read_text(path, _BaselineFileError)
     try:
         data = json.loads(text, parse_constant=_no_constant)
     except RecursionError:
@@ -120,14 +120,20 @@ def read_baseline(path: Path) -> dict[str, dict[str, Any]]:
     return data["reaches"]
 
 
+class _BaselineFileError(DataFileError):
+    """A baseline file that cannot be read: named with its option, as the other errors."""
+
+    def __init__(self, path: str, section: str | None, field: str, message: str):
+        super().__init__(f"--baseline {path}", section, field, message)
+
+
 #: Keys of one baseline entry: the controller, then the metrics.
 ENTRY_KEYS = ("controller", *REGRESSION_TOLERANCES)
 
 
 def _error(path: Path, field: str, message: str) -> DataFileError:
-    error = DataFileError(str(path), None, field, message)
-    error.field = "--baseline"  # the option the user named the file with
-    return error
+    """An error naming the option, the file and the field: ``--baseline b.json: reaches...``."""
+    return DataFileError(f"--baseline {path}", None, field, message)
 
 
 def _no_constant(name: str) -> None:
