@@ -1,4 +1,4 @@
-"""Peer controllers (mink's QP, MoveIt Servo's law) on our loop and our measurements."""
+"""Peer controllers (mink's and pink's QPs, MoveIt Servo's law) on our loop and our measurements."""
 
 from __future__ import annotations
 
@@ -10,7 +10,12 @@ from hypothesis import strategies as st
 from rrc.common.errors import InvalidInput, NonFiniteInput, UnknownName
 from rrc.control.factory import make_controller
 from rrc.control.names import CONTROLLER_NAMES
-from rrc.control.peers.servo import ServoParams, singularity_scale
+from rrc.control.peers.servo import (
+    GROUP_TIPS,
+    ServoParams,
+    acceleration_limited,
+    singularity_scale,
+)
 from rrc.law.names import TASK_ROWS
 from rrc.law.svd import jacobian_svd
 from rrc.law.task import Target, task_error
@@ -18,7 +23,7 @@ from rrc.loop.closed_loop import ReachSettings, run_reach
 from rrc.loop.metrics import summarize
 from rrc.models import Kinematics, load_robot
 
-PEERS = ("mink", "servo")
+PEERS = ("mink", "pink", "servo")
 PLANAR_UPPER_Q2 = 2.9  # planar2's joint2 limit [rad] (models/planar2.xml)
 
 
@@ -39,7 +44,8 @@ def planar():
 
 @pytest.fixture(scope="module")
 def planar_servo(planar):
-    return make_controller("servo", planar[0], "planar_xy")
+    # The law alone: MoveIt's smoothing stage is tested on its own below.
+    return make_controller("servo", planar[0], "planar_xy", smoothing=False)
 
 
 @pytest.fixture(scope="module")
@@ -159,7 +165,7 @@ def test_servo_far_from_singularities_is_the_undamped_pseudo_inverse():
             position, rotation, jacobian = kinematics.update(robot.home)
             target = Target(position + np.array([0.01, -0.02, 0.0 if robot.planar else 0.015]),
                             None if mask != "pose" else rotation)
-            controller = make_controller("servo", robot, mask)
+            controller = make_controller("servo", robot, mask, smoothing=False)
             solution = controller.solve(np.array(robot.home), target, np.zeros(robot.nq))
             rows = list(TASK_ROWS[mask])
             expected = np.linalg.pinv(jacobian[rows]) @ (
@@ -237,7 +243,7 @@ def test_singularity_scale_matches_moveit():
 def test_servo_velocity_cap_is_one_direction_keeping_scale(planar):
     robot, _ = planar
     caps = np.array([0.05, 0.1])
-    servo = make_controller("servo", robot, "planar_xy", velocity_caps=caps)
+    servo = make_controller("servo", robot, "planar_xy", velocity_caps=caps, smoothing=False)
     solution = servo.solve(np.array(robot.home), Target(robot.demo_target), np.zeros(2))
     assert solution.binding == "velocity_cap"
     ratio = np.abs(solution.qdot) / caps
@@ -252,7 +258,7 @@ def test_servo_halts_joints_moving_into_the_limit_margin(planar, halt_all):
     q = np.array([0.3, PLANAR_UPPER_Q2 - 0.05])  # inside the 0.1 rad margin of joint2
     # A target that needs joint2 to fold further (and joint1 to turn).
     target = Target(kinematics.update(np.array([0.5, PLANAR_UPPER_Q2 + 0.1]))[0])
-    servo = make_controller("servo", robot, "planar_xy",
+    servo = make_controller("servo", robot, "planar_xy", smoothing=False,
                             halt_all_joints_in_cartesian_mode=halt_all)
     solution = servo.solve(q, target, np.zeros(2))
     assert solution.qdot_demanded[1] > 0.0  # joint2 would move outward
@@ -309,10 +315,93 @@ def test_mink_measurements_match_the_pinv_baseline(planar):
     np.testing.assert_array_equal(mink_solution.qdot_demanded, pinv_solution.qdot)
     np.testing.assert_array_equal(mink_solution.sigma, pinv_solution.sigma)
     assert mink_solution.position_error == pinv_solution.position_error
-    assert mink_solution.damping == pytest.approx(np.sqrt(1e-6 + 1e-4))
+    assert mink_solution.damping == pytest.approx(np.sqrt(1e-6 + 1e-6))
     # Far from limits and singularities, mink moves the TCP along the error, like the law.
     _, _, jacobian = Kinematics(robot).update(q)
     produced = jacobian[:2] @ mink_solution.qdot
     demanded = jacobian[:2] @ pinv_solution.qdot
     cosine = produced @ demanded / (np.linalg.norm(produced) * np.linalg.norm(demanded))
     assert cosine > 0.999
+
+
+# --- servo: MoveIt's smoothing stage and its 6-row condition number ------------------------
+
+def test_acceleration_limited_keeps_the_direction_within_a_max():
+    caps, dt = np.array([10.0, 10.0]), 0.002
+    previous = np.array([0.0, 0.0])
+    qdot, scale = acceleration_limited(np.array([1.0, -0.5]), previous, caps, dt)
+    # From rest, the largest s with |s qdot| <= a dt: the first joint binds.
+    assert scale == pytest.approx(0.02)
+    np.testing.assert_allclose(qdot, [0.02, -0.01])
+    # Within reach of the last command: passed through.
+    qdot, scale = acceleration_limited(np.array([0.03, -0.01]), np.array([0.02, -0.01]), caps,
+                                       dt)
+    assert scale == 1.0 and np.allclose(qdot, [0.03, -0.01])
+    # A reversal no point of the segment reaches: decelerate the last command at a_max.
+    qdot, scale = acceleration_limited(np.array([-1.0, 0.0]), np.array([1.0, 0.5]), caps, dt)
+    assert scale == 0.0
+    np.testing.assert_allclose(qdot, [0.98, 0.49])
+    # Tiny step and tiny change: the last command is repeated.
+    qdot, scale = acceleration_limited(np.array([1e-3, 0.0]), np.array([1.01e-3, 0.0]), caps, dt)
+    assert scale == 1.0 and qdot[0] == 1.01e-3
+
+
+@pytest.mark.parametrize("robot_name", ["panda", "ur5"])
+def test_servo_with_smoothing_keeps_the_acceleration_cap(robot_name):
+    robot = load_robot(robot_name)
+    controller = make_controller("servo", robot, "position")
+    run = run_reach(controller, Target(robot.demo_target), None, ReachSettings(duration=4.0))
+    summary = summarize(run)
+    assert summary["success"]
+    assert summary["peak_accel_ratio"] <= 1.0 + 1e-9
+    assert summary["peak_commanded_speed_ratio"] <= 1.0 + 1e-12
+
+
+def test_servo_condition_is_the_6_row_tip_jacobians():
+    import pinocchio as pin
+
+    robot = load_robot("panda")
+    controller = make_controller("servo", robot, "position", smoothing=False)
+    model = robot.pinocchio_model()
+    data = model.createData()
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        q = rng.uniform(robot.lower, robot.upper)
+        jacobian = pin.computeFrameJacobian(model, data, q, model.getFrameId(GROUP_TIPS["panda"]),
+                                            pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        sigma = np.linalg.svd(jacobian, compute_uv=False)
+        solution = controller.solve(q, Target(robot.demo_target), np.zeros(7))
+        assert solution.condition == pytest.approx(sigma[0] / sigma[-1], rel=1e-9)
+        # The masked position rows still give the recorded singular values.
+        masked = np.linalg.svd(Kinematics(robot).update(q)[2][:3], compute_uv=False)
+        np.testing.assert_allclose(solution.sigma, masked, rtol=1e-9)
+        if sigma[0] / sigma[-1] >= 30.0:
+            assert np.all(solution.qdot == 0.0) and solution.binding == "singularity"
+
+
+# --- pink ---------------------------------------------------------------------------------
+
+def test_pink_keeps_the_configuration_limit_and_caps(planar):
+    _, kinematics = planar
+    controller = make_controller("pink", load_robot("planar2"), "planar_xy")
+    gain = controller.pink_params.configuration_limit_gain
+    target = Target(kinematics.update(np.array([0.3, PLANAR_UPPER_Q2 + 0.15]))[0])
+    for gap in (0.05, 1e-2, 1e-3):
+        q = np.array([0.0, PLANAR_UPPER_Q2 - gap])
+        solution = controller.solve(q, target, np.zeros(2))
+        assert solution.qdot[1] * controller.params.dt <= gain * gap + 1e-9
+        assert np.all(np.abs(solution.qdot) <= controller.limits.velocity * (1 + 1e-6))
+    # A measured q a little past the limit (servo overshoot) is no error: pushed back.
+    solution = controller.solve(np.array([0.0, PLANAR_UPPER_Q2 + 1e-4]), target, np.zeros(2))
+    assert solution.qdot[1] <= 0.0
+
+
+def test_pink_moves_the_tcp_along_the_error():
+    # pink's frame task follows the SE(3) log (its Jacobian couples the position rows with
+    # the rotation by half the error's cross product), so not exactly the straight line.
+    robot = load_robot("panda")
+    q, target = np.array(robot.home), Target(robot.demo_target)
+    solution = make_controller("pink", robot, "position").solve(q, target, np.zeros(7))
+    position, _, jacobian = Kinematics(robot).update(q)
+    produced, wanted = jacobian[:3] @ solution.qdot, target.position - position
+    assert produced @ wanted / (np.linalg.norm(produced) * np.linalg.norm(wanted)) > 0.95

@@ -1,1 +1,1 @@
-"""Controllers bound to a robot: the resolved-rate presets and the peers (mink, servo)."""
+"""Controllers bound to a robot: the resolved-rate presets and the peers (mink, pink, servo)."""

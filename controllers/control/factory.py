@@ -17,6 +17,8 @@ from rrc.models import Robot
 USED_PARAMS: dict[str, tuple[str, ...]] = {
     "mink": ("dt", "gain", "max_linear_speed", "max_angular_speed", "pinv_eps", "null_gain",
              "velocity_caps", "acceleration_caps", "posture"),
+    "pink": ("dt", "gain", "max_linear_speed", "max_angular_speed", "pinv_eps", "null_gain",
+             "velocity_caps", "acceleration_caps", "posture"),
     "servo": ("dt", "gain", "max_linear_speed", "max_angular_speed", "velocity_caps",
               "acceleration_caps"),
 }
@@ -59,8 +61,8 @@ def make_controller(name: str, robot: Robot, mask: str | None = None, **override
 def make_peer(name: str, robot: Robot, mask: str, **overrides: object) -> Controller:
     """Build the peer controller ``name`` for ``robot``.
 
-    Each override goes to the peer's own parameters (``MinkParams``, ``ServoParams``)
-    when it names one of their fields, else to ``ControllerParams``.
+    Each override goes to the peer's own parameters (``MinkParams``, ``PinkParams``,
+    ``ServoParams``) when it names one of their fields, else to ``ControllerParams``.
 
     Args:
         name: One of ``PEER_NAMES``.
@@ -77,6 +79,10 @@ def make_peer(name: str, robot: Robot, mask: str, **overrides: object) -> Contro
         from rrc.control.peers.mink_controller import MinkController, MinkParams
 
         controller_class, peer_class = MinkController, MinkParams
+    elif name == "pink":
+        from rrc.control.peers.pink_controller import PinkController, PinkParams
+
+        controller_class, peer_class = PinkController, PinkParams
     elif name == "servo":
         from rrc.control.peers.servo import ServoController, ServoParams
 

@@ -4,8 +4,8 @@
   braking, velocity and acceleration caps, null-space posture.
 - ``pinv``: the seed's truncated pseudo-inverse, no guards (shows the spikes).
 - ``dls``: constant-damping least squares, no guards.
-- ``mink``, ``servo``: peer controllers (mink's QP, MoveIt Servo's law) on the
-  same loop and measurements (``peers/``).
+- ``mink``, ``pink``, ``servo``: peer controllers (mink's and pink's QPs, MoveIt
+  Servo's law) on the same loop and measurements (``peers/``).
 
 Plain data, so that the command line can list them without importing the law.
 """
@@ -18,6 +18,6 @@ PRESETS: dict[str, dict[str, object]] = {
 }
 
 #: The peer controllers, by name.
-PEER_NAMES = ("mink", "servo")
+PEER_NAMES = ("mink", "pink", "servo")
 
 CONTROLLER_NAMES = tuple(PRESETS) + PEER_NAMES

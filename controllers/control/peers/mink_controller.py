@@ -33,11 +33,16 @@ How the numbers map onto ours (``ControllerParams``):
   null-space projection: in the Hessian it also acts as Tikhonov damping, and it
   biases the task by about ``posture_cost^2 (null_gain / gain) |q - home| / sigma``
   [m] at rest: 1.6e-5 m (planar2), 1.7e-5 m (ur5), 6.9e-5 m (panda) at the demo
-  targets with the defaults, well inside the loop's 1 mm tolerance.
+  targets with cost 1e-2, a hundredth of that at the default 1e-3, well inside the
+  loop's 1 mm tolerance. The default is 1e-3 (issue 13): mink's own arm examples
+  span 1e-4 (``arm_aloha``) to 1e-2 (``arm_panda``, ``arm_iiwa``), and ``arm_ur5e``
+  has no posture task (its 1e-3 is ``solve_ik``'s damping). The random-reach
+  benchmark reports the sweep {0, 1e-3, 1e-2} (``rrc.bench.random_bench.CONFIGS``;
+  figures in ``docs/benchmarks.md``).
 - Damping: ``MinkParams.qp_damping`` [m^2/rad^2] (``solve_ik``'s ``damping``),
   1e-6, i.e. lambda = 1e-3 [m/rad] in singular-value units. ``Solution.damping``
   reports ``sqrt(qp_damping + posture_cost^2)``: the whole regularization the
-  QP's Hessian carries (1.0e-2 with the defaults), comparable with ``dls``'s lambda.
+  QP's Hessian carries (1.4e-3 with the defaults), comparable with ``dls``'s lambda.
 
 What the ``Solution`` holds: the singular values, vectors, condition number,
 manipulability, twist and errors come from Pinocchio on the masked rows, as for
@@ -94,7 +99,7 @@ class MinkParams:
         solver: QP solver name, one of ``SOLVERS``.
     """
 
-    posture_cost: float = 1e-2
+    posture_cost: float = 1e-3
     qp_damping: float = 1e-6
     configuration_limit_gain: float = 0.95
     solver: str = "daqp"

@@ -2,8 +2,10 @@
 
 Faithful to MoveIt 2 Servo (``moveit_servo``, ``utils/common.cpp``:
 ``velocityScalingFactorForSingularity``, ``jointLimitVelocityScalingFactor``,
-``jointsToHalt``; ``servo.cpp``: ``haltJoints``), with its default parameters,
-on our task command. One ``solve`` call:
+``jointsToHalt``; ``servo.cpp``: ``getNextJointState``, ``haltJoints``;
+``moveit_core/online_signal_smoothing/src/acceleration_filter.cpp``:
+``AccelerationLimitedPlugin::doSmoothing``), with its default parameters, on our
+task command. One ``solve`` call:
 
 1. Command: our desired twist ``gain * error`` on the masked rows, scaled by
    ``rrc.law.task.speed_limit_scale`` (MoveIt takes a twist from the user;
@@ -11,14 +13,19 @@ on our task command. One ``solve`` call:
 2. Undamped pseudo-inverse ``J+ = V S^-1 U^T`` of the masked Jacobian, no
    truncation. Only an exact zero singular value gets a zero inverse (to avoid
    NaN); it means an infinite condition number, hence a halt (step 3).
-3. Singularity scale from ``k = s_max / s_min``: above ``lower`` (17) the command
+3. Singularity scale from ``k = s_max / s_min`` of the full 6-row Jacobian at the
+   move group's tip link (``GROUP_TIPS``: ``panda_link8`` for MoveIt's
+   ``panda_arm``, ``tool0`` for the UR ``ur_manipulator``), as upstream's
+   ``robot_state->getJacobian(joint_model_group)``: above ``lower`` (17) the command
    slows linearly, ``1 - (k - lower) / (upper - lower)``, with ``upper`` the hard
    stop (30) when approaching and ``lower + (hard_stop - lower) * multiplier``
    (43) when leaving. At ``k >= hard_stop`` it HALTS whatever the direction —
    MoveIt's documented trap: the arm cannot back out (moveit#1616, jog_arm#46).
-   Direction: probe ``dq = J+ (0.01 u_min)``; if ``k`` at ``q + dq`` is not larger,
+   Direction: probe ``dq = J6+ (0.01 u_min)``; if ``k`` at ``q + dq`` is not larger,
    ``u_min`` is flipped so it points toward rising ``k``; the command approaches
-   when its component along that vector is positive. (The probe is only run for
+   when its component along that vector is positive, the command being the
+   6-vector twist with zeros on the rows our task leaves free (a MoveIt user
+   servoing a position sends zero angular velocity). (The probe is only run for
    ``lower < k < hard_stop``, the only band where its answer is used.)
 4. One scale for the joint velocity caps, keeping the direction
    (``rrc.law.guards.velocity_cap``, the same rule as MoveIt's
@@ -27,16 +34,30 @@ on our task command. One ``solve`` call:
    ``joint_limit_margin`` (0.1 rad) of a limit while moving toward it is to be
    halted; with ``halt_all_joints_in_cartesian_mode`` (MoveIt's default, true) the
    whole command is halted, else only those joints.
+6. Smoothing (``ServoParams.smoothing``, on): MoveIt's acceleration-limited
+   filter, ``online_signal_smoothing::AccelerationLimitedPlugin``, the smoothing
+   stage of MoveIt's own Panda servo config (``panda_simulated_config.yaml``; the
+   parameter file's default plugin is the Butterworth low-pass, which bounds no
+   acceleration). It takes the point ``alpha`` of the segment from the last
+   command's position to the new one closest to the new one, ``0 <= alpha <= 1``,
+   whose velocity stays within ``a_max dt`` of the last command on every joint,
+   i.e. the command scaled by the largest ``s = 1 - alpha`` in [0, 1] with
+   ``|s qdot - qdot_prev| <= a_max dt``; when no such ``s`` exists it decelerates
+   the last command toward zero, the deceleration scaled into the limits; when
+   both the step and the change are below 1e-4 it repeats the last command. The
+   filter's last position is the measured one here (the plant tracks its command).
 
-Where this differs from MoveIt, on purpose: the condition number is that of the
-masked Jacobian (MoveIt always uses the 6-row one, so a 4/5-DOF arm or a
-position-only task reads as permanently singular: moveit2#3411, #3573); for
-``planar2`` only the x, y rows exist. There is no smoothing plugin, so no
-acceleration limit (scale 1.0 in the acceleration column).
+Where this differs from MoveIt: the command itself is solved on the masked rows
+(the task's rows), not on the 6-row Jacobian; for arms of fewer than 6 joints
+(``planar2``) upstream's 6-row test is undefined (it indexes the sixth singular
+value of a 6x2 Jacobian), so the masked Jacobian's ``k`` stands in: such rows of
+a comparison are not MoveIt's (the benchmark marks them n/a).
 
 Recorded: ``qdot_demanded`` is the pseudo-inverse command before any scale;
 scales are (singularity, position limit: 0 when a halt fired else 1, velocity
-cap, acceleration: 1); no null space (``qdot_null = 0``), no damping.
+cap, acceleration: the smoothing's ``s``, 0 when it decelerated); ``condition``
+is the ``k`` the servo acted on (6-row, at the group tip); ``sigma`` stays the
+masked Jacobian's, as for every controller; no null space, no damping.
 """
 
 from __future__ import annotations
@@ -45,6 +66,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 from scipy.linalg import lapack
 
 from rrc.common.errors import InvalidInput
@@ -62,6 +84,11 @@ _FLOAT_MAX = float(np.finfo(float).max)
 #: Above this smallest singular value ``c_i / sigma_i`` cannot overflow (|c| is speed-limited).
 _NO_OVERFLOW = 1e-150
 _ZERO3 = np.zeros(3)
+#: MoveIt's move group tip link per robot (panda_moveit_config ``panda_arm``: chain
+#: panda_link0 -> panda_link8; ur_moveit_config ``ur_manipulator``: base_link -> tool0).
+GROUP_TIPS = {"panda": "panda_link8", "ur5": "tool0"}
+#: ``AccelerationLimitedPlugin``'s COMMAND_DIFFERENCE_THRESHOLD [rad, rad/s].
+COMMAND_DIFFERENCE_THRESHOLD = 1e-4
 
 
 @dataclass(frozen=True)
@@ -82,6 +109,8 @@ class ServoParams:
             moving outward halts the command [rad].
         halt_all_joints_in_cartesian_mode: Halt every joint when one reaches its
             margin (MoveIt's default), else only the offending joints.
+        smoothing: Apply MoveIt's acceleration-limited smoothing plugin (at the
+            robot's acceleration caps) to the command.
     """
 
     lower_singularity_threshold: float = 17.0
@@ -90,6 +119,7 @@ class ServoParams:
     singularity_probe_step: float = 0.01
     joint_limit_margin: float = 0.1
     halt_all_joints_in_cartesian_mode: bool = True
+    smoothing: bool = True
 
     def __post_init__(self) -> None:
         for name in ("lower_singularity_threshold", "hard_stop_singularity_threshold",
@@ -105,8 +135,9 @@ class ServoParams:
         if not (isinstance(margin, int | float) and math.isfinite(margin) and margin >= 0):
             raise InvalidInput("joint_limit_margin", f"must be a finite number >= 0 [rad] "
                                                      f"(got {margin!r})")
-        if not isinstance(self.halt_all_joints_in_cartesian_mode, bool):
-            raise InvalidInput("halt_all_joints_in_cartesian_mode", "must be true or false")
+        for name in ("halt_all_joints_in_cartesian_mode", "smoothing"):
+            if not isinstance(getattr(self, name), bool):
+                raise InvalidInput(name, "must be true or false")
 
     @property
     def leaving_upper_threshold(self) -> float:
@@ -162,6 +193,44 @@ def joints_to_halt(q_next: np.ndarray, qdot: np.ndarray, lower: np.ndarray, uppe
     return ((qdot < 0.0) & (q_next < lower + margin)) | ((qdot > 0.0) & (q_next > upper - margin))
 
 
+def acceleration_limited(qdot: np.ndarray, qdot_prev: np.ndarray, acceleration: np.ndarray,
+                         dt: float) -> tuple[np.ndarray, float]:
+    """MoveIt's ``AccelerationLimitedPlugin::doSmoothing``, in velocities.
+
+    Args:
+        qdot: (n,) new command [rad/s] (after the halts).
+        qdot_prev: (n,) the last smoothed command [rad/s].
+        acceleration: (n,) acceleration caps a_max [rad/s^2].
+        dt: Control period [s].
+
+    Returns:
+        The smoothed command, and its scale: the largest ``s`` in [0, 1] with
+        ``|s qdot_i - qdot_prev_i| <= a_max_i dt`` on every joint (1.0 when the last
+        command is repeated), or 0.0 when there is none and the last command is
+        decelerated toward zero at the largest rate within the caps instead.
+    """
+    if (math.sqrt(qdot @ qdot) * dt < COMMAND_DIFFERENCE_THRESHOLD
+            and np.linalg.norm(qdot_prev - qdot) < COMMAND_DIFFERENCE_THRESHOLD):
+        return qdot_prev.copy(), 1.0
+    step = acceleration * dt
+    low, high = qdot_prev - step, qdot_prev + step
+    s_low, s_high = 0.0, 1.0
+    for value, lo, hi in zip(qdot.tolist(), low.tolist(), high.tolist(), strict=True):
+        if value > 0.0:
+            s_low, s_high = max(s_low, lo / value), min(s_high, hi / value)
+        elif value < 0.0:
+            s_low, s_high = max(s_low, hi / value), min(s_high, lo / value)
+        elif not lo <= 0.0 <= hi:
+            s_low, s_high = 1.0, 0.0  # this joint cannot stop in one step
+    if s_low <= s_high:
+        return s_high * qdot, s_high
+    # No point of the segment fits: decelerate (MoveIt's jointLimitAccelerationScalingFactor).
+    moving = qdot_prev != 0.0
+    factor = min(1.0, float(np.min(step[moving] / np.abs(qdot_prev[moving])))) \
+        if moving.any() else 1.0
+    return qdot_prev * (1.0 - factor), 0.0
+
+
 def _guarded_pinv(sigma: np.ndarray, U_k: np.ndarray, Vt_k: np.ndarray, command: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray]:
     """``V S^-1 U^T command`` with exact zeros given a zero inverse and overflow saturated.
@@ -201,6 +270,14 @@ class ServoController:
         margin = self.servo_params.joint_limit_margin
         self._inner_lower = self.limits.lower + margin  # [rad]: inside these, no joint halts
         self._inner_upper = self.limits.upper - margin
+        # MoveIt's 6-row Jacobian at the group tip (arms of 6 joints and more).
+        tip = GROUP_TIPS.get(robot.name)
+        self.full_jacobian = tip is not None and robot.nq >= 6 and not robot.planar
+        if self.full_jacobian:
+            model = self.kinematics.model
+            self._tip_model, self._tip_data = model, model.createData()
+            self._tip_id = model.getFrameId(tip)
+            self._command6 = np.zeros(6)
 
     def solve(self, q: np.ndarray, target: Target, qdot_prev: np.ndarray) -> Solution:
         """One MoveIt Servo step from ``q`` [rad] toward ``target``.
@@ -208,7 +285,7 @@ class ServoController:
         Args:
             q: (n,) joint positions [rad].
             target: TCP goal, world frame.
-            qdot_prev: (n,) previous command [rad/s] (checked, not used: no smoothing).
+            qdot_prev: (n,) previous command [rad/s] (the smoothing's last command).
 
         Returns:
             The command [rad/s] and the step's measurements.
@@ -241,10 +318,17 @@ class ServoController:
             inverse, qdot_demanded = _guarded_pinv(sigma, U_k, Vt_k, command)
 
         # 3. Singularity: decelerate in the band, halt at the hard stop.
-        condition = servo_condition(sigma)
         approaching = False
-        if sp.lower_singularity_threshold < condition < sp.hard_stop_singularity_threshold:
-            approaching = self._approaching(q, svd, inverse, condition, U_k[:, -1], command)
+        if self.full_jacobian:  # MoveIt's: the 6-row Jacobian at the group tip
+            self._command6[:] = 0.0
+            self._command6[self._rows] = command
+            condition, probe = self._tip_condition(q)
+            if sp.lower_singularity_threshold < condition < sp.hard_stop_singularity_threshold:
+                approaching = self._approaching_full(q, condition, probe)
+        else:
+            condition = servo_condition(sigma)
+            if sp.lower_singularity_threshold < condition < sp.hard_stop_singularity_threshold:
+                approaching = self._approaching(q, svd, inverse, condition, U_k[:, -1], command)
         s_singular = singularity_scale(condition, approaching, sp)
         qdot = qdot_demanded * s_singular if s_singular > 0.0 else np.zeros(q.shape[0])
 
@@ -261,7 +345,13 @@ class ServoController:
                 qdot = np.zeros(q.shape[0]) if sp.halt_all_joints_in_cartesian_mode \
                     else np.where(halt, 0.0, qdot)
 
-        scales = (s_singular, s_position, s_velocity, 1.0)
+        # 6. MoveIt's acceleration-limited smoothing.
+        s_acceleration = 1.0
+        if sp.smoothing:
+            qdot, s_acceleration = acceleration_limited(qdot, qdot_prev, limits.acceleration,
+                                                        params.dt)
+
+        scales = (s_singular, s_position, s_velocity, s_acceleration)
         smallest = min(scales)
         binding = guards.GUARD_NAMES[scales.index(smallest)] if smallest < 1.0 else "none"
         position_error = error[:3]
@@ -273,9 +363,26 @@ class ServoController:
             position_error=math.sqrt(position_error @ position_error),
             orientation_error=math.sqrt(orientation_error @ orientation_error),
             sigma=sigma, U=svd.U, Vt=svd.Vt[:k], manipulability=math.prod(values),
-            condition=values[0] / max(values[-1], CONDITION_FLOOR), damping=0.0,
+            condition=min(condition, values[0] / CONDITION_FLOOR), damping=0.0,
             scales=scales, binding=binding,
         )
+
+    def _tip_condition(self, q: np.ndarray) -> tuple[float, tuple[np.ndarray, np.ndarray, float]]:
+        """``k`` of the 6-row Jacobian at the group tip, and (U, Vt, s_min) for the probe."""
+        jacobian = pin.computeFrameJacobian(self._tip_model, self._tip_data, q, self._tip_id,
+                                            pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        U, sigma, Vt = np.linalg.svd(jacobian, full_matrices=False)
+        return servo_condition(sigma), (U, Vt, float(sigma[-1]))
+
+    def _approaching_full(self, q: np.ndarray, condition: float,
+                          probe: tuple[np.ndarray, np.ndarray, float]) -> bool:
+        """MoveIt's direction test on the 6-row tip Jacobian (``_approaching``'s rule)."""
+        U, Vt, smallest = probe
+        u_min = U[:, -1]
+        dq = self.servo_params.singularity_probe_step / smallest * Vt[-1]
+        probed, _ = self._tip_condition(q + dq)
+        toward = u_min if probed > condition else -u_min
+        return float(toward @ self._command6) > 0.0
 
     def _approaching(self, q: np.ndarray, svd: JacobianSvd, inverse: np.ndarray,
                      condition: float, u_min: np.ndarray, command: np.ndarray) -> bool:
