@@ -36,6 +36,7 @@ from rrc.law.solution import (
     row_layout,
 )
 from rrc.law.task import Target
+from rrc.scenes.contacts import NO_CONTACTS, ArmContacts, ContactCounter
 from rrc.scenes.simulation import Simulation
 
 #: Longest reach timeout [s]: 300,000 control steps at 500 Hz, a trace of ~300 MB for
@@ -156,6 +157,8 @@ class ReachRun:
         params: The controller's law parameters (e.g. ``sigma_guard`` for plots).
         mujoco_warnings: The MuJoCo warnings raised during the run (``mjtWarning`` names,
             e.g. ``"mjWARN_BADCTRL"``); empty when the simulation stayed sound.
+        arm_contacts: The arm's contacts with anything (table, floor, obstacles,
+            itself) at the start and after each control step (``rrc.scenes.contacts``).
     """
 
     controller: str
@@ -174,6 +177,7 @@ class ReachRun:
     wall_time_s: float
     params: ControllerParams
     mujoco_warnings: tuple[str, ...] = ()
+    arm_contacts: ArmContacts = NO_CONTACTS
 
     @property
     def steps(self) -> int:
@@ -235,6 +239,7 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
     qdot_prev = np.zeros(robot.nq) if reset else simulation.velocity_command
     simulation.set_target(target.position)
     warnings_before = simulation.warning_counts()
+    touched_before = simulation.data.maxuse_con > 0  # a contact since the last reset
 
     max_steps = max(1, round(settings.duration / dt))
     settle_steps = max(1, round(settings.settle_time / dt))
@@ -244,6 +249,7 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
 
     def run(end_reason: str) -> ReachRun:
         trace = _trace(steps, layout, max(done[0], 1))
+        wall_time_s = time.perf_counter() - wall_start  # the contacts' replay is not the loop
         count = trace.t.shape[0]
         reached = end_reason == "reached"
         return ReachRun(
@@ -253,8 +259,9 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
             time_to_reach_s=(count - settle_steps) * dt if reached else None,
             dt=dt, velocity_caps=controller.limits.velocity,
             acceleration_caps=controller.limits.acceleration,
-            wall_time_s=time.perf_counter() - wall_start, params=controller.params,
+            wall_time_s=wall_time_s, params=controller.params,
             mujoco_warnings=_new_warnings(warnings_before, simulation.warning_counts()),
+            arm_contacts=_arm_contacts(simulation, steps.q, done[0], touched_before),
         )
 
     wall_start = time.perf_counter()
@@ -269,6 +276,22 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
         error.reach_run = run("failed")
         raise
     return run(end_reason)
+
+
+def _arm_contacts(simulation: Simulation, qs: np.ndarray, done: int, touched_before: bool
+                  ) -> ArmContacts:
+    """The run's arm contacts, found after the loop: it pays nothing for them.
+
+    MuJoCo keeps the most contacts any collision pass found since the last reset
+    (``MjData.maxuse_con``). When that stayed 0, no state of the run had a contact;
+    else the positions are replayed through ``ContactCounter`` (~10-30 us a state):
+    the start, then the state each step ended at (the next step's q, and the
+    simulation's q after the last one).
+    """
+    if not touched_before and simulation.data.maxuse_con == 0:
+        return NO_CONTACTS
+    after = np.vstack([qs[1:done], simulation.q[None, :]]) if done else qs[:0]
+    return ContactCounter(simulation).replay(qs[0], after)
 
 
 def describe_mujoco_warnings(names: tuple[str, ...] | list[str]) -> str:

@@ -22,6 +22,12 @@ The fields, documented in the README:
 ``halted_steps``                steps commanded to (near) zero while a motion was demanded
 ``max_null_leak``               max |J q_dot_null|
 ``mujoco_warnings``             MuJoCo warnings raised in the run (``mjtWarning`` names)
+``arm_contact_steps``           control steps that ended with an arm contact (table,
+                                floor, obstacle, the arm itself)
+``arm_contact_at_start``        the start state already had an arm contact
+``first_arm_contact_s``         time of the first state in contact [s], null if none
+``arm_contact_pairs``           body-name pairs seen in contact, sorted
+``max_arm_penetration_m``       deepest penetration seen [m]
 =============================== ===============================================
 """
 
@@ -56,6 +62,9 @@ def accel_ratios(qdot: np.ndarray, acceleration_caps: np.ndarray, dt: float) -> 
 def summarize(run: ReachRun) -> dict[str, Any]:
     """The JSON-ready scalar results of a reach (see the module docstring)."""
     trace = run.trace
+    contacts = run.arm_contacts
+    first_contact_s = 0.0 if contacts.at_start else (
+        None if contacts.first_step is None else (contacts.first_step + 1) * run.dt)
     orientation = run.mask == "pose"
     acted = trace.scales < 1.0
     moving = progress(run)
@@ -91,6 +100,11 @@ def summarize(run: ReachRun) -> dict[str, Any]:
         "halted_steps": int(halted.sum()),
         "max_null_leak": float(trace.leak.max()),
         "mujoco_warnings": list(run.mujoco_warnings),
+        "arm_contact_steps": contacts.steps,
+        "arm_contact_at_start": contacts.at_start,
+        "first_arm_contact_s": first_contact_s,
+        "arm_contact_pairs": [list(pair) for pair in contacts.pairs],
+        "max_arm_penetration_m": contacts.deepest,
         "target_position_m": run.target.position.tolist(),
         "final_tcp_position_m": trace.tcp_position[-1].tolist(),
         "start_q_rad": run.start.tolist(),

@@ -68,6 +68,7 @@ from rrc.planners.prm import CLEARANCE, CollisionChecker, PrmResult, PrmSettings
 from rrc.planners.vertical_cell_decomposition import plan_vcd
 from rrc.planners.visibility_graph import plan_visibility
 from rrc.planners.world2d import Obstacle, World2D
+from rrc.scenes.contacts import ArmContacts
 from rrc.scenes.obstacles import SceneObstacle, obstacle_geoms
 from rrc.scenes.scene import PREFIX
 from rrc.scenes.simulation import Simulation
@@ -695,4 +696,5 @@ def _join(runs: list[ReachRun], start: np.ndarray, settings: ReachSettings, targ
         else float(offsets[-1] * dt + last.time_to_reach_s),
         dt=dt, velocity_caps=last.velocity_caps, acceleration_caps=last.acceleration_caps,
         wall_time_s=float(sum(run.wall_time_s for run in runs)), params=last.params,
-        mujoco_warnings=tuple(dict.fromkeys(name for run in runs for name in run.mujoco_warnings)))
+        mujoco_warnings=tuple(dict.fromkeys(name for run in runs for name in run.mujoco_warnings)),
+        arm_contacts=ArmContacts.joined([run.arm_contacts for run in runs], offsets.tolist()))
