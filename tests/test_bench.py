@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from rrc.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -79,3 +81,40 @@ def test_compare_figure_script_writes_a_png(tmp_path):
                              text=True, timeout=300, check=False, cwd=ROOT)
     assert process.returncode == 0, process.stderr
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _outcome(suite, reach, violations=(), excess=0.0):
+    from rrc.suite.runner import ReachOutcome
+
+    caps = [3.0] * 6
+    metrics = {"time_to_reach_s": 2.0 if reach.expect == "reach" else None,
+               "peak_commanded_speed_ratio": 1.0, "peak_measured_speed_ratio": 1.0,
+               "peak_accel_ratio": 1.0, "halted_steps": 0, "final_position_error_m": 5e-4,
+               "peak_commanded_speed_ratio_per_joint": [1.0 + excess / 3.0] + [0.5] * 5,
+               "velocity_caps_rad_s": caps}
+    return ReachOutcome(suite.key(reach), suite.path, reach.name, metrics, tuple(violations),
+                        0.1, None)
+
+
+def test_the_gauntlet_judges_the_peers_fairly():
+    """Claims out of a peer's success, QP caps within the solver's tolerance, servo refusals."""
+    from rrc.bench.bench import SUITES, _behaviour_row
+    from rrc.suite.gate import Violation
+    from rrc.suite.task_file import load_suites
+
+    (suite,) = load_suites([str(SUITES / "singular_ur5.toml")])
+    claim = Violation("claim", None, None, 0.2, 0.05, 0, "claim: sigma_min never below 0.05")
+    over = Violation("commanded_speed", "j1", 3, 1.0001, 1.0, 1, "over the cap")
+    missed = Violation("expectation", None, None, None, None, 0, "not reached")
+    by_name = {reach.name: reach for reach in suite.reaches}
+    outcomes = [_outcome(suite, by_name["wrist-cross"], [claim]),
+                _outcome(suite, by_name["wrist-near"], [over], excess=3e-4),  # < 5e-4 rad/s
+                _outcome(suite, by_name["wrist-start"], [missed]),  # servo: past its hard stop
+                _outcome(suite, by_name["wrist-cross-turned"], [missed])]
+    guarded = _behaviour_row(outcomes, [suite], "guarded")
+    assert guarded["success_rate"] == 0.25 and guarded["cap_violations"] == 1
+    assert guarded["peak_cap_excess_rad_s"] == pytest.approx(3e-4)
+    mink = _behaviour_row(outcomes, [suite], "mink")
+    assert mink["success_rate"] == 0.5 and mink["cap_violations"] == 0 and mink["refused"] == 0
+    servo = _behaviour_row(outcomes, [suite], "servo")
+    assert servo["refused"] == 1 and servo["success_rate"] == pytest.approx(2 / 3)

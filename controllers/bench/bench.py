@@ -17,7 +17,15 @@ Sections:
 3. Wall time of the committed suites through the gate (``--jobs 2``).
 4. Behaviour on the gauntlet (the committed singular-crossing suites) per
    controller: success rate, peak commanded and measured |q_dot|/cap, peak
-   |q_ddot|/a_max, time to reach, time halted, final error, cap violations.
+   |q_ddot|/a_max, time to reach, time halted, final error, cap violations and
+   the peak excess over the cap. The peers are judged fairly: their success
+   leaves the suites' ``sigma_below``/``limit_within`` claims out (they say the
+   guarded law's path crosses a singularity or nears a limit; a peer that arrives
+   by another path has not failed); a QP peer (mink, pink) is over the cap only
+   beyond its solver's tolerance (``QP_PRIMAL_TOLERANCE``); servo's reaches that
+   start past its hard stop are "refused by design" and left out of its rate.
+5. On request (``--random-reaches``), the random-reach benchmark
+   (``rrc.bench.random_bench``): every controller on the same seeded reaches.
 """
 
 from __future__ import annotations
@@ -37,7 +45,7 @@ import numpy as np
 
 from rrc.control.controller import row_solver
 from rrc.control.factory import make_controller
-from rrc.control.names import CONTROLLER_NAMES
+from rrc.control.names import CONTROLLER_NAMES, PEER_NAMES
 from rrc.law.task import Target
 from rrc.loop.closed_loop import run_reach
 from rrc.models import load_robot
@@ -203,18 +211,37 @@ def behaviour(controllers: tuple[str, ...] = CONTROLLER_NAMES, jobs: int = 2
     for name in controllers:
         suites = load_suites([str(SUITES / f) for f in GAUNTLET], controller=name)
         outcomes = run_suites(suites, jobs=jobs)
-        table[name] = _behaviour_row(outcomes, suites)
+        table[name] = _behaviour_row(outcomes, suites, name)
     return table
 
 
-def _behaviour_row(outcomes: list, suites: list) -> dict[str, float | None]:
+#: The QP peers' solver tolerance on the joint step dq [rad] (daqp's default ``primal_tol``,
+#: qpsolvers ``solvers/daqp_.py``): 5e-4 rad/s at dt = 2 ms.
+QP_PRIMAL_TOLERANCE = 1e-6
+#: The QP peers.
+QP_PEERS = ("mink", "pink")
+
+
+def _behaviour_row(outcomes: list, suites: list, name: str = "guarded"
+                   ) -> dict[str, float | None]:
+    """Controller ``name``'s gauntlet row (the module docstring says how peers are judged)."""
     dts = {suite.path: _dt(suite) for suite in suites}
-    expects = {suite.key(reach): reach.expect for suite in suites for reach in suite.reaches}
+    specs = {suite.key(reach): (suite, reach) for suite in suites for reach in suite.reaches}
+    expects = {key: reach.expect for key, (_, reach) in specs.items()}
+    failing = ("expectation", "simulation", "error") if name in PEER_NAMES else \
+        ("expectation", "claim", "simulation", "error")
     ran = [o for o in outcomes if o.metrics]
-    met = [o for o in ran if not any(v.bound in ("expectation", "claim", "simulation", "error")
-                                     for v in o.violations)]
+    met = [o for o in ran if not any(v.bound in failing for v in o.violations)]
+    # A failure from a start past servo's hard stop is its design, not a miss.
+    refused = {o.key for o in outcomes if name == "servo" and o not in met
+               and _servo_refuses(*specs[o.key])}
     reached = [o.metrics["time_to_reach_s"] for o in ran
                if expects[o.key] == "reach" and o.metrics.get("time_to_reach_s") is not None]
+    excess = {o.key: _excess(o.metrics) for o in ran}
+    if name in QP_PEERS:
+        over = sum(excess[o.key] > QP_PRIMAL_TOLERANCE / dts[o.file] for o in ran)
+    else:
+        over = sum(any(v.bound == "commanded_speed" for v in o.violations) for o in outcomes)
 
     def peak(key: str) -> float | None:
         values = [o.metrics[key] for o in ran if o.metrics.get(key) is not None]
@@ -222,7 +249,9 @@ def _behaviour_row(outcomes: list, suites: list) -> dict[str, float | None]:
 
     return {
         "reaches": float(len(outcomes)),
-        "success_rate": len(met) / len(outcomes) if outcomes else None,
+        "refused": float(len(refused)),
+        "success_rate": len(met) / (len(outcomes) - len(refused))
+        if len(outcomes) > len(refused) else None,
         "peak_commanded_speed_ratio": peak("peak_commanded_speed_ratio"),
         "peak_measured_speed_ratio": peak("peak_measured_speed_ratio"),
         "peak_accel_ratio": peak("peak_accel_ratio"),
@@ -232,9 +261,22 @@ def _behaviour_row(outcomes: list, suites: list) -> dict[str, float | None]:
         "halted_s": sum(o.metrics["halted_steps"] * dts[o.file] for o in ran),
         "median_final_error_m": statistics.median(o.metrics["final_position_error_m"]
                                                   for o in ran) if ran else None,
-        "cap_violations": float(sum(any(v.bound == "commanded_speed" for v in o.violations)
-                                    for o in outcomes)),
+        "cap_violations": float(over),
+        "peak_cap_excess_rad_s": max(excess.values()) if excess else None,
     }
+
+
+def _excess(metrics: dict[str, Any]) -> float:
+    """Largest ``|q_dot_i| - cap_i`` of a reach [rad/s] (negative: below every cap)."""
+    return max((ratio - 1.0) * cap for ratio, cap in zip(
+        metrics["peak_commanded_speed_ratio_per_joint"], metrics["velocity_caps_rad_s"],
+        strict=True))
+
+
+def _servo_refuses(suite: Any, reach: Any) -> bool:
+    """MoveIt Servo halts at once from this reach's start, by design (``refuses``)."""
+    servo = make_controller("servo", load_robot(suite.robot), reach.mask)
+    return servo.full_jacobian and servo.refuses(np.array(reach.start))
 
 
 def _dt(suite: Any) -> float:
@@ -244,8 +286,9 @@ def _dt(suite: Any) -> float:
 
 
 def run_bench(repeats: int = 15, configurations: int = 200, jobs: int = 2,
-              gauntlet: bool = True) -> dict[str, Any]:
-    """Every section; the JSON-ready result."""
+              gauntlet: bool = True, random_reaches: bool = False, seed: int | None = None
+              ) -> dict[str, Any]:
+    """Every section; the JSON-ready result (the random-reach benchmark on request)."""
     steps = {f"{robot}/{mask}": step_times(robot, mask, repeats, configurations)
              for robot, mask in CASES}
     result: dict[str, Any] = {"machine": machine(), "step_us": steps,
@@ -253,6 +296,13 @@ def run_bench(repeats: int = 15, configurations: int = 200, jobs: int = 2,
     if gauntlet:
         result["suite"] = suite_wall_time(jobs)
         result["behaviour"] = behaviour(jobs=jobs)
+    if random_reaches:
+        from rrc.bench.random_bench import DEFAULT_SEED, compact, run_random_bench
+
+        section = run_random_bench(jobs=jobs, seed=DEFAULT_SEED if seed is None else seed)
+        result["random_reaches"] = {
+            **section, "reaches": [reach.as_json() for reach in section["reaches"]],
+            "records": [compact(record) for record in section["records"]]}
     return result
 
 
@@ -284,21 +334,41 @@ def markdown(result: dict[str, Any]) -> str:
                       f"{suite['wall_time_s']:.1f} s with --jobs {suite['jobs']:.0f}."]
     if "behaviour" in result:
         lines += ["", "Behaviour on the gauntlet (" + ", ".join(GAUNTLET) + "): "
-                  "every reach crosses, approaches or starts at a singularity.", "",
-                  "| controller | expectation met | peak cmd \\|q̇\\|/cap | peak measured | "
-                  "peak \\|q̈\\|/a_max | median time to reach [s] (reached) | halted [s] | "
-                  "median final error [mm] | reaches over the cap |",
-                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+                  "every reach crosses, approaches or starts at a singularity. A peer's "
+                  "success leaves the suites' sigma_below/limit_within claims out; a QP "
+                  "peer is over the cap only beyond its solver's tolerance (1e-6 on dq); "
+                  "servo's failures from a start past its hard stop are refused by design, "
+                  "out of its rate.", "",
+                  "| controller | expectation met | refused by design | peak cmd \\|q̇\\|/cap | "
+                  "peak measured | peak \\|q̈\\|/a_max | median time to reach [s] (reached) | "
+                  "halted [s] | median final error [mm] | reaches over the cap | "
+                  "peak cap excess [rad/s] |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for name, row in result["behaviour"].items():
             lines.append(
-                f"| {name} | {_pct(row['success_rate'])} | "
+                f"| {name} | {_pct(row['success_rate'])} | {row.get('refused', 0):.0f} | "
                 f"{_num(row['peak_commanded_speed_ratio'])} | "
                 f"{_num(row['peak_measured_speed_ratio'])} | {_num(row['peak_accel_ratio'])} | "
                 f"{_num(row['median_time_to_reach_s'])} "
                 f"({row['reached_count']:.0f}/{row['reach_count']:.0f}) | {row['halted_s']:.2f} | "
                 f"{_num(row['median_final_error_m'], 1e3)} | "
-                f"{row['cap_violations']:.0f} / {row['reaches']:.0f} |")
+                f"{row['cap_violations']:.0f} / {row['reaches']:.0f} | "
+                f"{_excess_text(row.get('peak_cap_excess_rad_s'))} |")
+    if "random_reaches" in result:
+        section = result["random_reaches"]
+        lines += ["", f"Random reaches (`rrc.bench.random_reaches`, seed {section['seed']}): "
+                      f"every controller through the same run_reach, default caps and "
+                      f"tolerances, 6 s (planar2 15 s); {len(section['reaches'])} reaches, "
+                      f"{len(section['records'])} runs in {section['runs_s']:.0f} s "
+                      f"(generation {section['generation_s']:.0f} s).", "",
+                  section["markdown"].rstrip("\n")]
     return "\n".join(lines) + "\n"
+
+
+def _excess_text(value: float | None) -> str:
+    if value is None:
+        return "–"
+    return "≤ 0" if value <= 0.0 else f"{value:.2g}"
 
 
 def _num(value: float | None, scale: float = 1.0) -> str:

@@ -18,6 +18,12 @@ def add_parser(commands: Any) -> None:
     bench.add_argument("--jobs", type=int, default=2, help="worker processes for the suites")
     bench.add_argument("--no-gauntlet", action="store_true",
                        help="skip the suite wall time and the behaviour table")
+    bench.add_argument("--random-reaches", action="store_true",
+                       help="also the seeded random-reach benchmark: 460 reaches, every "
+                            "controller (about 40 min with --jobs 2 on 2 cores; "
+                            "scripts/random_bench.py runs parts of it)")
+    bench.add_argument("--seed", type=int, default=None,
+                       help="seed of the random reaches (default: the benchmark's, 20261218)")
     bench.add_argument("--json", metavar="PATH", help="write the figures here (atomically)")
     bench.add_argument("--markdown", metavar="PATH", help="write the tables here (atomically)")
     bench.set_defaults(run=run)
@@ -30,10 +36,16 @@ def run(args: Any) -> int:
     for name in ("repeats", "configurations", "jobs"):
         if getattr(args, name) < 1:
             raise InvalidInput(f"--{name}", f"must be >= 1 (got {getattr(args, name)})")
+    if args.seed is not None:
+        if not args.random_reaches:
+            raise InvalidInput("--seed", "seeds the random reaches: give --random-reaches too")
+        if args.seed < 0:
+            raise InvalidInput("--seed", f"must be an integer >= 0 (got {args.seed})")
     for option, file in (("--json", args.json), ("--markdown", args.markdown)):
         if file:  # before the minutes of timing, not after
             output_file(option, file)
-    result = run_bench(args.repeats, args.configurations, args.jobs, not args.no_gauntlet)
+    result = run_bench(args.repeats, args.configurations, args.jobs, not args.no_gauntlet,
+                       args.random_reaches, args.seed)
     text = markdown(result)
     print(text, end="")
     if args.json:

@@ -15,7 +15,8 @@ task command. One ``solve`` call:
    NaN); it means an infinite condition number, hence a halt (step 3).
 3. Singularity scale from ``k = s_max / s_min`` of the full 6-row Jacobian at the
    move group's tip link (``GROUP_TIPS``: ``panda_link8`` for MoveIt's
-   ``panda_arm``, ``tool0`` for the UR ``ur_manipulator``), as upstream's
+   ``panda_arm``, ``tool0`` for the UR ``ur_manipulator``; the TCP frame of an arm
+   without a MoveIt config here), as upstream's
    ``robot_state->getJacobian(joint_model_group)``: above ``lower`` (17) the command
    slows linearly, ``1 - (k - lower) / (upper - lower)``, with ``upper`` the hard
    stop (30) when approaching and ``lower + (hard_stop - lower) * multiplier``
@@ -270,9 +271,10 @@ class ServoController:
         margin = self.servo_params.joint_limit_margin
         self._inner_lower = self.limits.lower + margin  # [rad]: inside these, no joint halts
         self._inner_upper = self.limits.upper - margin
-        # MoveIt's 6-row Jacobian at the group tip (arms of 6 joints and more).
-        tip = GROUP_TIPS.get(robot.name)
-        self.full_jacobian = tip is not None and robot.nq >= 6 and not robot.planar
+        # MoveIt's 6-row Jacobian at the group tip (arms of 6 joints and more; the TCP
+        # frame stands in for the tip of an arm without a MoveIt config here).
+        tip = GROUP_TIPS.get(robot.name, robot.tcp_frame)
+        self.full_jacobian = robot.nq >= 6 and not robot.planar
         if self.full_jacobian:
             model = self.kinematics.model
             self._tip_model, self._tip_data = model, model.createData()
@@ -366,6 +368,21 @@ class ServoController:
             condition=min(condition, values[0] / CONDITION_FLOOR), damping=0.0,
             scales=scales, binding=binding,
         )
+
+    def condition_at(self, q: np.ndarray) -> float:
+        """The condition number this servo acts on at ``q`` [rad]: ``inf`` at an exact zero [-].
+
+        The 6-row Jacobian's at the group tip (``full_jacobian``), else the masked rows'.
+        """
+        q = np.asarray(q, dtype=float)
+        if self.full_jacobian:
+            return self._tip_condition(q)[0]
+        _, _, jacobian = self.kinematics.update(q)
+        return servo_condition(np.linalg.svd(jacobian[self._rows], compute_uv=False))
+
+    def refuses(self, q: np.ndarray) -> bool:
+        """True when MoveIt Servo halts at once from ``q`` [rad], by design: ``k >= hard stop``."""
+        return not self.condition_at(q) < self.servo_params.hard_stop_singularity_threshold
 
     def _tip_condition(self, q: np.ndarray) -> tuple[float, tuple[np.ndarray, np.ndarray, float]]:
         """``k`` of the 6-row Jacobian at the group tip, and (U, Vt, s_min) for the probe."""

@@ -1,0 +1,88 @@
+"""The seeded random-reach generator (rrc.bench.random_reaches), on tiny settings."""
+
+import numpy as np
+import pytest
+
+from rrc.bench.random_reaches import (
+    KINDS,
+    SIGMA_GUARD,
+    RandomReach,
+    generate,
+    parse_id,
+    reach_by_id,
+)
+from rrc.common.errors import InvalidInput
+from rrc.models import load_robot
+from rrc.scenes.contacts import ContactCounter
+from rrc.scenes.simulation import Simulation
+from rrc.suite.task_file import planar_residual
+
+
+def test_same_seed_same_reaches_other_seed_others_and_one_reach_alone_is_the_same():
+    first = generate("planar2", 5, kinds=["random_pair", "boundary"], per_kind=2)
+    again = generate("planar2", 5, kinds=["random_pair", "boundary"], per_kind=2)
+    assert [r.as_json() for r in first] == [r.as_json() for r in again]
+    assert [r.id for r in first] == ["planar2-random_pair-000", "planar2-random_pair-001",
+                                     "planar2-boundary-000", "planar2-boundary-001"]
+    other = generate("planar2", 6, kinds=["random_pair"], per_kind=1)
+    assert other[0].start != first[0].start
+    assert reach_by_id("planar2-boundary-001", 5) == first[3]
+    assert RandomReach.from_json(first[1].as_json()) == first[1]
+
+
+@pytest.mark.parametrize("robot_name", ["panda", "ur5"])
+def test_starts_and_goals_are_collision_free_and_inside_the_limits(robot_name):
+    robot = load_robot(robot_name)
+    counter = ContactCounter(Simulation(robot))
+    reaches = generate(robot_name, 11, kinds=["random_pair", "boundary"], per_kind=2)
+    for reach in reaches:
+        for values in (reach.start, reach.goal_q):
+            q = np.array(values)
+            assert np.all(q > robot.lower) and np.all(q < robot.upper)
+            assert not counter.touching(q)
+    for reach in (r for r in reaches if r.kind == "boundary"):
+        for values in (reach.start, reach.goal_q):
+            margin = np.minimum(np.array(values) - robot.lower, robot.upper - np.array(values))
+            assert np.sum(margin < 0.1 + 1e-9) >= 2
+
+
+def test_singular_kinds_lie_below_the_guard_threshold():
+    # Two in three draw sigma_min in [1e-3, 0.05], the third (index 2) in [1e-5, 1e-3].
+    reaches = generate("ur5", 3, kinds=["singular_goal"], per_kind=3)
+    sigmas = [r.goal_sigma for r in reaches]
+    assert max(sigmas) < SIGMA_GUARD
+    for reach, sigma in zip(reaches, sigmas, strict=True):  # within 3x of the drawn level
+        index = int(reach.id.rsplit("-", 1)[1])
+        assert sigma <= 3e-3 if index == 2 else sigma >= 1e-3 / 3
+    assert min(sigmas) < 3e-3
+
+
+def test_unreachable_residuals_are_the_true_closest_distances():
+    robot = load_robot("planar2")
+    for reach in generate("planar2", 2, kinds=["outside", "hole"], per_kind=1):
+        assert reach.expect == "closest" and reach.residual >= 0.02 - 1e-9
+        assert reach.residual == pytest.approx(planar_residual(robot, np.array(reach.target)),
+                                               abs=1e-9)
+
+
+@pytest.mark.parametrize(("call", "field"), [
+    (lambda: generate("robby"), "robot"),
+    (lambda: generate("panda", kinds=["outside"]), "kind"),
+    (lambda: generate("panda", -1), "--seed"),
+    (lambda: generate("panda", 1.5), "--seed"),
+    (lambda: generate("panda", per_kind=0), "per_kind"),
+    (lambda: parse_id("panda-random_pair-999"), "reach id"),
+    (lambda: parse_id("planar2-max_reach-000"), "reach id"),
+    (lambda: parse_id("nonsense"), "reach id"),
+])
+def test_bad_input_is_one_line_naming_the_field(call, field):
+    with pytest.raises(InvalidInput) as error:
+        call()
+    assert error.value.field == field and "\n" not in str(error.value)
+
+
+def test_the_set_has_the_issues_sizes():
+    sizes = {robot: sum(count for _, count in kinds) for robot, kinds in KINDS.items()}
+    assert sizes == {"panda": 180, "ur5": 180, "planar2": 100}
+    assert sum(count for kind, count in KINDS["panda"] if kind.startswith("pose")) == 30
+    assert parse_id("ur5-pose_singular_goal-004") == ("ur5", "pose_singular_goal", 4)
