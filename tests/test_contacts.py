@@ -83,3 +83,13 @@ def test_joined_contacts_shift_the_first_step_and_merge_the_pairs():
     assert joined == ArmContacts(4, False, 105, (("robot/b", "robot/c"), ("table", "robot/a")),
                                  0.002)
     assert ArmContacts.joined([], []) == NO_CONTACTS
+
+
+def test_rrc_reach_says_when_the_arm_touched_something(capsys):
+    from rrc.cli import main
+
+    main(["reach", "--robot", "panda", "--target", *map(str, SELF_HIT)])
+    out = capsys.readouterr().out
+    assert "arm contact: " in out and "robot/panda_leftfinger / robot/panda_link2" in out
+    main(["reach", "--robot", "panda"])
+    assert "arm contact" not in capsys.readouterr().out

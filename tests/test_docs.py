@@ -83,6 +83,8 @@ def scratch(tmp_path_factory) -> Path:
         (folder / name).symlink_to(ROOT / name)
     (folder / "results").mkdir()
     (folder / "docs").mkdir()  # scripts that draw figures write here, not into the checkout
+    # ... and read the random-reach results from here (docs/benchmarks.md reruns reaches).
+    (folder / "docs" / "random_reaches.json").symlink_to(ROOT / "docs" / "random_reaches.json")
     return folder
 
 

@@ -223,6 +223,11 @@ def _print_summary(summary: dict[str, Any]) -> None:
     print(f"  min sigma {summary['min_sigma']:.3g}, max condition {summary['max_condition']:.3g}, "
           f"guard engaged {summary['guard_engaged_steps']} steps, "
           f"halted {summary['halted_steps']} steps")
+    if summary["arm_contact_steps"] or summary["arm_contact_at_start"]:
+        pairs = ", ".join(" / ".join(pair) for pair in summary["arm_contact_pairs"][:3])
+        print(f"  arm contact: {summary['arm_contact_steps']} steps from "
+              f"{summary['first_arm_contact_s']:.3f} s ({pairs}"
+              + (", ..." if len(summary["arm_contact_pairs"]) > 3 else "") + ")")
     if summary["mujoco_warnings"]:
         from rrc.loop.closed_loop import describe_mujoco_warnings
 
