@@ -583,8 +583,10 @@ def compact(record: dict[str, Any]) -> dict[str, Any]:
 def write_results(path: Path, results: dict[str, Any]) -> None:
     """Write the results file (atomically): one reach or record per line.
 
-    ``results`` holds ``seed``, ``machine``, ``configs``, ``reaches`` (``RandomReach``),
-    ``records`` (``run_one``'s, compacted here) and ``failures`` (label -> the
+    The records are a table, ``{"fields": KEPT, "rows": [...]}`` (the keys once, not
+    3,120 times); ``read_results`` gives them back as dicts. ``results`` holds
+    ``seed``, ``machine``, ``configs``, ``reaches`` (``RandomReach``), ``records``
+    (``run_one``'s, compacted here) and ``failures`` (label -> the
     ``classify_failures`` list), plus any further scalar fields (timings).
     """
     from rrc.common.files import write_text_atomic
@@ -597,12 +599,16 @@ def write_results(path: Path, results: dict[str, Any]) -> None:
     lines = ["{", f' "schema": {SCHEMA},']
     lines += [f" {json.dumps(key)}: {json.dumps(value, allow_nan=False)}," for key, value
               in head.items() if key != "schema"]
-    for name, items in (("reaches", reaches), ("records", records)):
-        lines.append(f' "{name}": [')
-        lines += [f"  {json.dumps(item, allow_nan=False)}," for item in items]
-        if items:
-            lines[-1] = lines[-1].rstrip(",")
-        lines.append(" ],")
+    lines.append(' "reaches": [')
+    lines += [f"  {json.dumps(item, allow_nan=False)}," for item in reaches]
+    if reaches:
+        lines[-1] = lines[-1].rstrip(",")
+    lines += [" ],", f' "records": {{"fields": {json.dumps(list(KEPT))}, "rows": [']
+    lines += [f"  {json.dumps([record[key] for key in KEPT], allow_nan=False)},"
+              for record in records]
+    if records:
+        lines[-1] = lines[-1].rstrip(",")
+    lines.append(" ]},")
     lines.append(' "failures": {')
     for k, (label, items) in enumerate(failures.items()):
         lines.append(f"  {json.dumps(label)}: [")
@@ -641,7 +647,13 @@ def read_results(path: str | Path) -> dict[str, Any]:
             raise DataFileError(name, f"reach #{k}", "reaches", f"is not a reach ({error})"
                                 ) from None
     data["reaches"] = reaches
-    data.setdefault("records", [])
+    table = data.get("records", {"fields": [], "rows": []})
+    try:
+        data["records"] = [dict(zip(table["fields"], row, strict=True))
+                           for row in table["rows"]]
+    except (TypeError, ValueError, KeyError):
+        raise DataFileError(name, None, "records", "is not a table of fields and rows"
+                            ) from None
     data.setdefault("failures", {})
     return data
 

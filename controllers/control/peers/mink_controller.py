@@ -37,8 +37,11 @@ How the numbers map onto ours (``ControllerParams``):
   loop's 1 mm tolerance. The default is 1e-3 (issue 13): mink's own arm examples
   span 1e-4 (``arm_aloha``) to 1e-2 (``arm_panda``, ``arm_iiwa``), and ``arm_ur5e``
   has no posture task (its 1e-3 is ``solve_ik``'s damping). The random-reach
-  benchmark reports the sweep {0, 1e-3, 1e-2} (``rrc.bench.random_bench.CONFIGS``;
-  figures in ``docs/benchmarks.md``).
+  benchmark reports the sweep {0, 1e-3, 1e-2} (``rrc.bench.random_bench.CONFIGS``,
+  ``docs/benchmarks.md``): at cost 0 / 1e-3 / 1e-2 mink reached 153 / 155 / 129 of
+  180 Panda reaches, 144 / 128 / 102 of 180 UR5 ones and 81 / 81 / 77 of 100 planar2
+  ones (2026-12-16): 1e-2 is the worst everywhere, 1e-3 the best on Panda and 0 on
+  UR5, whose joints span +-2 pi (the pull toward home unwinds whole turns).
 - Damping: ``MinkParams.qp_damping`` [m^2/rad^2] (``solve_ik``'s ``damping``),
   1e-6, i.e. lambda = 1e-3 [m/rad] in singular-value units. ``Solution.damping``
   reports ``sqrt(qp_damping + posture_cost^2)``: the whole regularization the
