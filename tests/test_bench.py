@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import subprocess
 import sys
@@ -10,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from rrc.cli import main
+from rrc.cli.progress import Progress
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -53,6 +55,46 @@ def test_rrc_bench_writes_json_and_markdown(tmp_path, monkeypatch, capsys):
     assert result["loop"]["mujoco_step_us"] > 0
     assert "| planar2/planar_xy |" in md.read_text()
     assert result["machine"]["cores"] >= 1
+    # progress on stderr, a line per phase (not a terminal here); stdout keeps the tables only
+    captured = capsys.readouterr()
+    phases = [line for line in captured.err.splitlines() if line.startswith("rrc bench: [")]
+    assert [line.split(" (")[0] for line in phases] == [
+        "rrc bench: [1/2] step times planar2/planar_xy", "rrc bench: [2/2] closed-loop rate"]
+    assert "rrc bench:" not in captured.out
+
+
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_progress_draws_a_bar_on_a_terminal_and_clears_it():
+    stream = _Terminal()
+    progress = Progress("rrc bench", stream)
+    progress.phase("random reaches", 3, 9)
+    progress(5, 10, "reaches run")
+    progress.close()
+    text = stream.getvalue()
+    assert "\n" not in text  # a bar rewrites its line, never scrolls
+    drawn = text.split("\r")
+    assert any("[3/9] random reaches [###############...............] 5/10" in part
+               for part in drawn)
+    assert drawn[-1] == ""  # cleared at the end
+
+
+def test_progress_writes_a_line_per_phase_and_per_tenth_elsewhere():
+    stream = io.StringIO()
+    progress = Progress("rrc bench", stream)
+    progress.phase("random reaches", 1, 1)
+    for done in range(1, 101):
+        progress(done, 100, "reaches run")
+    lines = [line.split(" (")[0] for line in stream.getvalue().splitlines()]
+    assert lines[0] == "rrc bench: [1/1] random reaches"
+    assert lines[1:] == [f"rrc bench: [1/1] random reaches: {n}/100" for n in range(10, 101, 10)]
+    silent = io.StringIO()
+    quiet = Progress("rrc suite", silent, lines=False)  # the suite's: a bar on a terminal only
+    quiet(1, 2, "a")
+    assert silent.getvalue() == ""
 
 
 def test_rrc_bench_rejects_bad_repeats(capsys):

@@ -189,19 +189,21 @@ def loop_rate(robot_name: str = "panda", repeats: int = 5) -> dict[str, float]:
             "mujoco_step_us": statistics.median(mujoco_step), "steps": float(run.steps)}
 
 
-def suite_wall_time(jobs: int = 2) -> dict[str, float]:
+def suite_wall_time(jobs: int = 2, progress: Callable[[int, int, str], None] | None = None
+                    ) -> dict[str, float]:
     """Wall time [s] of every committed suite through the gate, and its reach count."""
     from rrc.suite.runner import run_suites
     from rrc.suite.task_file import load_suites
 
     suites = load_suites(sorted(str(p) for p in SUITES.glob("*.toml")))
     start = time.perf_counter()
-    outcomes = run_suites(suites, jobs=jobs)
+    outcomes = run_suites(suites, jobs=jobs, progress=progress)
     return {"wall_time_s": time.perf_counter() - start, "reaches": float(len(outcomes)),
             "jobs": float(jobs)}
 
 
-def behaviour(controllers: tuple[str, ...] = CONTROLLER_NAMES, jobs: int = 2
+def behaviour(controllers: tuple[str, ...] = CONTROLLER_NAMES, jobs: int = 2,
+              progress: Callable[[int, int, str], None] | None = None
               ) -> dict[str, dict[str, float | None]]:
     """Each controller on the gauntlet suites (the file's controller overridden)."""
     from rrc.suite.runner import run_suites
@@ -210,7 +212,7 @@ def behaviour(controllers: tuple[str, ...] = CONTROLLER_NAMES, jobs: int = 2
     table: dict[str, dict[str, float | None]] = {}
     for name in controllers:
         suites = load_suites([str(SUITES / f) for f in GAUNTLET], controller=name)
-        outcomes = run_suites(suites, jobs=jobs)
+        outcomes = run_suites(suites, jobs=jobs, progress=progress)
         table[name] = _behaviour_row(outcomes, suites, name)
     return table
 
@@ -286,23 +288,58 @@ def _dt(suite: Any) -> float:
 
 
 def run_bench(repeats: int = 15, configurations: int = 200, jobs: int = 2,
-              gauntlet: bool = True, random_reaches: bool = False, seed: int | None = None
-              ) -> dict[str, Any]:
-    """Every section; the JSON-ready result (the random-reach benchmark on request)."""
-    steps = {f"{robot}/{mask}": step_times(robot, mask, repeats, configurations)
-             for robot, mask in CASES}
-    result: dict[str, Any] = {"machine": machine(), "step_us": steps,
-                              "loop": loop_rate(repeats=max(3, repeats))}
+              gauntlet: bool = True, random_reaches: bool = False, seed: int | None = None,
+              progress: Any = None) -> dict[str, Any]:
+    """Every section; the JSON-ready result (the random-reach benchmark on request).
+
+    Args:
+        repeats: Timed batches per controller (step times; the loop rate takes at least 3).
+        configurations: Reach configurations per batch.
+        jobs: Worker processes for the suites and the random reaches.
+        gauntlet: Also the committed suites' wall time and the gauntlet behaviour table.
+        random_reaches: Also the random-reach benchmark.
+        seed: Its seed (``None``: the benchmark's own).
+        progress: Told where the run is, or ``None``: ``progress.phase(label, index,
+            count)`` as each phase starts and ``progress(done, total, key)`` as the items
+            of a phase with many (suite reaches, random reaches) finish
+            (``rrc.cli.progress.Progress``).
+    """
+    phases: list[tuple[str, Callable[[], None]]] = []
+    result: dict[str, Any] = {"machine": machine(), "step_us": {}}
+
+    def items(done: int, total: int, key: str = "") -> None:
+        if progress is not None:
+            progress(done, total, key)
+
+    def step(robot: str, mask: str) -> None:
+        result["step_us"][f"{robot}/{mask}"] = step_times(robot, mask, repeats, configurations)
+
+    for robot, mask in CASES:
+        phases.append((f"step times {robot}/{mask}",
+                       lambda robot=robot, mask=mask: step(robot, mask)))
+    phases.append(("closed-loop rate", lambda: result.update(
+        loop=loop_rate(repeats=max(3, repeats)))))
     if gauntlet:
-        result["suite"] = suite_wall_time(jobs)
-        result["behaviour"] = behaviour(jobs=jobs)
+        phases.append((f"committed suites, --jobs {jobs}", lambda: result.update(
+            suite=suite_wall_time(jobs, items))))
+        for name in CONTROLLER_NAMES:
+            phases.append((f"gauntlet behaviour, {name}", lambda name=name: result.setdefault(
+                "behaviour", {}).update(behaviour((name,), jobs, items))))
     if random_reaches:
         from rrc.bench.random_bench import DEFAULT_SEED, compact, run_random_bench
 
-        section = run_random_bench(jobs=jobs, seed=DEFAULT_SEED if seed is None else seed)
-        result["random_reaches"] = {
-            **section, "reaches": [reach.as_json() for reach in section["reaches"]],
-            "records": [compact(record) for record in section["records"]]}
+        def random_section() -> None:
+            section = run_random_bench(jobs=jobs, seed=DEFAULT_SEED if seed is None else seed,
+                                       progress=items)
+            result["random_reaches"] = {
+                **section, "reaches": [reach.as_json() for reach in section["reaches"]],
+                "records": [compact(record) for record in section["records"]]}
+
+        phases.append(("random reaches (generation, then every controller)", random_section))
+    for index, (label, run) in enumerate(phases, start=1):
+        if progress is not None:
+            progress.phase(label, index, len(phases))
+        run()
     return result
 
 

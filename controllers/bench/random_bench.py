@@ -286,15 +286,24 @@ def _generate_kind(arguments: tuple[str, str, int, int | None]) -> list[dict[str
     return [r.as_json() for r in generate(robot, seed, kinds=[kind], per_kind=per_kind)]
 
 
+def _keyed(progress: Callable[[int, int, str], None] | None, key: str
+           ) -> Callable[[int, int], None] | None:
+    """``progress`` as an (done, total) callback saying ``key``."""
+    if progress is None:
+        return None
+    return lambda done, total: progress(done, total, key)
+
+
 def make_tasks(robots: Sequence[str] = ROBOTS, seed: int = DEFAULT_SEED, jobs: int = 2,
-               per_kind: int | None = None) -> list[RandomReach]:
+               per_kind: int | None = None,
+               progress: Callable[[int, int], None] | None = None) -> list[RandomReach]:
     """The benchmark's reaches for ``robots``: ``generate``'s, one kind per worker job."""
     check_seed(seed)
     for robot in robots:
         if robot not in KINDS:
             raise UnknownName("--robots", robot, KINDS)
     work = [(robot, kind, seed, per_kind) for robot in robots for kind, _ in KINDS[robot]]
-    parts = _in_pool(_generate_kind, work, jobs)
+    parts = _in_pool(_generate_kind, work, jobs, progress)
     return [RandomReach.from_json(item) for part in parts for item in part]
 
 
@@ -675,9 +684,13 @@ def select(reaches: Sequence[RandomReach], ids: Sequence[str]) -> list[RandomRea
 
 
 def run_random_bench(jobs: int = 2, seed: int = DEFAULT_SEED, robots: Sequence[str] = ROBOTS,
-                     labels: Sequence[str] = tuple(CONFIGS), per_kind: int | None = None
+                     labels: Sequence[str] = tuple(CONFIGS), per_kind: int | None = None,
+                     progress: Callable[[int, int, str], None] | None = None
                      ) -> dict[str, Any]:
     """``rrc bench``'s random-reach section: generate, run every configuration, tabulate.
+
+    ``progress(done, total, key)`` is called as the generation's jobs, then the
+    runs, finish (``key`` says which of the two).
 
     Returns:
         ``seed``, ``reaches`` (the ``RandomReach`` list), ``records``, ``markdown``,
@@ -685,9 +698,9 @@ def run_random_bench(jobs: int = 2, seed: int = DEFAULT_SEED, robots: Sequence[s
     """
     labels = check_labels(labels)
     start = time.perf_counter()
-    tasks = make_tasks(robots, seed, jobs, per_kind)
+    tasks = make_tasks(robots, seed, jobs, per_kind, progress=_keyed(progress, "generated"))
     generated = time.perf_counter()
-    records = benchmark(tasks, labels, jobs)
+    records = benchmark(tasks, labels, jobs, _keyed(progress, "reaches run"))
     done = time.perf_counter()
     return {"seed": seed, "reaches": tasks, "records": records,
             "markdown": markdown(records, labels),

@@ -32,6 +32,7 @@ def add_parser(commands: Any) -> None:
 def run(args: Any) -> int:
     """Run ``rrc bench``; returns the exit code."""
     from rrc.bench.bench import markdown, run_bench
+    from rrc.cli.progress import Progress
 
     for name in ("repeats", "configurations", "jobs"):
         if getattr(args, name) < 1:
@@ -44,8 +45,12 @@ def run(args: Any) -> int:
     for option, file in (("--json", args.json), ("--markdown", args.markdown)):
         if file:  # before the minutes of timing, not after
             output_file(option, file)
-    result = run_bench(args.repeats, args.configurations, args.jobs, not args.no_gauntlet,
-                       args.random_reaches, args.seed)
+    progress = Progress("rrc bench")
+    try:
+        result = run_bench(args.repeats, args.configurations, args.jobs, not args.no_gauntlet,
+                           args.random_reaches, args.seed, progress)
+    finally:
+        progress.close()
     text = markdown(result)
     print(text, end="")
     if args.json:

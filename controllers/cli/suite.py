@@ -12,13 +12,11 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import shutil
-import sys
-import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from rrc.cli.progress import Progress
 from rrc.common.errors import InvalidInput, RunInterrupted, UnknownName
 from rrc.common.files import Output, json_text, locked, output_file, write_files
 
@@ -81,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     if baseline_path is not None:
         read_baseline(baseline_path)  # a bad baseline is bad input before anything runs
 
-    progress = _Progress()
+    progress = Progress("rrc suite", lines=False)  # the bar on a terminal only
     try:
         check = check_suites(suites, controller=args.controller, jobs=args.jobs, bounds=bounds,
                              baseline=None if args.update_baseline else baseline_path,
@@ -134,32 +132,6 @@ def _writable_folder(option: str, folder: str | Path | None) -> None:
         raise InvalidInput(option, f"cannot create {folder} ({error.strerror})") from None
     if not os.access(folder, os.W_OK):
         raise InvalidInput(option, f"{folder} is not writable")
-
-
-class _Progress:
-    """A one-line progress bar on a terminal; silent when stdout is not a TTY."""
-
-    def __init__(self, stream: Any = None):
-        self.stream = stream or sys.stdout
-        self.enabled = self.stream.isatty()
-        self.start = time.perf_counter()
-
-    def __call__(self, done: int, total: int, key: str) -> None:
-        if not self.enabled:
-            return
-        width = 30
-        filled = round(width * done / total)
-        line = (f"[{'#' * filled}{'.' * (width - filled)}] {done}/{total} "
-                f"{time.perf_counter() - self.start:5.1f} s  {key}")
-        columns = shutil.get_terminal_size().columns
-        self.stream.write("\r" + line[: columns - 1].ljust(columns - 1))
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            columns = shutil.get_terminal_size().columns
-            self.stream.write("\r" + " " * (columns - 1) + "\r")
-            self.stream.flush()
 
 
 def print_summary(results: Sequence[ReachResult], report: dict[str, Any]) -> None:
