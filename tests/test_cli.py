@@ -243,3 +243,36 @@ def test_ctrl_c_while_a_library_loads_is_one_line_and_exit_130(library):
                              capture_output=True, text=True, timeout=120, check=False)
     assert process.returncode == 130, process.stderr
     assert process.stderr.strip().splitlines() == ["rrc reach: interrupted (Ctrl-C)"]
+
+
+_INTERRUPT_AT_STEP = """
+import os, signal, sys
+from rrc.scenes.simulation import Simulation
+from rrc.cli import main
+
+step, count = Simulation.step, [0]
+
+def step_then_ctrl_c(self, *args, **kwargs):
+    count[0] += 1
+    if count[0] == 300:  # a real SIGINT, delivered in the middle of the control loop
+        os.kill(os.getpid(), signal.SIGINT)
+    return step(self, *args, **kwargs)
+
+Simulation.step = step_then_ctrl_c
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_ctrl_c_inside_the_loop_still_writes_the_json_of_what_ran(tmp_path):
+    out = tmp_path / "r.json"
+    process = subprocess.run(
+        [sys.executable, "-c", _INTERRUPT_AT_STEP, "reach", "--robot", "panda", "--duration",
+         "30", "--json", str(out)], capture_output=True, text=True, timeout=300, check=False)
+    assert process.returncode == 1, process.stderr  # not reached: it was interrupted
+    assert "Traceback" not in process.stderr
+    result = json.loads(out.read_text())
+    assert result["end_reason"] == "interrupted" and result["success"] is False
+    # it stopped where the signal came (the loop steps MuJoCo substeps times per control step)
+    assert 0 < result["steps"] <= 300
+    assert FIELDS <= set(result)
+    assert list(tmp_path.iterdir()) == [out]

@@ -39,6 +39,24 @@ def test_committed_suites_pass_the_gate(committed_run):
     assert report["summary"]["missing_from_baseline"] == []  # the baseline is up to date
 
 
+def test_every_committed_file_reports_the_same_in_one_process_as_in_two_workers(committed_run):
+    # The committed run used --jobs 2; the first and last reach of every committed file run
+    # again in this process (--jobs 1) and must report exactly the same, byte for byte.
+    from rrc.common.files import json_text
+    from rrc.suite.report import check_suites
+
+    _, report, _ = committed_run
+    parallel = {entry["key"]: entry for entry in report["results"]}
+    subset = [dataclasses.replace(suite, reaches=tuple({r.name: r for r in (
+        suite.reaches[0], suite.reaches[-1])}.values())) for suite in load_suites(ALL_FILES)]
+    check = check_suites(subset, jobs=1, baseline=BASELINE)
+    serial = check.report["results"]
+    assert {Path(suite.path).name for suite in subset} == {Path(f).name for f in ALL_FILES}
+    assert len(serial) >= len(ALL_FILES)
+    for entry in serial:
+        assert json_text(entry) == json_text(parallel[entry["key"]]), entry["key"]
+
+
 def test_report_holds_every_reach_in_file_order_with_its_metrics(committed_run):
     _, report, _ = committed_run
     expected = [suite.key(reach) for suite in load_suites(ALL_FILES) for reach in suite.reaches]
