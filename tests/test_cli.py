@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 import subprocess
 import sys
@@ -148,6 +149,21 @@ def test_a_reader_that_leaves_early_is_one_line_not_a_traceback():
     assert process.returncode == 2
     lines = process.stderr.strip().splitlines()
     assert len(lines) == 1 and "broken pipe" in lines[0], process.stderr
+
+
+def test_a_reader_gone_before_the_first_write_is_one_line_not_a_traceback():
+    # The pipe's read end is closed before rrc writes anything: its output sits in the
+    # buffer until the flush at the end, which must still be the one-line error, exit 2.
+    # (PYTHONUNBUFFERED would write each line at once and hide the case.)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    process = subprocess.Popen([sys.executable, "-m", "rrc", "inspect", "--robot", "panda",
+                                "--q", "0", "0", "0", "-1.5", "0", "1.5", "0"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    process.stdout.close()
+    err = process.stderr.read()
+    assert process.wait(timeout=120) == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "broken pipe" in lines[0], err
 
 
 @pytest.mark.parametrize("argv,fragment", [

@@ -38,7 +38,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser = build_parser()
         args = parser.parse_args(argv)
         name = f"rrc {args.command}"
-        return args.run(args)
+        code = args.run(args)
+        sys.stdout.flush()  # a reader that left before the buffered output is a broken pipe now
+        return code
     except RrcError as error:
         print(f"{name}: error: {error}", file=sys.stderr)
         return EXIT_BAD_INPUT
