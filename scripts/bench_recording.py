@@ -1,160 +1,169 @@
-"""The same reach with and without its rerun recording: medians and the cost per control step."""
+"""What a rerun recording adds to a reach: per control step (slope) and per file (intercept)."""
 
 from __future__ import annotations
 
 import argparse
+import gc
+import shutil
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
-import rerun as rr
 
 from rrc.control.factory import make_controller
 from rrc.law.task import Target, task_mask
-from rrc.loop.closed_loop import ReachRun, ReachSettings, run_reach
+from rrc.loop.closed_loop import ReachSettings, run_reach
 from rrc.models import load_robot
-from rrc.recording.recording import (
-    close_recording,
-    log_reach,
-    log_setup,
-    open_recording,
-    record_reach,
-    recording_id,
-    release_threads,
-)
+from rrc.recording.recording import record_reach
 
+#: The targets the overhead must stay within: per control step [s] and per file [s].
+TARGET_PER_STEP = 2e-6
+TARGET_PER_FILE = 20e-3
 PHASES = ("open", "setup", "columns+events+3D", "close")
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Print the median wall time of both, (with - without) / steps, and where it goes."""
+    """Time the same reach with and without recording at several lengths; fit the overhead."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--robot", default="planar2")
     parser.add_argument("--controller", default="guarded")
     parser.add_argument("--start-name", default="stretched")
     parser.add_argument("--target", nargs="+", type=float, default=[1.0, 1.0],
                         help="TCP target [m] (planar2: x y)")
-    parser.add_argument("--duration", type=float, default=5.0, help="reach timeout [s]")
-    parser.add_argument("--repeats", type=int, default=15, help="timed pairs, interleaved")
+    parser.add_argument("--durations", nargs="+", type=float, default=[0.5, 1.0, 2.0, 4.0, 8.0],
+                        help="reach lengths [s]: each reach runs to this timeout")
+    parser.add_argument("--repeats", type=int, default=15,
+                        help="rounds; each times every length with and without recording")
+    parser.add_argument("--phases", action=argparse.BooleanOptionalAction, default=True,
+                        help="also split the recording of the longest reach into its phases")
+    parser.add_argument("--check", action="store_true",
+                        help="exit 1 when the slope or the intercept exceeds its target")
     args = parser.parse_args(argv)
+    if args.repeats < 1 or len(args.durations) < 2 or min(args.durations) <= 0:
+        print("bench_recording: error: --repeats >= 1 and at least two --durations > 0 [s]",
+              file=sys.stderr)
+        return 2
 
     robot = load_robot(args.robot)
     position = np.array(args.target + [0.0] * (3 - len(args.target)))
     law = make_controller(args.controller, robot, task_mask(robot.planar, False))
     target = Target(position)
     start = robot.named_configurations[args.start_name]
-    settings = ReachSettings(duration=args.duration)
+    # Every reach runs to its timeout (nothing reaches 1e-300 m, nothing stalls): exact lengths.
+    longest = max(args.durations)
+    settings = [ReachSettings(duration=d, position_tolerance=1e-300, stall_time=longest + 1.0)
+                for d in args.durations]
 
     with tempfile.TemporaryDirectory() as folder:
-        path = Path(folder) / "bench.rrd"
-        # Warm up both paths (imports, numba, rerun's first stream), then time interleaved
-        # pairs: the reach alone, the same reach recorded (what `rrc reach --rerun` runs).
-        run = run_reach(law, target, start, settings)
-        record_reach(path, law, target, start, settings)
-        without, with_recording, loop_without, loop_with = [], [], [], []
-        for _ in range(args.repeats):
-            begin = time.perf_counter()
-            plain = run_reach(law, target, start, settings)
-            middle = time.perf_counter()
-            recorded = record_reach(path, law, target, start, settings)
-            with_recording.append(time.perf_counter() - middle)
-            without.append(middle - begin)
-            # The control loop alone (its own clock, ``ReachRun.wall_time_s``).
-            loop_without.append(plain.wall_time_s)
-            loop_with.append(recorded.wall_time_s)
-        size = path.stat().st_size
-        # The recording alone, on the finished run and on the same run cut at a quarter of
-        # its steps (a timeout): two lengths split it into a fixed and a per-step part.
-        short = run_reach(law, target, start,
-                          ReachSettings(duration=max(run.steps // 4, 1) * law.params.dt))
-        # And rerun's own floor per file, interleaved with those: an empty recording (stream,
-        # file sink, footer) and the same with our blueprint (open_recording + close_recording).
-        full_phases, short_phases, empty, blueprint_only = [], [], [], []
-        for _ in range(args.repeats):
-            full_phases.append(_phases(path, law, target, start, settings, run))
-            short_phases.append(_phases(path, law, target, start, settings, short))
-            empty.append(_empty_recording(path))
-            blueprint_only.append(_blueprint_only(path, law, target, start, settings))
+        paths = [Path(folder) / f"{i}.rrd" for i in range(len(settings))]
+        # Warm up both (imports, numba, rerun's first stream and blueprint), then rounds: in
+        # each, every length recorded and not, in alternating order (ABBA), one after the other.
+        for path, setting in zip(paths, settings, strict=True):
+            run_reach(law, target, start, setting)
+            record_reach(path, law, target, start, setting)
+        steps = np.array([run_reach(law, target, start, s).steps for s in settings])
+        # [clock, round, length]: what recording adds, wall time and the process's CPU time
+        # (all its threads: rerun encodes and writes on its own; on a shared machine the CPU
+        # time is the steadier of the two).
+        overhead = np.zeros((2, args.repeats, len(settings)))
+        off_times = np.zeros((args.repeats, len(settings)))
+        for r in range(args.repeats):
+            for i, (path, setting) in enumerate(zip(paths, settings, strict=True)):
+                gc.collect()
+                with_first = (r + i) % 2 == 0
+                times = {}
+                for recorded in ((True, False) if with_first else (False, True)):
+                    wall, cpu = time.perf_counter(), time.process_time()
+                    if recorded:
+                        record_reach(path, law, target, start, setting)
+                    else:
+                        run_reach(law, target, start, setting)
+                    times[recorded] = (time.perf_counter() - wall, time.process_time() - cpu)
+                overhead[:, r, i] = np.subtract(times[True], times[False])
+                off_times[r, i] = times[False][0]
+        sizes = [path.stat().st_size for path in paths]
+        verified = verify(paths)
+        phases = (_phases(paths[-1], law, target, start, settings[-1], args.repeats)
+                  if args.phases else None)
 
-    steps = run.steps
-    wall_without, wall_with = statistics.median(without), statistics.median(with_recording)
-    full = statistics.median(sum(phases) for phases in full_phases)
-    cut = statistics.median(sum(phases) for phases in short_phases)
-    per_step = (full - cut) / (steps - short.steps) if steps > short.steps else float("nan")
-    print(f"{args.robot} / {args.controller} from {args.start_name} to {position.tolist()}: "
-          f"{steps} steps ({run.end_reason}), {args.repeats} interleaved pairs, "
-          f"{size / 1e3:.0f} kB .rrd")
-    print(f"  without recording: median {wall_without * 1e3:8.2f} ms "
-          f"({wall_without / steps * 1e6:6.2f} us per step)")
-    print(f"  with recording:    median {wall_with * 1e3:8.2f} ms "
-          f"({wall_with / steps * 1e6:6.2f} us per step)")
-    loop_off, loop_on = statistics.median(loop_without), statistics.median(loop_with)
-    print(f"  the control loop alone: {loop_off / steps * 1e6:.2f} us per step without, "
-          f"{loop_on / steps * 1e6:.2f} with the recording open "
-          f"({(loop_on - loop_off) / steps * 1e6:+.2f} us; nothing is logged in the loop, "
-          f"rerun's threads work beside it on the blueprint)")
-    print(f"  overhead: (with - without) / steps = "
-          f"{(wall_with - wall_without) / steps * 1e6:.2f} us per step")
-    print(f"  the recording alone: median {full * 1e3:.2f} ms for {steps} steps, "
-          f"{cut * 1e3:.2f} ms for {short.steps}: {per_step * 1e6:.2f} us per step + "
-          f"{(full - per_step * steps) * 1e3:.2f} ms per recording")
-    fixed = full - per_step * steps
-    if per_step < 2e-6:
-        print(f"  at that split, the overhead is 2 us per step for reaches of "
-              f"{fixed / (2e-6 - per_step):.0f} steps or more "
-              f"({fixed / (2e-6 - per_step) * law.params.dt:.1f} s at {1 / law.params.dt:.0f} Hz)")
-    print("  its phases (medians): " + ", ".join(
-        f"{name} {statistics.median(p[i] for p in full_phases) * 1e3:.2f} ms"
-        for i, name in enumerate(PHASES)))
-    print(f"  rerun's floor per file: empty recording (stream, file, footer) "
-          f"{statistics.median(empty) * 1e3:.2f} ms; with the blueprint (open + close, "
-          f"nothing logged) {statistics.median(blueprint_only) * 1e3:.2f} ms")
-    return 0
-
-
-def _empty_recording(path: Path) -> float:
-    """Time [s] of a recording with nothing in it: a stream saved to ``path``, closed."""
-    begin = time.perf_counter()
-    stream = rr.RecordingStream("bench", recording_id="00000000-0000-4000-8000-000000000000")
-    stream.set_log_time_enabled(False)
-    stream.set_log_tick_enabled(False)
-    stream.save(path)
-    stream.disconnect()
-    del stream
-    release_threads()
-    return time.perf_counter() - begin
+    print(f"{args.robot} / {args.controller} from {args.start_name} to {position.tolist()}, "
+          f"run to timeouts of {args.durations} s; {args.repeats} rounds, each length with and "
+          f"without recording (record_reach against run_reach, ABBA order)")
+    medians = np.median(overhead, axis=1)  # [clock, length]
+    print("   steps  loop alone [us/step]  recording adds [ms]: wall (IQR)       CPU  .rrd [kB]")
+    for i, n in enumerate(steps):
+        q1, q3 = np.percentile(overhead[0, :, i], [25, 75])
+        print(f"  {n:6d}  {np.median(off_times[:, i] / n) * 1e6:20.2f}  "
+              f"{medians[0, i] * 1e3:19.2f} ({q1 * 1e3:.1f}-{q3 * 1e3:.1f})  "
+              f"{medians[1, i] * 1e3:8.2f}  {sizes[i] / 1e3:8.0f}")
+    fits = {}
+    for c, clock in enumerate(("wall", "CPU")):
+        slope, intercept = np.polyfit(steps, medians[c], 1)  # through the medians
+        per_round = np.array([np.polyfit(steps, overhead[c, r], 1)
+                              for r in range(args.repeats)])
+        fits[clock] = slope, intercept
+        print(f"  {clock:4s} fit through the medians: {slope * 1e6:5.2f} us per step + "
+              f"{intercept * 1e3:6.2f} ms per file   (per round: slope IQR "
+              f"{np.percentile(per_round[:, 0], 25) * 1e6:.2f}-"
+              f"{np.percentile(per_round[:, 0], 75) * 1e6:.2f} us, intercept IQR "
+              f"{np.percentile(per_round[:, 1], 25) * 1e3:.1f}-"
+              f"{np.percentile(per_round[:, 1], 75) * 1e3:.1f} ms)")
+    slope, intercept = fits["wall"]
+    ok = slope <= TARGET_PER_STEP and intercept <= TARGET_PER_FILE
+    print(f"  target <= {TARGET_PER_STEP * 1e6:g} us per step and <= {TARGET_PER_FILE * 1e3:g} "
+          f"ms per file: {'met' if ok else 'NOT met'}")
+    print(f"  rerun rrd verify on the {len(paths)} files: {verified}")
+    if phases is not None:
+        print(f"  recording the {steps[-1]}-step run alone, its phases (medians): " + ", ".join(
+            f"{name} {statistics.median(p[k] for p in phases) * 1e3:.2f} ms"
+            for k, name in enumerate(PHASES)))
+    return 1 if args.check and not ok else 0
 
 
-def _blueprint_only(path: Path, law, target: Target, start: np.ndarray,
-                    settings: ReachSettings) -> float:
-    """Time [s] of ``open_recording`` (stream, file, blueprint) and ``close_recording``."""
-    begin = time.perf_counter()
-    stream = open_recording(path, recording_id(law, target, start, settings),
-                            float(np.max(law.limits.velocity)))
-    close_recording(stream)
-    del stream
-    release_threads()
-    return time.perf_counter() - begin
+def verify(paths: list[Path]) -> str:
+    """``rerun rrd verify`` on ``paths``: its last line, or why it could not run."""
+    rerun = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+    if not Path(rerun).exists():
+        return "not run (no rerun executable)"
+    process = subprocess.run([rerun, "rrd", "verify", *map(str, paths)], capture_output=True,
+                             text=True, check=False)
+    lines = (process.stdout + process.stderr).strip().splitlines()
+    status = "ok" if process.returncode == 0 else f"FAILED (exit {process.returncode})"
+    return f"{status}: {lines[-1] if lines else ''}"
 
 
 def _phases(path: Path, law, target: Target, start: np.ndarray, settings: ReachSettings,
-            run: ReachRun) -> list[float]:
+            repeats: int) -> list[list[float]]:
     """Time [s] of each phase of ``record_reach`` (``PHASES``) on an already-finished run."""
-    marks = [time.perf_counter()]
-    stream = open_recording(path, recording_id(law, target, start, settings),
-                            float(np.max(law.limits.velocity)))
-    marks.append(time.perf_counter())
-    log_setup(stream, law, target)
-    marks.append(time.perf_counter())
-    log_reach(stream, run, law)
-    marks.append(time.perf_counter())
-    close_recording(stream)
-    del stream
-    release_threads()
-    marks.append(time.perf_counter())
-    return [end - begin for begin, end in zip(marks, marks[1:], strict=False)]
+    from rrc.recording.recording import (
+        close_recording,
+        log_reach,
+        log_setup,
+        open_reach_recording,
+        release_threads,
+    )
+
+    run = run_reach(law, target, start, settings)
+    out = []
+    for _ in range(repeats):
+        gc.collect()
+        marks = [time.perf_counter()]
+        stream = open_reach_recording(path, law, target, start, settings)
+        marks.append(time.perf_counter())
+        log_setup(stream, law, target)
+        marks.append(time.perf_counter())
+        log_reach(stream, run, law)
+        marks.append(time.perf_counter())
+        close_recording(stream)
+        del stream
+        release_threads()
+        marks.append(time.perf_counter())
+        out.append([end - begin for begin, end in zip(marks, marks[1:], strict=False)])
+    return out
 
 
 if __name__ == "__main__":

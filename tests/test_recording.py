@@ -112,33 +112,115 @@ def _blocks(run, fields) -> list[tuple[str, slice]]:
     return blocks
 
 
+def _expected(run, entry: str) -> np.ndarray:
+    """What a ``paths.step_series`` entry holds, derived here from the trace as documented."""
+    trace, caps = run.trace, run.velocity_caps
+    if entry == "speed_ratio":  # |qdot_i| / cap_i, max_i |qdot_demanded_i| / cap_i, 1
+        return np.column_stack([np.abs(trace.qdot) / caps,
+                                (np.abs(trace.qdot_demanded) / caps).max(axis=1),
+                                np.ones(run.steps)])
+    if entry.startswith("log10:"):
+        return np.log10(np.maximum(getattr(trace, entry[6:]), paths.LOG_FLOOR))
+    if entry.startswith("log10_positive:"):  # NaN where 0 (not drawn)
+        values = getattr(trace, entry[15:])
+        return np.array([np.log10(max(v, paths.LOG_FLOOR)) if v > 0 else np.nan
+                         for v in values])
+    if entry.startswith("denoised:"):  # rounding noise of the projector drawn as 0
+        values = getattr(trace, entry[9:]).copy()
+        values[np.abs(values) < 1e-12] = 0.0
+        return values
+    if entry == "nan_idle:scales":  # drawn while < 1 and on the idle step either side
+        scales = trace.scales.astype(float)
+        acting = np.pad(scales < 1.0, ((1, 1), (0, 0)))
+        near = acting[1:-1] | acting[:-2] | acting[2:]
+        return np.where(near, scales, np.nan)
+    return getattr(trace, entry)
+
+
+def _width(array: np.ndarray) -> int:
+    return 1 if array.ndim == 1 else array.shape[1]
+
+
 @pytest.mark.parametrize("which", ["singular_pinv", "singular_guarded"])
 def test_recorded_series_equal_the_trace_step_for_step(which, request):
     path, run, _ = request.getfixturevalue(which)
-    for entity, fields in paths.STEP_SERIES.items():
+    for entity, entries in paths.step_series(orientation=False).items():
         steps, times, values = _series(path, entity)
         np.testing.assert_array_equal(steps, np.arange(run.steps), err_msg=entity)
         np.testing.assert_array_equal(times, np.round(run.trace.t * 1e9).astype(int))
         got = np.array(values, dtype=float)
-        blocks = _blocks(run, fields)
-        assert got.shape == (run.steps, blocks[-1][1].stop), entity
-        for field, columns in blocks:
-            expected = getattr(run.trace, field)
-            assert np.array_equal(got[:, columns].reshape(expected.shape), expected), field
+        expected = np.column_stack([_expected(run, entry) for entry in entries])
+        assert got.shape == expected.shape, entity
+        np.testing.assert_array_equal(got, expected, err_msg=entity)  # exact; NaN where NaN
+
+
+def test_raw_signals_are_logged_as_they_are(singular_guarded):
+    """The joint rates are the trace's own arrays, bit for bit; so are q_dot_null and the leak
+    above the projector's rounding noise (planar2 here: its null space is not empty only at the
+    stretched start)."""
+    path, run, _ = singular_guarded
+    got = _scalars(path, paths.QDOT)[1]
+    assert np.array_equal(got, np.hstack([run.trace.qdot, run.trace.qdot_demanded,
+                                          run.trace.qdot_measured]))
+    got = _scalars(path, paths.NULL_SPACE)[1]
+    raw = np.column_stack([run.trace.qdot_null, run.trace.leak])
+    above = np.abs(raw) >= paths.NULL_NOISE
+    assert np.array_equal(got[above], raw[above]) and np.all(got[~above] == 0.0)
+    assert above[0].any()  # the stretched start: J loses rank, the null space moves
+    sigma = _scalars(path, paths.SIGMA)[1]  # the damping: drawn only while it acts
+    assert np.all(np.isnan(sigma[run.trace.damping == 0, -1]))
+    assert np.any(run.trace.damping > 0) and not np.any(np.isnan(sigma[:, :-1]))
+
+
+def test_speed_ratio_shows_demanded_past_the_cap_and_commanded_under_it(singular_guarded):
+    path, run, law = singular_guarded
+    n = law.robot.nq
+    values = _scalars(path, paths.SPEED_RATIO)[1]
+    assert values[:, :n].max() <= 1.0 + 1e-9 < values[:, n].max()  # commanded within its cap
+    assert np.all(values[:, n + 1] == 1.0)  # the one cap line
+    guarded = _scalars(path, paths.GUARD_SCALES)[1]
+    idle = np.all(run.trace.scales >= 1.0, axis=1)
+    deep_idle = idle & np.roll(idle, 1) & np.roll(idle, -1)
+    assert np.all(np.isnan(guarded[deep_idle[1:-1].nonzero()[0] + 1]))
+    assert np.nanmin(guarded[:, 0]) == run.trace.scales[:, 0].min() < 1.0
+
+
+def test_task_error_has_an_orientation_column_only_when_orientation_is_controlled(tmp_path):
+    robot = load_robot("ur5")
+    for mask, width in (("position", 1), ("pose", 2)):
+        law = make_controller("guarded", robot, mask)
+        path = tmp_path / f"{mask}.rrd"
+        target = Target.from_rpy(robot.demo_target, [np.pi, 0.0, 0.0] if width == 2 else None)
+        run = recording.record_reach(path, law, target,
+                                     settings=closed_loop.ReachSettings(duration=0.02))
+        values = _scalars(path, paths.TASK_ERROR)[1]
+        assert values.shape == (run.steps, width)
+        names = _static_batch(path, paths.TASK_ERROR).column("SeriesLines:names").to_pylist()[0]
+        assert names == ["position [m]", "orientation [rad]"][:width]
+        if mask == "pose":  # 6 joints, 6 rows: no null space, only the projector's rounding
+            null = _scalars(path, paths.NULL_SPACE)[1]
+            raw = np.column_stack([run.trace.qdot_null, run.trace.leak])
+            assert 0 < np.abs(raw).max() < paths.NULL_NOISE and np.all(null == 0.0)
+
+
+def _static_batch(path: Path, entity: str):
+    (batch,) = [chunk.to_record_batch() for chunk in RrdReader(path).stream()
+                if chunk.entity_path == entity and chunk.is_static]
+    return batch
 
 
 def test_every_series_is_named(singular_guarded):
     path, run, law = singular_guarded
     static = {chunk.entity_path: chunk.to_record_batch() for chunk in RrdReader(path).stream()
               if chunk.is_static}
-    for entity in paths.STEP_SERIES:
-        if entity == paths.CONDITION:  # one series, named after its entity
-            continue
+    for entity in paths.step_series(orientation=False):
         names = static[entity].column("SeriesLines:names").to_pylist()[0]
         assert len(names) == len(_series(path, entity)[2][0]), entity
     names = static[paths.QDOT].column("SeriesLines:names").to_pylist()[0]
     assert names[:2] == [f"{name} commanded" for name in law.robot.joint_names]
     assert names[-1] == f"{law.robot.joint_names[-1]} measured"
+    names = static[paths.SPEED_RATIO].column("SeriesLines:names").to_pylist()[0]
+    assert names[-2:] == ["demanded (largest joint)", "cap (every joint)"]
 
 
 def test_caps_and_threshold_lines_span_the_run(singular_guarded):
@@ -149,22 +231,73 @@ def test_caps_and_threshold_lines_span_the_run(singular_guarded):
     assert np.array_equal(values, np.tile(np.concatenate([caps, -caps]), (2, 1)))
     names = _series(path, paths.CAPS, "SeriesLines:names")[2]
     assert names == [[f"{name} {sign}cap" for sign in "+-" for name in law.robot.joint_names]] * 2
-    steps, values = _scalars(path, paths.SIGMA_GUARD)
-    assert values.ravel().tolist() == [law.params.sigma_guard] * 2
+    steps, values = _scalars(path, paths.SIGMA_GUARD)  # log10, like the singular values
+    assert values.ravel().tolist() == [np.log10(law.params.sigma_guard)] * 2
+
+
+def _blueprint_rows(path: Path) -> dict[str, dict[str, list]]:
+    """The stored blueprint: entity -> component -> its rows."""
+    reader = RrdReader(path)
+    (store,) = reader.blueprints()
+    rows: dict[str, dict[str, list]] = {}
+    for chunk in reader.stream(store=store):
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            if ":" in name:
+                rows.setdefault(chunk.entity_path, {}).setdefault(name, []).extend(
+                    batch.column(name).to_pylist())
+    return rows
 
 
 def test_blueprint_is_stored_with_every_panel(singular_pinv):
-    path = singular_pinv[0]
-    reader = RrdReader(path)
-    (store,) = reader.blueprints()
-    names = set()
-    for chunk in reader.stream(store=store):
-        batch = chunk.to_record_batch()
-        if "ViewBlueprint:display_name" in batch.schema.names:
-            names.update(row[0] for row in batch.column("ViewBlueprint:display_name").to_pylist())
-    assert names == {"3D", "Events", "Joint rates [rad/s]", "Singular values",
-                     "Condition number", "Task error [m], [rad]", "Guard scales",
-                     "Null space [rad/s]"}
+    rows = _blueprint_rows(singular_pinv[0])
+    names = {row[0] for components in rows.values()
+             for row in components.get("ViewBlueprint:display_name", [])}
+    assert names == {"3D", "Events", paths.SPEED_VIEW, paths.sigma_view(False),
+                     paths.GUARDS_VIEW, *paths.detail_views(False)}
+    assert "[m/s]" in paths.detail_views(False)[3] and "Task error [m]" in names
+
+
+def test_blueprint_opens_readable(singular_pinv):
+    """What a person sees without touching anything (seen on the real viewer's screenshots)."""
+    path, _, law = singular_pinv
+    rows = _blueprint_rows(path)
+    components = {name for entity in rows.values() for name in entity}
+    assert "ScalarAxis:range" not in components  # every plot fits its data
+    corners = [row[0] if isinstance(row, list) else row
+               for entity in rows.values() for row in entity.get("PlotLegend:corner", [])]
+    assert corners and set(corners) <= {2, 4}  # RightTop, RightBottom: away from step 0
+    assert rows["/blueprint_panel"]["PanelBlueprint:state"] == [[2]]  # collapsed
+    assert rows["/selection_panel"]["PanelBlueprint:state"] == [[2]]
+    assert rows["/time_panel"]["TimePanelBlueprint:play_state"] == [[3]]  # following: the end
+    (eye,) = [entity for entity in rows.values() if "EyeControls3D:position" in entity]
+    expected = recording.arm_eye(law.robot)
+    np.testing.assert_allclose(eye["EyeControls3D:position"][0][0], expected.position)
+    np.testing.assert_allclose(eye["EyeControls3D:look_target"][0][0], expected.look_target)
+    (columns,) = [entity["TextLogColumns:text_log_columns"] for entity in rows.values()
+                  if "TextLogColumns:text_log_columns" in entity]
+    assert {"kind": 1, "visible": False} in columns[0]  # no entity-path column
+
+
+def test_recording_is_named_after_the_run(singular_pinv, singular_guarded):
+    names = []
+    for path, _, _ in (singular_pinv, singular_guarded):
+        (name,) = [row for chunk in RrdReader(path).stream() if chunk.entity_path == "/__properties"
+                   for row in chunk.to_record_batch().to_pydict().get("RecordingInfo:name", [])]
+        names.append(name[0])
+        assert RrdReader(path).recordings()[0].application_id == "rrc_planar2"
+    assert names == ["planar2 pinv: stretched -> (1, 1)", "planar2 guarded: stretched -> (1, 1)"]
+
+
+def test_recording_name_says_the_start_and_an_orientation_task():
+    robot = load_robot("ur5")
+    law = make_controller("guarded", robot, "pose")
+    target = Target.from_rpy(np.array([0.4, 0.3, 0.3]), [np.pi, 0.0, 0.0])
+    assert (recording.recording_name(law, target, robot.named_configurations["wrist_singular"],
+                                     "suite/reach")
+            == "suite/reach: ur5 guarded: wrist_singular -> (0.4, 0.3, 0.3) + orientation")
+    assert recording.recording_name(law, target, np.zeros(6)).startswith(
+        "ur5 guarded: q = (0, 0, 0, 0, 0, 0) -> ")
 
 
 def test_event_log_is_the_detected_events(singular_guarded):
@@ -180,11 +313,11 @@ def test_pinv_through_the_singularity_logs_spikes(singular_pinv):
     spikes = [e for e in events if e[2].startswith("spike:")]
     assert spikes and all(level == "ERROR" for _, level, _ in spikes)
     assert not [e for e in events if "guard engaged" in e[2]]
-    # The marker sits on the commanded rate at the peak, beyond the cap.
-    steps, values = _scalars(path, paths.SPIKE_MARKERS)
+    # The marker sits on the commanded speed / cap at the peak, beyond the cap (1).
+    steps, values = _scalars(path, paths.SPEED_MARKERS)
     assert steps.tolist() == [s for s, _, _ in spikes]
     peak = np.abs(run.trace.qdot) / run.velocity_caps
-    assert np.isclose(np.abs(values).max() / run.velocity_caps.max(), peak.max())
+    assert values.max() == peak.max() > 1.0
     assert f"{peak.max():.4g}x its cap" in spikes[0][2]
 
 
@@ -209,7 +342,7 @@ def test_guarded_reach_far_from_singularities_logs_no_spike(far_guarded):
     assert run.reached
     assert texts == [text for text in texts if not text.startswith(("spike", "singularity"))]
     assert texts[-1].startswith("run ended: reached")
-    assert _series(path, paths.SPIKE_MARKERS)[0].size == 0
+    assert _series(path, paths.SPEED_MARKERS)[0].size == 0
 
 
 def test_3d_frames_are_decimated_and_follow_the_trace(singular_guarded):
@@ -446,9 +579,10 @@ def test_recordings_release_their_threads(tmp_path):
 def test_bench_script_runs(capsys):
     from scripts.bench_recording import main as bench
 
-    bench(["--repeats", "2", "--duration", "0.1"])
+    assert bench(["--repeats", "2", "--durations", "0.05", "0.1", "--no-phases"]) == 0
     out = capsys.readouterr().out
-    assert "per step" in out and "us" in out
+    assert "us per step" in out and "ms per file" in out
+    assert "rerun rrd verify on the 2 files: ok" in out
 
 
 def test_spike_figure_script_runs(tmp_path):
@@ -474,9 +608,45 @@ def test_ruff_is_clean_on_the_recording_files():
              "controllers/loop/events.py",
              "controllers/recording/reach_frames.py", "controllers/recording/batch_kinematics.py",
              "controllers/recording/arm_geometry.py", "scripts/bench_recording.py",
-             "scripts/spike_figure.py", "scripts/arm_figure.py", "tests/test_recording.py",
+             "scripts/spike_figure.py", "scripts/arm_figure.py",
+             "scripts/viewer_screenshots.py", "tests/test_recording.py",
              "tests/test_recording_frames.py", "tests/test_arm_geometry.py"]
     ruff = Path(sys.executable).with_name("ruff")
     process = subprocess.run([str(ruff), "check", *files], cwd=ROOT, capture_output=True,
                              text=True, check=False)
     assert process.returncode == 0, process.stdout + process.stderr
+
+
+@pytest.mark.parametrize("name", ["planar2", "panda", "ur5"])
+def test_the_eye_frames_the_arm_and_its_target(name):
+    """Every joint, the TCP at home and the demo target are inside the eye's view cone."""
+    robot = load_robot(name)
+    eye = recording.arm_eye(robot)
+    position, look = np.array(eye.position), np.array(eye.look_target)
+    axis = (look - position) / np.linalg.norm(look - position)
+    chain = recording._home_chain(robot)
+    points = np.vstack([chain, robot.demo_target])
+    if robot.planar:  # seen from straight above, +y up on screen, the whole reach disc in view
+        assert np.allclose(axis, [0, 0, -1]) and eye.up == (0.0, 1.0, 0.0)
+        reach = paths.arm_reach(chain)
+        angles = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+        points = np.vstack([points, np.column_stack([reach * np.cos(angles),
+                                                     reach * np.sin(angles), 0 * angles])])
+    directions = (points - position) / np.linalg.norm(points - position, axis=1)[:, None]
+    assert np.degrees(np.arccos(np.clip(directions @ axis, -1, 1))).max() < 27.5  # fov_y / 2
+    assert position[2] > look[2]  # from above
+
+
+def test_viewer_screenshots_without_the_tools_is_one_line_and_exit_2(monkeypatch, capsys):
+    from scripts import viewer_screenshots as script
+
+    monkeypatch.setattr(script.shutil, "which", lambda name: None)
+    assert script.main(["--out", "/nonexistent-never-written"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "xvfb-run not found" in err[0]
+    monkeypatch.setattr(script.shutil, "which", lambda name: f"/usr/bin/{name}")
+    monkeypatch.setattr(script.ctypes.util, "find_library", lambda name: None)
+    assert script.main([]) == 2
+    assert "no Vulkan loader" in capsys.readouterr().err
+    assert script.main(["--window", "big"]) == 2
+    assert "--window must be WxH" in capsys.readouterr().err

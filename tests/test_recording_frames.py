@@ -112,8 +112,9 @@ def test_detect_events_on_a_made_up_trace():
         (1, "spike"), (1, "sigma_below"), (2, "spike_prevented"), (2, "guard_engaged"),
         (3, "guard_released"), (3, "sigma_above"), (4, "halt"), (4, "end")]
     spike, prevented = events[0], events[2]
-    assert "1.5x its cap" in spike.text and spike.value == 3.0
-    assert "2x its cap" in prevented.text and prevented.value == 4.0
+    # Each marker sits at the joint's speed / cap: commanded for a spike, demanded if prevented.
+    assert "1.5x its cap" in spike.text and spike.value == 1.5
+    assert "2x its cap" in prevented.text and prevented.value == 2.0
 
 
 def test_quaternions_equal_scipys():

@@ -42,8 +42,9 @@ class Event(NamedTuple):
         kind: One of ``EVENT_KINDS``.
         level: Text log level: ``"INFO"``, ``"WARN"`` or ``"ERROR"``.
         text: One line for the event log.
-        value: Where its marker sits on its plot: the joint rate [rad/s] for spikes
-            and halts, the guard scale for guard events, ``sigma_guard`` for crossings.
+        value: Where its marker sits on its plot: the joint's speed / cap [1] at the
+            peak for spikes (commanded) and prevented spikes (demanded), 0 for halts,
+            the guard scale for guard events, ``sigma_guard`` for crossings.
     """
 
     step: int
@@ -105,28 +106,29 @@ def _dt(trace: ReachTrace) -> float:
 def _spikes(trace: ReachTrace, caps: np.ndarray, names: tuple[str, ...]) -> list[Event]:
     commanded = np.abs(trace.qdot) / caps
     demanded = np.abs(trace.qdot_demanded) / caps
-    over = _row_max(commanded) > 1.0 + CAP_TOLERANCE
-    prevented = (_row_max(demanded) > 1.0 + CAP_TOLERANCE) & ~over
+    over = row_max(commanded) > 1.0 + CAP_TOLERANCE
+    prevented = (row_max(demanded) > 1.0 + CAP_TOLERANCE) & ~over
     events = []
     for first, last in episodes(over):
         step, joint = _peak(commanded, first, last)
         value = float(trace.qdot[step, joint])
         events.append(Event(step, "spike", "ERROR",
-                            f"spike: {names[joint]} commanded {value:.4g} rad/s = "
-                            f"{commanded[step, joint]:.4g}x its cap {caps[joint]:.4g} rad/s"
-                            f"{_span(first, last)}", value))
+                            f"spike: {names[joint]} commanded {commanded[step, joint]:.4g}x "
+                            f"its cap ({value:.4g} rad/s, cap {caps[joint]:.4g})"
+                            f"{_span(first, last)}", float(commanded[step, joint])))
     for first, last in episodes(prevented):
         step, joint = _peak(demanded, first, last)
         value = float(trace.qdot_demanded[step, joint])
         events.append(Event(step, "spike_prevented", "WARN",
-                            f"spike prevented: {names[joint]} demanded {value:.4g} rad/s = "
-                            f"{demanded[step, joint]:.4g}x its cap {caps[joint]:.4g} rad/s, "
-                            f"commanded {trace.qdot[step, joint]:.4g} rad/s"
-                            f"{_span(first, last)}", value))
+                            f"spike prevented: {names[joint]} demanded "
+                            f"{demanded[step, joint]:.4g}x its cap, commanded "
+                            f"{commanded[step, joint]:.3g}x ({value:.3g} -> "
+                            f"{trace.qdot[step, joint]:.3g} rad/s){_span(first, last)}",
+                            float(demanded[step, joint])))
     return events
 
 
-def _row_max(values: np.ndarray) -> np.ndarray:
+def row_max(values: np.ndarray) -> np.ndarray:
     """The largest entry of each row of (N, n): n - 1 elementwise maxima, for a few columns.
 
     ``values.max(axis=1)`` reduces along the short axis ~10x slower (~50 us at 1879 x 2).
@@ -145,8 +147,7 @@ def _peak(ratios: np.ndarray, first: int, last: int) -> tuple[int, int]:
 
 
 def _span(first: int, last: int) -> str:
-    count = last - first + 1
-    return f" (step {first})" if count == 1 else f" (steps {first}-{last}, {count} steps)"
+    return f", step {first}" if first == last else f", steps {first}-{last}"
 
 
 def _guard(trace: ReachTrace) -> list[Event]:
@@ -156,12 +157,13 @@ def _guard(trace: ReachTrace) -> list[Event]:
     for first, last in episodes(scale < 1.0):
         lowest = float(scale[first:last + 1].min())
         events.append(Event(first, "guard_engaged", "WARN",
-                            f"singularity guard engaged: scale {scale[first]:.3g}, "
-                            f"sigma_min {trace.sigma[first, -1]:.3g}", float(scale[first])))
+                            f"singularity guard engaged at step {first}: scale "
+                            f"{scale[first]:.3g}, sigma_min {trace.sigma[first, -1]:.3g}",
+                            float(scale[first])))
         if last + 1 < steps:
             events.append(Event(last + 1, "guard_released", "INFO",
-                                f"singularity guard released after {last - first + 1} steps "
-                                f"(lowest scale {lowest:.3g}), sigma_min "
+                                f"singularity guard released at step {last + 1} after "
+                                f"{last - first + 1} steps (lowest scale {lowest:.3g}), sigma_min "
                                 f"{trace.sigma[last + 1, -1]:.3g}", float(scale[last + 1])))
     return events
 
@@ -171,21 +173,23 @@ def _sigma_crossings(sigma: np.ndarray, sigma_guard: float) -> list[Event]:
     steps = sigma.shape[0]
     for j in range(sigma.shape[1]):
         for first, last in episodes(sigma[:, j] < sigma_guard):
-            verb = "starts below" if first == 0 else "fell below"
+            when = "starts below" if first == 0 else "fell below"
+            at = "" if first == 0 else f" at step {first}"
             events.append(Event(first, "sigma_below", "WARN",
-                                f"sigma_{j + 1} {verb} sigma_guard {sigma_guard:g}: "
+                                f"sigma_{j + 1} {when} sigma_guard {sigma_guard:g}{at}: "
                                 f"{sigma[first, j]:.3g}", sigma_guard))
             if last + 1 < steps:
                 events.append(Event(last + 1, "sigma_above", "INFO",
-                                    f"sigma_{j + 1} rose above sigma_guard {sigma_guard:g}: "
-                                    f"{sigma[last + 1, j]:.3g} after {last - first + 1} steps",
+                                    f"sigma_{j + 1} rose above sigma_guard {sigma_guard:g} at "
+                                    f"step {last + 1}: {sigma[last + 1, j]:.3g} after "
+                                    f"{last - first + 1} steps",
                                     sigma_guard))
     return events
 
 
 def _halts(trace: ReachTrace) -> list[Event]:
-    commanded = _row_max(np.abs(trace.qdot))
-    demanded = _row_max(np.abs(trace.qdot_demanded))
+    commanded = row_max(np.abs(trace.qdot))
+    demanded = row_max(np.abs(trace.qdot_demanded))
     halted = (commanded < HALT_COMMAND) & (demanded > HALT_DEMAND)
     return [Event(first, "halt", "WARN",
                   f"halted: command below {HALT_COMMAND:g} rad/s while "

@@ -36,8 +36,7 @@ from rrc.recording.recording import (
     close_recording,
     log_reach,
     log_setup,
-    open_recording,
-    recording_id,
+    open_reach_recording,
     release_threads,
 )
 from rrc.scenes.obstacles import BoxObstacle, SceneObstacle
@@ -67,8 +66,7 @@ def record_planned_reach(path: Path, planned: PlannedRun, controller: Controller
     """
     run = planned.run
     start = run.start if run is not None else None
-    stream = open_recording(Path(path), recording_id(controller, target, start, None),
-                            float(np.max(controller.limits.velocity)))
+    stream = open_reach_recording(Path(path), controller, target, start, title="planned")
     try:
         log_setup(stream, controller, target)
         if run is not None:

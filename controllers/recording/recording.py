@@ -24,7 +24,6 @@ import os
 import subprocess
 import sys
 import threading
-import uuid
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TextIO
@@ -40,20 +39,24 @@ from rrc.control.controller import Controller
 from rrc.law.guards import GUARD_NAMES
 from rrc.law.names import TASK_ROWS
 from rrc.law.task import Target
-from rrc.loop.closed_loop import ReachRun, ReachSettings, run_reach
-from rrc.loop.events import Event, detect_events
+from rrc.loop.closed_loop import ReachRun, ReachSettings, ReachTrace, run_reach
+from rrc.loop.events import Event, detect_events, row_max
 from rrc.models import Kinematics
 from rrc.models.robot import Robot
 from rrc.recording import blueprint as paths
 from rrc.recording.arm_geometry import Primitives, arm_geometry, link_poses, rotation_matrices
+from rrc.recording.batch_kinematics import BatchKinematics
 from rrc.recording.reach_frames import compute_frames
 from rrc.scenes.simulation import Simulation
 
 APP_ID = "rrc"
 #: 3D frames every this many control steps (50 Hz at the default 500 Hz).
 FRAME_EVERY = 10
-#: Radius of the joint-origin markers [m] (the null-space arrows start there).
-JOINT_RADIUS = 0.015
+#: Radius of the joint-origin markers (the null-space arrows start there) and of the TCP,
+#: per metre of the arm's reach (``paths.arm_reach``): planar2 0.05 m and 0.06 m, wider than
+#: its links (0.04 m), so neither hides inside a link.
+JOINT_RADIUS_PER_REACH = 0.025
+TCP_RADIUS_PER_REACH = 0.03
 
 _LEVELS = {"INFO": rr.TextLogLevel.INFO, "WARN": rr.TextLogLevel.WARN,
            "ERROR": rr.TextLogLevel.ERROR}
@@ -65,10 +68,13 @@ _PALETTE = np.array([[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40
 
 def recording_id(controller: Controller, target: Target, start: np.ndarray | None,
                  settings: ReachSettings | None) -> str:
-    """A deterministic recording id (a UUID string) from the run's parameters.
+    """A deterministic, readable recording id from the run's parameters.
 
-    The same controller, parameters, target, start and settings give the same id,
-    so re-recording a reach replaces it in the viewer instead of adding a copy.
+    ``<robot>_<controller>_<start>_<hash>`` (``start``: a named configuration, or
+    ``custom``; ``hash``: 16 hex digits of the parameters' SHA-256). The same
+    controller, parameters, target, start and settings give the same id, so
+    re-recording a reach replaces it in the viewer instead of adding a copy; the
+    viewer shows the id where it has not read the recording's name yet.
     """
     parts = [controller.name, controller.robot.name, controller.mask, repr(controller.params),
              repr(settings or ReachSettings())]
@@ -76,17 +82,83 @@ def recording_id(controller: Controller, target: Target, start: np.ndarray | Non
     digest = hashlib.sha256("|".join(parts).encode())
     for array in arrays:
         digest.update(b"-" if array is None else np.ascontiguousarray(array, float).tobytes())
-    return str(uuid.UUID(bytes=digest.digest()[:16], version=4))
+    start_name = _start_name(controller.robot, start)
+    start_name = start_name if start_name in controller.robot.named_configurations else "custom"
+    return f"{controller.robot.name}_{controller.name}_{start_name}_{digest.hexdigest()[:16]}"
 
 
-def open_recording(path: Path, recording_id_: str, velocity_cap_max: float | None = None
-                   ) -> rr.RecordingStream:
+def _start_name(robot: Robot, start: np.ndarray | None) -> str:
+    """``home``, the name of ``start`` among the robot's named configurations, or its q."""
+    if start is None:
+        return "home"
+    return next((name for name, q in robot.named_configurations.items()
+                 if np.shape(q) == np.shape(start) and np.array_equal(q, start)),
+                "q = (" + ", ".join(f"{v:.3g}" for v in np.asarray(start, float)) + ")")
+
+
+def application_id(robot: Robot) -> str:
+    """The application id of ``robot``'s recordings: ``rrc_<robot>``.
+
+    The viewer keeps one layout per application id, so the recordings of one arm
+    share theirs (its eye) and those of another arm opened with them keep their own.
+    """
+    return f"{APP_ID}_{robot.name}"
+
+
+def recording_name(controller: Controller, target: Target, start: np.ndarray | None,
+                   title: str | None = None) -> str:
+    """What the viewer shows for a recording: robot, controller, start and target.
+
+    E.g. ``planar2 pinv: stretched -> (1, 1)``; a start that is none of the robot's
+    named configurations is given by its joint positions [rad], a target with an
+    orientation task by its position and ``+ orientation``. ``title`` (a suite's
+    ``suite/reach``) comes first.
+    """
+    robot = controller.robot
+    start_name = _start_name(robot, start)
+    position = target.position[:2] if robot.planar else target.position
+    goal = "(" + ", ".join(f"{v:.4g}" for v in position) + ")"
+    if len(TASK_ROWS[controller.mask]) > 3:
+        goal += " + orientation"
+    name = f"{robot.name} {controller.name}: {start_name} -> {goal}"
+    return name if title is None else f"{title}: {name}"
+
+
+@functools.lru_cache(maxsize=16)
+def _home_chain(robot: Robot) -> np.ndarray:
+    """(n + 2, 3) the base, the joint origins and the TCP at home [m]."""
+    kinematics = Kinematics(robot)
+    poses = BatchKinematics(kinematics.model, kinematics.frame_id).poses(robot.home[None])
+    return np.concatenate([np.zeros((1, 3)), poses.joint_positions[0], poses.frame_position])
+
+
+@functools.lru_cache(maxsize=16)
+def arm_eye(robot: Robot) -> paths.Eye:
+    """The 3D eye of ``robot``'s recordings (``paths.eye_for_arm`` at its home)."""
+    return paths.eye_for_arm(_home_chain(robot), robot.planar)
+
+
+@functools.lru_cache(maxsize=16)
+def _arm_size(robot: Robot) -> float:
+    """The arm's reach bound [m] (``paths.arm_reach`` at home): sizes the 3D markers."""
+    return paths.arm_reach(_home_chain(robot))
+
+
+def open_recording(path: Path, recording_id_: str, eye: paths.Eye | None = None,
+                   application_id: str = APP_ID, name: str | None = None,
+                   orientation: bool = False) -> rr.RecordingStream:
     """A new recording stream writing to ``path`` (parents created), the blueprint stored.
 
     Args:
         path: The ``.rrd`` file to write.
         recording_id_: Its recording id (``recording_id``).
-        velocity_cap_max: Largest joint velocity cap [rad/s], for the plot range.
+        eye: The 3D view's eye (``arm_eye``); default: rerun's.
+        application_id: The viewer keeps one layout per application id: one per
+            robot (``application_id``), so recordings of different arms opened
+            together each keep their own eye.
+        name: The recording's name, shown by the viewer instead of its id
+            (``recording_name``).
+        orientation: The task controls orientation (the layout's units say so).
 
     Returns:
         The stream; close it with ``close_recording``.
@@ -102,56 +174,59 @@ def open_recording(path: Path, recording_id_: str, velocity_cap_max: float | Non
             pass
     except OSError as error:
         raise InvalidInput("--rerun", f"cannot write {path}: {error}") from None
-    stream = rr.RecordingStream(APP_ID, recording_id=recording_id_)
+    stream = rr.RecordingStream(application_id, recording_id=recording_id_)
     stream.set_log_time_enabled(False)  # no wall-clock timeline: smaller, reproducible files
     stream.set_log_tick_enabled(False)
     try:
-        _save_with_blueprint(stream, path, velocity_cap_max)
+        _save_with_blueprint(stream, path, (eye, orientation), application_id)
     except RuntimeError as error:  # rerun's file errors
         del stream
         release_threads()
         raise InvalidInput("--rerun", f"cannot write {path}: {error}") from None
+    if name is not None:
+        stream.send_recording_name(name)
     return stream
 
 
-def _save_with_blueprint(stream: rr.RecordingStream, path: Path, velocity_cap_max: float | None
-                         ) -> None:
+def _save_with_blueprint(stream: rr.RecordingStream, path: Path,
+                         layout: tuple[paths.Eye | None, bool], application_id: str) -> None:
     """``stream.save(path, default_blueprint=...)``, cheaper and without leaking threads.
 
     ``save`` builds the blueprint's archetypes anew for every file (~2 ms) and
     logs them through a new blueprint stream it never closes (its two threads
     outlive everything: 5 recordings, 10 threads, which ``release_threads``
-    does not free). Here one blueprint stream per process and cap
+    does not free). Here one blueprint stream per process, application id and eye
     (``_blueprint_source``) keeps the blueprint's chunks, built once: each file
     gets a fresh memory sink on it (rerun re-sends the store's info to a new
     sink), the chunks, and ``save`` stores them with the file as ``rr.save``
-    does (rerun 0.41). With another rerun it falls back to ``save``.
+    does (rerun 0.41). With another rerun it falls back to ``save``. ``layout``
+    is ``reach_blueprint``'s arguments.
     """
     try:
         with _BLUEPRINT_LOCK:  # one file at a time on the shared blueprint stream
-            blueprint_stream, chunks = _blueprint_source(velocity_cap_max)
+            blueprint_stream, chunks = _blueprint_source(layout, application_id)
             storage = blueprint_stream.memory_recording().storage
             rr.send_chunks(chunks, recording=blueprint_stream)
             rr.bindings.save(path=str(path), default_blueprint=storage,
                              recording=stream.to_native(), write_footer=True)
     except (AttributeError, TypeError):  # rerun's internals moved: the public call
-        stream.save(path, default_blueprint=paths.reach_blueprint(velocity_cap_max))
+        stream.save(path, default_blueprint=paths.reach_blueprint(*layout))
 
 
 _BLUEPRINT_LOCK = threading.Lock()
 
 
 @functools.lru_cache(maxsize=16)
-def _blueprint_source(velocity_cap_max: float | None
+def _blueprint_source(layout: tuple[paths.Eye | None, bool], application_id: str
                       ) -> tuple[rr.RecordingStream, tuple[Chunk, ...]]:
-    """The blueprint stream for ``velocity_cap_max`` and the blueprint's chunks (built once).
+    """The blueprint stream for ``layout`` and ``application_id`` and its chunks (built once).
 
     The stream lives as long as the process (two threads, once); files of the
-    same cap share its blueprint store id, with identical contents.
+    same robot share its blueprint store id, with identical contents.
     """
-    chunks = _blueprint_chunks(velocity_cap_max)
+    chunks = _blueprint_chunks(layout)
     stream = rr.RecordingStream._from_native(rr.bindings.new_blueprint(
-        application_id=APP_ID, make_default=False, make_thread_default=False,
+        application_id=application_id, make_default=False, make_thread_default=False,
         default_enabled=True))
     return stream, chunks
 
@@ -168,10 +243,10 @@ class _ChunkCapture:
 
 
 @functools.lru_cache(maxsize=16)
-def _blueprint_chunks(velocity_cap_max: float | None) -> tuple[Chunk, ...]:
-    """The reach blueprint's chunks (``paths.reach_blueprint``), built once per cap."""
+def _blueprint_chunks(layout: tuple[paths.Eye | None, bool]) -> tuple[Chunk, ...]:
+    """The reach blueprint's chunks (``paths.reach_blueprint(*layout)``), built once."""
     capture = _ChunkCapture()
-    paths.reach_blueprint(velocity_cap_max).to_blueprint()._log_to_stream(capture)
+    paths.reach_blueprint(*layout).to_blueprint()._log_to_stream(capture)
     return tuple(capture.chunks)
 
 
@@ -195,10 +270,20 @@ def release_threads() -> None:
         cleanup()
 
 
+def open_reach_recording(path: Path, controller: Controller, target: Target,
+                         start: np.ndarray | None = None, settings: ReachSettings | None = None,
+                         title: str | None = None) -> rr.RecordingStream:
+    """``open_recording`` for a reach: its id, its robot's application id and eye, its name."""
+    return open_recording(Path(path), recording_id(controller, target, start, settings),
+                          arm_eye(controller.robot), application_id(controller.robot),
+                          recording_name(controller, target, start, title),
+                          len(TASK_ROWS[controller.mask]) > 3)
+
+
 def record_reach(path: Path, controller: Controller, target: Target,
                  start: np.ndarray | None = None, settings: ReachSettings | None = None,
-                 simulation: Simulation | None = None, frame_every: int = FRAME_EVERY
-                 ) -> ReachRun:
+                 simulation: Simulation | None = None, frame_every: int = FRAME_EVERY,
+                 title: str | None = None) -> ReachRun:
     """Run one reach (``run_reach``) and write its recording to ``path``.
 
     The recording is closed (footer written) also when the run or the logging
@@ -215,6 +300,8 @@ def record_reach(path: Path, controller: Controller, target: Target,
         settings: End conditions.
         simulation: A simulation to reuse.
         frame_every: 3D frames every this many steps.
+        title: Comes first in the recording's name (``recording_name``), e.g. a
+            suite's ``suite/reach``.
 
     Returns:
         The run, exactly as ``run_reach`` returns it.
@@ -222,9 +309,8 @@ def record_reach(path: Path, controller: Controller, target: Target,
     stream, run = None, None
     try:
         with deferred():  # Ctrl-C waits: a file begun is a file closed whole
-            stream = open_recording(Path(path), recording_id(controller, target, start,
-                                                             settings),
-                                    float(np.max(controller.limits.velocity)))
+            stream = open_reach_recording(Path(path), controller, target, start, settings,
+                                          title)
         log_setup(stream, controller, target)
         run = run_reach(controller, target, start, settings, simulation)
         log_reach(stream, run, controller, frame_every=frame_every)
@@ -252,44 +338,103 @@ def log_setup(stream: rr.RecordingStream, controller: Controller, target: Target
     ``record_reach`` logs it before starting the loop, so a run that fails still
     leaves a recording that opens with its layout and target. The styles depend
     only on the robot and the mask: their chunks are built once per process
-    (``_setup_chunks``) and sent with the target in one call.
+    (``_setup_chunks``) and sent with the target in one call. The target's label
+    sits beside it, away from the base (over the TCP's ellipsoid it was unreadable).
     """
-    k = min(len(TASK_ROWS[controller.mask]), controller.robot.nq)
+    robot = controller.robot
+    k = min(len(TASK_ROWS[controller.mask]), robot.nq)
+    position = np.asarray(target.position, dtype=float)
+    outward = position.copy()
+    outward[2] = 0.0  # horizontal, away from the base axis
+    norm = float(np.linalg.norm(outward))
+    outward = outward / norm if norm > 1e-9 else np.array([1.0, 0.0, 0.0])
+    size = _arm_size(robot)
+    label_at = position + 0.12 * size * outward
     target_chunk = Chunk.from_columns(paths.TARGET, [], [
-        _component_column(rr.Points3D, "positions", np.reshape(target.position, (1, 3)), [1]),
-        _component_column(rr.Points3D, "radii", np.array([0.03], np.float32), [1]),
+        _component_column(rr.Points3D, "positions", np.reshape(position, (1, 3)), [1]),
+        _component_column(rr.Points3D, "radii", np.array([0.02 * size], np.float32), [1]),
+        _component_column(rr.Points3D, "colors", np.array([0x2CA02CFF], np.uint32), [1])])
+    label_chunk = Chunk.from_columns(paths.TARGET_LABEL, [], [
+        _component_column(rr.Points3D, "positions", np.reshape(label_at, (1, 3)), [1]),
+        _component_column(rr.Points3D, "radii", np.array([0.004 * size], np.float32), [1]),
         _component_column(rr.Points3D, "colors", np.array([0x2CA02CFF], np.uint32), [1]),
         _component_column(rr.Points3D, "labels", ["target"], [1])])
-    rr.send_chunks([*_setup_chunks(tuple(controller.robot.joint_names), k), target_chunk],
+    axes_chunk = Chunk.from_columns(paths.WORLD_AXES, [], [
+        _component_column(rr.TransformAxes3D, "axis_length",
+                          np.array([0.25 * size], np.float32))])
+    rr.send_chunks([*_setup_chunks(tuple(robot.joint_names), k,
+                                   len(TASK_ROWS[controller.mask]) > 3,
+                                   controller.params.sigma_guard), target_chunk, label_chunk,
+                    axes_chunk],
                    recording=stream)
 
 
+#: Series colours that are neither a joint's (``_PALETTE``) nor a marker's.
+_CAP_LINE = np.array([[235, 235, 235, 255]], np.uint8)
+_DEMANDED_LINE = np.array([[240, 228, 66, 255]], np.uint8)
+_DAMPING_LINE = np.array([[160, 160, 160, 255]], np.uint8)
+#: The singular values: the smallest orange (thick), the others neither red nor orange.
+_SIGMA_MIN = np.array([[255, 127, 14, 255]], np.uint8)
+_SIGMA_OTHERS = np.array([[31, 119, 180, 255], [44, 160, 44, 255], [148, 103, 189, 255],
+                          [140, 86, 75, 255], [227, 119, 194, 255], [23, 190, 207, 255]],
+                         np.uint8)
+_GUARD_COLORS = np.array([[148, 103, 189, 255], [44, 160, 44, 255], [31, 119, 180, 255],
+                          [255, 187, 120, 255]], np.uint8)
+
+
 @functools.lru_cache(maxsize=16)
-def _setup_chunks(joint_names: tuple[str, ...], k: int) -> tuple[Chunk, ...]:
+def _setup_chunks(joint_names: tuple[str, ...], k: int, orientation: bool, sigma_guard: float
+                  ) -> tuple[Chunk, ...]:
     """Static chunks: the per-step series' names, colours and widths; the world frame (z up).
 
-    Series of the same joint share its colour (commanded thick, demanded and
-    measured thin and lighter); the other series take the palette in order.
+    Series of the same joint share its colour: commanded thick, demanded thin and
+    lighter, measured thin and darker; the cap lines are white. The singular values
+    take the palette in order, the smallest one (the one that vanishes at a
+    singularity) drawn thickest.
     """
     n = len(joint_names)
     joints = _colors(n)
-    light = _colors(n, 150)
-    others = _colors(k + 2)
-    styles = {  # entity -> (names, widths, colours), in the columns' order (``STEP_SERIES``)
+    light, dark = _tint(joints, 0.55), _tint(joints, -0.35)
+    sigma_names = [f"log10 sigma_{j + 1}" for j in range(k)] + ["log10 damping λ"]
+    sigma_widths = [1.5] * (k - 1) + [3.0, 1.5]
+    styles = {  # entity -> (names, widths, colours), in the columns' order (``step_series``)
+        paths.SPEED_RATIO: ([f"{name} commanded" for name in joint_names]
+                            + ["demanded (largest joint)", "cap (every joint)"],
+                            [2.5] * n + [1.5, 1.5],
+                            np.concatenate([joints, _DEMANDED_LINE, _CAP_LINE])),
         paths.QDOT: ([f"{name} {kind}" for kind in ("commanded", "demanded", "measured")
                       for name in joint_names],
-                     [2.0] * n + [1.0] * (2 * n), np.concatenate([joints, light, light])),
-        paths.SVD_VALUES: ([f"sigma_{j + 1}" for j in range(k)] + ["manipulability", "damping"],
-                           [2.0] * k + [1.5, 1.5], others),
-        paths.GUARD_SCALES: (list(GUARD_NAMES), [1.5] * len(GUARD_NAMES),
-                             _colors(len(GUARD_NAMES))),
-        paths.NULL_SPACE: ([f"{name} null" for name in joint_names] + ["leak |J qdot_null|"],
-                           [1.5] * (n + 1), _colors(n + 1)),
-        paths.TASK_ERROR: (["position [m]", "orientation [rad]"], [1.5, 1.5], _colors(2)),
+                     [2.5] * n + [1.0] * (2 * n), np.concatenate([joints, light, dark])),
+        paths.SIGMA: (sigma_names, sigma_widths, _sigma_colors(k)),
+        paths.SIGMA_GUARD: ([f"log10 sigma_guard ({sigma_guard:g})"], [1.5], _CAP_LINE),
+        paths.CONDITION: (["log10 condition number [1]", "log10 manipulability"], [2.0, 2.0],
+                          _colors(2)),
+        paths.GUARD_SCALES: (list(GUARD_NAMES), [2.5] * len(GUARD_NAMES), _GUARD_COLORS),
+        paths.NULL_SPACE: ([f"{name} null [rad/s]" for name in joint_names]
+                           + [f"leak |J qdot_null| [{'m/s; rad/s' if orientation else 'm/s'}]"],
+                           [1.5] * n + [2.5], np.concatenate([joints, _CAP_LINE])),
+        paths.TASK_ERROR: ((["position [m]", "orientation [rad]"] if orientation
+                            else ["position [m]"]), [2.0, 2.0][:1 + orientation],
+                           _colors(1 + orientation)),
     }
     chunks = [Chunk.from_columns(path, [], _series_lines(*style)) for path, style in styles.items()]
     chunks.append(_static_chunk(paths.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP))
     return tuple(chunks)
+
+
+def _sigma_colors(k: int) -> np.ndarray:
+    """Colours of sigma_1 .. sigma_k (the last ``_SIGMA_MIN``), then of the damping (white)."""
+    others = _SIGMA_OTHERS[np.arange(k - 1) % len(_SIGMA_OTHERS)]
+    return np.concatenate([others, _SIGMA_MIN, _DAMPING_LINE])
+
+
+def _tint(colors: np.ndarray, amount: float) -> np.ndarray:
+    """``colors`` (k, 4) moved ``amount`` of the way to white (> 0) or to black (< 0)."""
+    rgb = colors[:, :3].astype(float)
+    rgb = rgb + amount * (255.0 - rgb) if amount > 0 else rgb * (1.0 + amount)
+    out = colors.copy()
+    out[:, :3] = np.clip(np.round(rgb), 0, 255).astype(np.uint8)
+    return out
 
 
 def _static_chunk(path: str, entity) -> Chunk:
@@ -316,7 +461,7 @@ def log_reach(stream: rr.RecordingStream, run: ReachRun, controller: Controller,
               frame_every: int = FRAME_EVERY) -> list[Event]:
     """Log a finished run: every per-step signal, the events and the 3D frames.
 
-    One ``send_columns`` per panel's signals (``paths.STEP_SERIES``); call ``log_setup``
+    One ``send_columns`` per panel's signals (``paths.step_series``); call ``log_setup``
     first for the names and styles.
 
     Args:
@@ -335,17 +480,17 @@ def log_reach(stream: rr.RecordingStream, run: ReachRun, controller: Controller,
     indexes = _indexes(steps, nanoseconds)
     ends = _indexes(steps[[0, -1]], nanoseconds[[0, -1]])  # constant lines: first and last step
     caps = run.velocity_caps
-    # One column block a signal, one entity a panel (``paths.STEP_SERIES``).
-    for path, fields in paths.STEP_SERIES.items():
-        _send_scalars(stream, path, indexes, np.column_stack([getattr(trace, field)
-                                                              for field in fields]))
+    orientation = len(TASK_ROWS[run.mask]) > 3
+    # One column block a panel's signals, one entity a panel (``paths.step_series``).
+    for path, fields in paths.step_series(orientation).items():
+        _send_scalars(stream, path, indexes, np.column_stack([
+            _signal(trace, field, caps) for field in fields]))
     # The caps as lines: +cap_i then -cap_i on the first and last step, styled on both rows.
-    names = [f"{name} {sign}cap" for sign in "+-" for name in controller.robot.joint_names]
     stream.send_columns(paths.CAPS, indexes=ends, columns=[
         _scalar_column(np.tile(np.concatenate([caps, -caps]), (2, 1))),
-        *_series_lines(names, [1.0] * len(names), np.tile(_colors(len(caps), 90), (2, 1)),
-                       rows=2)])
-    _send_scalars(stream, paths.SIGMA_GUARD, ends, np.full(2, controller.params.sigma_guard))
+        *_cap_styles(tuple(controller.robot.joint_names))])
+    _send_scalars(stream, paths.SIGMA_GUARD, ends,
+                  np.full(2, np.log10(max(controller.params.sigma_guard, paths.LOG_FLOOR))))
 
     events = detect_events(trace, caps, controller.params.sigma_guard,
                            tuple(controller.robot.joint_names), run.end_reason,
@@ -353,6 +498,40 @@ def log_reach(stream: rr.RecordingStream, run: ReachRun, controller: Controller,
     _log_events(stream, events, nanoseconds)
     _log_frames(stream, run, controller, frame_every, nanoseconds)
     return events
+
+
+@functools.lru_cache(maxsize=16)
+def _cap_styles(joint_names: tuple[str, ...]) -> rr.ComponentColumnList:
+    """The cap lines' names, widths and colours (the joint's, lighter), on their two rows."""
+    names = [f"{name} {sign}cap" for sign in "+-" for name in joint_names]
+    colors = np.tile(_tint(_colors(len(joint_names)), 0.3), (4, 1))
+    return _series_lines(names, [1.0] * len(names), colors, rows=2)
+
+
+def _signal(trace: ReachTrace, field: str, caps: np.ndarray) -> np.ndarray:
+    """One entry of ``paths.step_series``: a trace field as it is, or derived from one."""
+    if field == "speed_ratio":  # commanded, demanded, the cap
+        return np.column_stack([np.abs(trace.qdot) / caps,
+                                row_max(np.abs(trace.qdot_demanded) / caps),
+                                np.ones(trace.t.shape[0])])
+    if field.startswith("log10:"):
+        return np.log10(np.maximum(getattr(trace, field[6:]), paths.LOG_FLOOR))
+    if field.startswith("log10_positive:"):
+        values = getattr(trace, field[15:])
+        with np.errstate(divide="ignore"):
+            return np.where(values > 0.0, np.log10(np.maximum(values, paths.LOG_FLOOR)), np.nan)
+    if field.startswith("denoised:"):
+        values = getattr(trace, field[9:])
+        return np.where(np.abs(values) < paths.NULL_NOISE, 0.0, values)
+    if field.startswith("nan_idle:"):  # drawn while < 1, and on the idle step either side
+        values = np.array(getattr(trace, field[9:]), dtype=float)
+        acting = values < 1.0
+        near = acting.copy()
+        near[1:] |= acting[:-1]
+        near[:-1] |= acting[1:]
+        values[~near] = np.nan
+        return values
+    return getattr(trace, field)
 
 
 def has_display(environ: Mapping[str, str] | None = None) -> bool:
@@ -431,15 +610,17 @@ def _colors(count: int, alpha: int = 255) -> np.ndarray:
     return colors
 
 
-_MARKERS = {  # kind -> (entity, marker shape, colour)
-    "spike": (paths.SPIKE_MARKERS, "cross", (214, 39, 40)),
-    "spike_prevented": (paths.SPIKE_PREVENTED_MARKERS, "diamond", (255, 127, 14)),
-    "halt": (paths.HALT_MARKERS, "square", (127, 127, 127)),
-    "guard_engaged": (paths.GUARD_MARKERS, "down", (214, 39, 40)),
-    "guard_released": (paths.GUARD_MARKERS, "up", (44, 160, 44)),
-    "sigma_below": (paths.SIGMA_CROSSING_MARKERS, "down", (214, 39, 40)),
-    "sigma_above": (paths.SIGMA_CROSSING_MARKERS, "up", (44, 160, 44)),
+_MARKERS = {  # kind -> (entity, marker shape, colour): none of them a series' colour
+    "spike": (paths.SPEED_MARKERS, "cross", (255, 40, 40)),
+    "spike_prevented": (paths.SPEED_MARKERS, "diamond", (255, 255, 255)),
+    "halt": (paths.SPEED_MARKERS, "square", (190, 190, 190)),
+    "guard_engaged": (paths.GUARD_MARKERS, "down", (255, 40, 40)),
+    "guard_released": (paths.GUARD_MARKERS, "up", (190, 190, 190)),
+    "sigma_below": (paths.SIGMA_CROSSING_MARKERS, "down", (255, 40, 40)),
+    "sigma_above": (paths.SIGMA_CROSSING_MARKERS, "up", (190, 190, 190)),
 }
+#: Marker kinds drawn on a log10 plot: their ``Event.value`` goes through log10.
+_LOG10_MARKERS = ("sigma_below", "sigma_above")
 
 
 def _log_events(stream: rr.RecordingStream, events: list[Event], nanoseconds: np.ndarray
@@ -448,9 +629,9 @@ def _log_events(stream: rr.RecordingStream, events: list[Event], nanoseconds: np
     if not events:
         return
     steps = np.array([event.step for event in events])
-    stream.send_columns(paths.EVENTS, indexes=_indexes(steps, nanoseconds[steps]),
-                        columns=rr.TextLog.columns(text=[event.text for event in events],
-                                                   level=[event.level for event in events]))
+    stream.send_columns(paths.EVENTS, indexes=_indexes(steps, nanoseconds[steps]), columns=[
+        _component_column(rr.TextLog, "text", [event.text for event in events]),
+        _component_column(rr.TextLog, "level", [event.level for event in events])])
     by_path: dict[str, list[Event]] = {}
     for event in events:
         if event.kind in _MARKERS:
@@ -467,8 +648,16 @@ def _log_events(stream: rr.RecordingStream, events: list[Event], nanoseconds: np
                          for i, (descriptor, _) in enumerate(styles[0])]
         stream.send_columns(path, indexes=_indexes(marker_steps[keep],
                                                    nanoseconds[marker_steps[keep]]),
-                            columns=[_scalar_column(np.array([event.value for event in kept])),
+                            columns=[_scalar_column(np.array([_marker_value(event)
+                                                              for event in kept])),
                                      *style_columns])
+
+
+def _marker_value(event: Event) -> float:
+    """Where ``event``'s marker sits on its plot (``Event.value``, log10 on a log10 plot)."""
+    if event.kind in _LOG10_MARKERS:
+        return float(np.log10(max(event.value, paths.LOG_FLOOR)))
+    return event.value
 
 
 @functools.lru_cache(maxsize=64)
@@ -477,7 +666,7 @@ def _marker_style(name: str, kind: str) -> tuple[tuple[rr.ComponentDescriptor, p
     shape, color = _MARKERS[kind][1:]
     return tuple((column.component_descriptor(), column.as_arrow_array())
                  for column in rr.SeriesPoints.columns(names=[name], markers=[shape],
-                                                      marker_sizes=[6.0], colors=[color]))
+                                                      marker_sizes=[8.0], colors=[color]))
 
 
 def _log_arm(stream: rr.RecordingStream, robot: Robot, q: np.ndarray,
@@ -566,13 +755,14 @@ def _log_frames(stream: rr.RecordingStream, run: ReachRun, controller: Controlle
         return columns
 
     points, arrows = rr.Points3D, rr.Arrows3D
+    size = _arm_size(controller.robot)
     _log_arm(stream, controller.robot, run.trace.q[frames.steps], indexes)
     stream.send_columns(paths.JOINTS, indexes=indexes, columns=[
         _component_column(points, "positions", joints, per_joint),
-        *style(points, JOINT_RADIUS, (40, 40, 40), count * n, per_joint)])
+        *style(points, JOINT_RADIUS_PER_REACH * size, (235, 235, 235), count * n, per_joint)])
     stream.send_columns(paths.TCP, indexes=indexes, columns=[
         _component_column(points, "positions", frames.tcp),
-        *style(points, 0.02, (255, 127, 14))])
+        *style(points, TCP_RADIUS_PER_REACH * size, (255, 127, 14))])
     stream.send_columns(paths.ELLIPSOID, indexes=indexes, columns=[
         _component_column(rr.Ellipsoids3D, "centers", frames.tcp),
         _component_column(rr.Ellipsoids3D, "half_sizes", frames.ellipsoid_half_sizes),

@@ -137,7 +137,8 @@ def _run_checked(job: Job
             from rrc.recording.recording import record_reach
 
             run = record_reach(Path(job.rerun) / f"{suite.name}__{reach.name}.rrd", controller,
-                               target, start, reach.settings, simulation)
+                               target, start, reach.settings, simulation,
+                               title=f"{suite.name}/{reach.name}")
         violations = check_bounds(run, reach, robot, job.bounds)
 
     metrics = summarize(run)
