@@ -34,3 +34,27 @@ class HugeCommandAt:
         if self.calls - 1 == self.step:
             solution = solution._replace(qdot=np.full_like(solution.qdot, 1e11))
         return solution
+
+
+class SleepAt:
+    """Wraps ``inner``; at its ``step``-th solve it creates the file ``ready`` and sleeps.
+
+    For tests that signal or kill a process at a known point of a run (Ctrl-C in the
+    sleep ends the run as interrupted, ``run_reach``).
+    """
+
+    def __init__(self, inner, step: int, ready: str, seconds: float = 600.0):
+        self.inner, self.step, self.ready, self.seconds, self.calls = (
+            inner, step, ready, seconds, 0)
+        self.name, self.robot, self.mask = inner.name, inner.robot, inner.mask
+        self.limits, self.params, self.kinematics = inner.limits, inner.params, inner.kinematics
+
+    def solve(self, q, target, qdot_prev):
+        if self.calls == self.step:
+            import pathlib
+            import time
+
+            pathlib.Path(self.ready).touch()
+            time.sleep(self.seconds)
+        self.calls += 1
+        return self.inner.solve(q, target, qdot_prev)

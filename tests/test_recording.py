@@ -12,6 +12,7 @@ import pyarrow as pa
 import pytest
 import rerun as rr
 from rerun.chunk import RrdReader
+from rerun.error_utils import RerunWarning
 
 from rrc.cli import arguments as cli
 from rrc.cli import main
@@ -484,6 +485,118 @@ def test_ctrl_c_mid_run_leaves_a_complete_recording(tmp_path, monkeypatch):
     steps, _ = _scalars(path, paths.QDOT)
     assert np.array_equal(steps, np.arange(300))
     assert _events(path)[-1][2].startswith("run ended: interrupted after 300 steps")
+
+
+#: A reach recorded by a child process that stops at step 300 (``SleepAt``): argv path ready.
+_SLEEPING_REACH = """
+import sys
+import numpy as np
+from rrc.control.factory import make_controller
+from rrc.law.task import Target
+from rrc.models import load_robot
+from rrc.recording.recording import record_reach
+from tests.failing_controller import SleepAt
+
+robot = load_robot("planar2")
+law = SleepAt(make_controller("guarded", robot, "planar_xy"), 300, sys.argv[2])
+record_reach(sys.argv[1], law, Target(np.array([1.0, 1.0, 0.0])),
+             robot.named_configurations["stretched"])
+"""
+
+
+def _sleeping_reach(path: Path, ready: Path):
+    """A child recording a reach to ``path``, returned once it sleeps at step 300."""
+    import subprocess
+    import time
+
+    process = subprocess.Popen([sys.executable, "-c", _SLEEPING_REACH, str(path), str(ready)],
+                               cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True)
+    deadline = time.monotonic() + 300
+    while not ready.exists() and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert ready.exists(), process.communicate(timeout=60)[1]
+    return process
+
+
+def _partials(folder: Path) -> list[Path]:
+    return sorted(folder.glob(f".*{recording.PARTIAL_SUFFIX}"))
+
+
+def test_kill_9_mid_run_leaves_an_existing_recording_untouched(tmp_path):
+    """The file at the path is not opened until the recording is whole: kill -9 keeps it."""
+    import signal
+
+    path = tmp_path / "reach.rrd"
+    path.write_bytes(b"an earlier recording")
+    process = _sleeping_reach(path, tmp_path / "ready")
+    (partial,) = _partials(tmp_path)  # the recording so far, under its temporary name
+    assert partial.name.startswith(".reach.rrd.") and partial.stat().st_size > 0
+    process.send_signal(signal.SIGKILL)
+    process.communicate(timeout=60)
+    assert process.returncode == -signal.SIGKILL
+    assert path.read_bytes() == b"an earlier recording"
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        ["reach.rrd", "ready", partial.name])  # no truncated file under any other name
+    with pytest.warns(RerunWarning, match="no footer"), \
+            pytest.raises(RuntimeError, match="without footer"):
+        RrdReader(partial).store()  # what kill -9 left: the recording so far, no footer
+
+
+def test_kill_9_mid_run_leaves_no_file_at_a_new_path(tmp_path):
+    import signal
+
+    path = tmp_path / "new.rrd"
+    process = _sleeping_reach(path, tmp_path / "ready")
+    process.send_signal(signal.SIGKILL)
+    process.communicate(timeout=60)
+    assert not path.exists()
+    assert len(_partials(tmp_path)) == 1
+
+
+def test_ctrl_c_mid_run_ends_in_a_complete_file_under_its_path(tmp_path):
+    """SIGINT to a real process: the run ends interrupted, its file renamed into place whole."""
+    import signal
+
+    path = tmp_path / "reach.rrd"
+    path.write_bytes(b"an earlier recording")
+    os.chmod(path, 0o640)
+    process = _sleeping_reach(path, tmp_path / "ready")
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 0, err  # record_reach returns the interrupted run
+    RrdReader(path).store()  # the footer is there
+    steps, _ = _scalars(path, paths.QDOT)
+    assert np.array_equal(steps, np.arange(300))
+    assert _events(path)[-1][2].startswith("run ended: interrupted after 300 steps")
+    assert _partials(tmp_path) == []
+    assert path.stat().st_mode & 0o777 == 0o640  # the mode of the file it replaced
+
+
+def test_a_new_recording_gets_the_umask_mode(tmp_path):
+    old = os.umask(0o027)
+    try:
+        robot = load_robot("planar2")
+        recording.record_reach(tmp_path / "r.rrd", make_controller("guarded", robot, "planar_xy"),
+                               Target(np.array([1.2, 0.9, 0.0])))
+    finally:
+        os.umask(old)
+    assert (tmp_path / "r.rrd").stat().st_mode & 0o777 == 0o640
+    assert _partials(tmp_path) == []
+
+
+def test_a_rename_that_fails_names_the_temporary_file_which_keeps_the_recording(tmp_path):
+    from rrc.common.errors import InvalidInput
+
+    robot = load_robot("planar2")
+    law = make_controller("guarded", robot, "planar_xy")
+    path = tmp_path / "r.rrd"
+    stream = recording.open_reach_recording(path, law, Target(np.array([1.2, 0.9, 0.0])))
+    path.mkdir()  # the path became a folder meanwhile
+    (partial,) = _partials(tmp_path)
+    with pytest.raises(InvalidInput, match=f"the recording is in {partial}"):
+        recording.close_recording(stream)
+    RrdReader(partial).store()  # whole
 
 
 def test_exception_mid_run_leaves_a_complete_recording(tmp_path, monkeypatch):

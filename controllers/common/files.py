@@ -123,6 +123,14 @@ def _temporary(output: Output) -> str:
     return tmp
 
 
+def output_mode(path: Path) -> int:
+    """The mode a file written to ``path`` gets: an existing file's own, else 0666 less the umask.
+
+    For files written under a temporary name elsewhere (a recording) and renamed into place.
+    """
+    return _mode(path)
+
+
 def _mode(path: Path) -> int:
     """The mode ``path`` keeps (it exists) or gets (0666 less the umask)."""
     try:

@@ -13,7 +13,11 @@ viewer layout stored in the file are in ``blueprint.py``.
 
 ``record_reach`` is what ``rrc reach --rerun PATH`` runs: the file gets its
 footer whatever happens (a failed run, Ctrl-C), since the stream is closed in
-``finally``.
+``finally``. A recording is written under a temporary name beside its path
+(``.<name>.<random>.partial``, ``temporary_path``) and renamed onto the path when
+closed (``close_recording``): a process killed mid-run (kill -9) leaves whatever
+file was at the path untouched and no truncated file under that name, only the
+temporary one.
 """
 
 from __future__ import annotations
@@ -23,7 +27,9 @@ import hashlib
 import os
 import subprocess
 import sys
+import tempfile
 import threading
+import weakref
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TextIO
@@ -34,6 +40,7 @@ import rerun as rr
 from rerun.chunk import Chunk
 
 from rrc.common.errors import InvalidInput
+from rrc.common.files import output_mode
 from rrc.common.signals import deferred
 from rrc.control.controller import Controller
 from rrc.law.guards import GUARD_NAMES
@@ -166,26 +173,49 @@ def open_recording(path: Path, recording_id_: str, eye: paths.Eye | None = None,
     Raises:
         InvalidInput: ``path`` cannot be written (field ``--rerun``).
     """
-    try:  # before any stream exists (a dropped stream or sink warns on stderr)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        if path.is_dir():
-            raise IsADirectoryError(f"{path} is a folder")
-        with path.open("ab"):  # can the file be created? (rerun then truncates it)
-            pass
-    except OSError as error:
-        raise InvalidInput("--rerun", f"cannot write {path}: {error}") from None
+    temporary = temporary_path(path)  # before any stream exists (a dropped one warns)
     stream = rr.RecordingStream(application_id, recording_id=recording_id_)
     stream.set_log_time_enabled(False)  # no wall-clock timeline: smaller, reproducible files
     stream.set_log_tick_enabled(False)
     try:
-        _save_with_blueprint(stream, path, (eye, orientation), application_id)
+        _save_with_blueprint(stream, temporary, (eye, orientation), application_id)
     except RuntimeError as error:  # rerun's file errors
         del stream
         release_threads()
+        temporary.unlink(missing_ok=True)
         raise InvalidInput("--rerun", f"cannot write {path}: {error}") from None
+    _RENAMES[stream] = (temporary, path)
     if name is not None:
         stream.send_recording_name(name)
     return stream
+
+
+#: A temporary recording's name ends so; ``.<name>.<random>.partial`` beside its path.
+PARTIAL_SUFFIX = ".partial"
+#: Open streams -> (their temporary file, the path it is renamed to when closed).
+_RENAMES: weakref.WeakKeyDictionary[rr.RecordingStream, tuple[Path, Path]] = (
+    weakref.WeakKeyDictionary())
+
+
+def temporary_path(path: Path) -> Path:
+    """A new empty temporary file beside ``path`` for its recording (folders created).
+
+    Named ``.<name>.<random>.partial``: hidden, and saying what it is where a killed
+    process leaves it behind.
+
+    Raises:
+        InvalidInput: ``path`` cannot be written there (field ``--rerun``).
+    """
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if path.is_dir():
+            raise IsADirectoryError(f"{path} is a folder")
+        fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=PARTIAL_SUFFIX,
+                                    dir=path.parent)
+        os.close(fd)
+    except OSError as error:
+        raise InvalidInput("--rerun", f"cannot write {path}: {error}") from None
+    return Path(name)
 
 
 def _save_with_blueprint(stream: rr.RecordingStream, path: Path,
@@ -251,12 +281,26 @@ def _blueprint_chunks(layout: tuple[paths.Eye | None, bool]) -> tuple[Chunk, ...
 
 
 def close_recording(stream: rr.RecordingStream) -> None:
-    """Flush everything logged and write the footer; the file is then complete.
+    """Flush everything logged, write the footer and rename the file onto its path.
 
-    Ctrl-C (SIGINT, SIGTERM) waits until it is done.
+    The file appears under its path complete, with the mode a file there had (a new
+    one: the umask's). Ctrl-C (SIGINT, SIGTERM) waits until it is done.
+
+    Raises:
+        InvalidInput: The rename failed (the path became a folder...): the message
+            names the temporary file, which keeps the recording.
     """
     with deferred():
         stream.disconnect()
+        temporary, path = _RENAMES.pop(stream, (None, None))
+        if temporary is None:  # not opened by open_recording
+            return
+        try:
+            os.chmod(temporary, output_mode(path))
+            os.replace(temporary, path)
+        except OSError as error:
+            raise InvalidInput("--rerun", f"cannot write {path} ({error.strerror or error}); "
+                                          f"the recording is in {temporary}") from None
 
 
 def release_threads() -> None:
