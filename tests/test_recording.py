@@ -337,6 +337,27 @@ def test_guarded_singular_crossing_engages_the_guard_instead(singular_guarded):
     assert set(engaged) <= set(steps.tolist())
 
 
+def test_a_long_run_gets_at_most_max_frames_3d_frames(tmp_path):
+    robot = load_robot("planar2")
+    law = make_controller("guarded", robot, "planar_xy")
+    settings = closed_loop.ReachSettings(duration=12.0, position_tolerance=1e-300,
+                                         stall_time=20.0)  # 6000 steps, to the timeout
+    path = tmp_path / "long.rrd"
+    run = recording.record_reach(path, law, Target(np.array([1.2, 0.9, 0.0])), None, settings)
+    assert run.steps == 6000
+    every = recording.frame_interval(run.steps)
+    assert every == 24 and recording.frame_interval(2500) == recording.FRAME_EVERY
+    expected = frame_steps(run.steps, every)
+    assert len(expected) <= recording.MAX_FRAMES + 1 and expected[-1] == run.steps - 1
+    steps, _, tcp = _series(path, paths.TCP, "Points3D:positions")
+    assert np.array_equal(steps, expected)
+    np.testing.assert_allclose(np.array(tcp).reshape(-1, 3), run.trace.tcp_position[expected],
+                               atol=1e-6)
+    assert np.array_equal(_series(path, paths.link_entity("link2"), "Transform3D:translation")[0],
+                          expected)
+    assert _scalars(path, paths.QDOT)[0].size == run.steps  # the plots keep every step
+
+
 def test_guarded_reach_far_from_singularities_logs_no_spike(far_guarded):
     path, run, _ = far_guarded
     texts = [text for _, _, text in _events(path)]

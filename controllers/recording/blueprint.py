@@ -73,6 +73,7 @@ NULL_NOISE = 1e-12
 EVENTS = "/events"
 
 # 3D, world frame (z up), decimated.
+#: The world frame: z up, and its axes (x red, y green, z blue) a quarter of the reach long.
 WORLD = "/world"
 #: One entity per link under it: the link's simulated geometry (static, link frame), moved by
 #: its world pose (``Transform3D``, every frame): ``link_entity``.
@@ -81,8 +82,6 @@ JOINTS = "/world/robot/joints"
 TCP = "/world/tcp/position"
 TCP_TRAIL = "/world/tcp/trail"
 TARGET = "/world/target"
-#: The world axes (x red, y green, z blue), a quarter of the arm's reach long.
-WORLD_AXES = "/world/axes"
 #: The target's label, on a small point beside it (the TCP's ellipsoid covers the target).
 TARGET_LABEL = "/world/target_label"
 ELLIPSOID = "/world/tcp/manipulability"

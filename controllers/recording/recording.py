@@ -6,7 +6,8 @@ arrays and, once the run is over, each signal goes out as one column block
 ``sim_time`` timelines. Per file, rerun's cost is mostly per chunk (an entity's
 row ids, timelines and footer entry), so the styles travel with the data where
 they can and the blueprint's and setup's chunks are built once per process. The 3D frames
-are recomputed from the recorded ``q`` every ``frame_every`` steps
+are recomputed from the recorded ``q`` every ``frame_every`` steps (at most
+``MAX_FRAMES`` a run: ``frame_interval``)
 (``reach_frames.py``; the arm's links: ``arm_geometry.py``);
 events are found in the trace (``controllers/loop/events.py``); entity paths and the
 viewer layout stored in the file are in ``blueprint.py``.
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import math
 import os
 import subprocess
 import sys
@@ -57,8 +59,11 @@ from rrc.recording.reach_frames import compute_frames
 from rrc.scenes.simulation import Simulation
 
 APP_ID = "rrc"
-#: 3D frames every this many control steps (50 Hz at the default 500 Hz).
+#: 3D frames every this many control steps (50 Hz at the default 500 Hz) ...
 FRAME_EVERY = 10
+#: ... and at most this many frames a run (a longer run's are spread over it: 3D costs
+#: ~1 us a step, a third of what a recording adds per step; 250 frames: 5 s at 50 Hz).
+MAX_FRAMES = 250
 #: Radius of the joint-origin markers (the null-space arrows start there) and of the TCP,
 #: per metre of the arm's reach (``paths.arm_reach``): planar2 0.05 m and 0.06 m, wider than
 #: its links (0.04 m), so neither hides inside a link.
@@ -174,7 +179,9 @@ def open_recording(path: Path, recording_id_: str, eye: paths.Eye | None = None,
         InvalidInput: ``path`` cannot be written (field ``--rerun``).
     """
     temporary = temporary_path(path)  # before any stream exists (a dropped one warns)
-    stream = rr.RecordingStream(application_id, recording_id=recording_id_)
+    # No properties sent by rerun (its wall-clock start time): only the name, one chunk.
+    stream = rr.RecordingStream(application_id, recording_id=recording_id_,
+                                send_properties=False)
     stream.set_log_time_enabled(False)  # no wall-clock timeline: smaller, reproducible files
     stream.set_log_tick_enabled(False)
     try:
@@ -343,7 +350,7 @@ def record_reach(path: Path, controller: Controller, target: Target,
         start: Initial joint positions [rad]; default: the robot's home.
         settings: End conditions.
         simulation: A simulation to reuse.
-        frame_every: 3D frames every this many steps.
+        frame_every: 3D frames every this many steps (more on long runs: ``frame_interval``).
         title: Comes first in the recording's name (``recording_name``), e.g. a
             suite's ``suite/reach``.
 
@@ -403,13 +410,9 @@ def log_setup(stream: rr.RecordingStream, controller: Controller, target: Target
         _component_column(rr.Points3D, "radii", np.array([0.004 * size], np.float32), [1]),
         _component_column(rr.Points3D, "colors", np.array([0x2CA02CFF], np.uint32), [1]),
         _component_column(rr.Points3D, "labels", ["target"], [1])])
-    axes_chunk = Chunk.from_columns(paths.WORLD_AXES, [], [
-        _component_column(rr.TransformAxes3D, "axis_length",
-                          np.array([0.25 * size], np.float32))])
     rr.send_chunks([*_setup_chunks(tuple(robot.joint_names), k,
-                                   len(TASK_ROWS[controller.mask]) > 3,
-                                   controller.params.sigma_guard), target_chunk, label_chunk,
-                    axes_chunk],
+                                   len(TASK_ROWS[controller.mask]) > 3, 0.25 * size),
+                    target_chunk, label_chunk],
                    recording=stream)
 
 
@@ -427,9 +430,11 @@ _GUARD_COLORS = np.array([[148, 103, 189, 255], [44, 160, 44, 255], [31, 119, 18
 
 
 @functools.lru_cache(maxsize=16)
-def _setup_chunks(joint_names: tuple[str, ...], k: int, orientation: bool, sigma_guard: float
+def _setup_chunks(joint_names: tuple[str, ...], k: int, orientation: bool, axis_length: float
                   ) -> tuple[Chunk, ...]:
-    """Static chunks: the per-step series' names, colours and widths; the world frame (z up).
+    """Static chunks: the per-step series' names, colours and widths; the world frame.
+
+    The world frame (``paths.WORLD``): z up, with its axes ``axis_length`` [m] long.
 
     Series of the same joint share its colour: commanded thick, demanded thin and
     lighter, measured thin and darker; the cap lines are white. The singular values
@@ -450,7 +455,6 @@ def _setup_chunks(joint_names: tuple[str, ...], k: int, orientation: bool, sigma
                       for name in joint_names],
                      [2.5] * n + [1.0] * (2 * n), np.concatenate([joints, light, dark])),
         paths.SIGMA: (sigma_names, sigma_widths, _sigma_colors(k)),
-        paths.SIGMA_GUARD: ([f"log10 sigma_guard ({sigma_guard:g})"], [1.5], _CAP_LINE),
         paths.CONDITION: (["log10 condition number [1]", "log10 manipulability"], [2.0, 2.0],
                           _colors(2)),
         paths.GUARD_SCALES: (list(GUARD_NAMES), [2.5] * len(GUARD_NAMES), _GUARD_COLORS),
@@ -462,7 +466,11 @@ def _setup_chunks(joint_names: tuple[str, ...], k: int, orientation: bool, sigma
                            _colors(1 + orientation)),
     }
     chunks = [Chunk.from_columns(path, [], _series_lines(*style)) for path, style in styles.items()]
-    chunks.append(_static_chunk(paths.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP))
+    # The world frame (z up) and its axes, one chunk.
+    chunks.append(Chunk.from_columns(paths.WORLD, [], [
+        *_row(rr.ViewCoordinates.RIGHT_HAND_Z_UP),
+        _component_column(rr.TransformAxes3D, "axis_length",
+                          np.array([axis_length], np.float32))]))
     return tuple(chunks)
 
 
@@ -513,7 +521,8 @@ def log_reach(stream: rr.RecordingStream, run: ReachRun, controller: Controller,
         run: The run.
         controller: The controller that ran it (for the joint names, the guard
             threshold, the limits and the kinematics).
-        frame_every: 3D frames every this many steps.
+        frame_every: 3D frames every this many steps (more on long runs:
+            ``frame_interval``).
 
     Returns:
         The events logged.
@@ -533,15 +542,25 @@ def log_reach(stream: rr.RecordingStream, run: ReachRun, controller: Controller,
     stream.send_columns(paths.CAPS, indexes=ends, columns=[
         _scalar_column(np.tile(np.concatenate([caps, -caps]), (2, 1))),
         *_cap_styles(tuple(controller.robot.joint_names))])
-    _send_scalars(stream, paths.SIGMA_GUARD, ends,
-                  np.full(2, np.log10(max(controller.params.sigma_guard, paths.LOG_FLOOR))))
+    sigma_guard = controller.params.sigma_guard  # a line, styled on both rows
+    stream.send_columns(paths.SIGMA_GUARD, indexes=ends, columns=[
+        _scalar_column(np.full(2, np.log10(max(sigma_guard, paths.LOG_FLOOR)))),
+        *_guard_line_styles(sigma_guard)])
 
     events = detect_events(trace, caps, controller.params.sigma_guard,
                            tuple(controller.robot.joint_names), run.end_reason,
                            run.mujoco_warnings)
     _log_events(stream, events, nanoseconds)
-    _log_frames(stream, run, controller, frame_every, nanoseconds)
+    _log_frames(stream, run, controller, frame_interval(run.steps, frame_every), nanoseconds)
     return events
+
+
+def frame_interval(steps: int, frame_every: int = FRAME_EVERY) -> int:
+    """Steps between 3D frames: ``frame_every``, or more for a run of over ``MAX_FRAMES`` of them.
+
+    A run of ``steps`` steps gets at most ``MAX_FRAMES`` frames plus its last step.
+    """
+    return max(frame_every, math.ceil(steps / MAX_FRAMES))
 
 
 @functools.lru_cache(maxsize=16)
@@ -550,6 +569,12 @@ def _cap_styles(joint_names: tuple[str, ...]) -> rr.ComponentColumnList:
     names = [f"{name} {sign}cap" for sign in "+-" for name in joint_names]
     colors = np.tile(_tint(_colors(len(joint_names)), 0.3), (4, 1))
     return _series_lines(names, [1.0] * len(names), colors, rows=2)
+
+
+@functools.lru_cache(maxsize=16)
+def _guard_line_styles(sigma_guard: float) -> rr.ComponentColumnList:
+    """The sigma_guard line's name, width and colour (white), on its two rows."""
+    return _series_lines([f"log10 sigma_guard ({sigma_guard:g})"], [1.5], _CAP_LINE, rows=2)
 
 
 def _signal(trace: ReachTrace, field: str, caps: np.ndarray) -> np.ndarray:
@@ -824,22 +849,45 @@ def _log_frames(stream: rr.RecordingStream, run: ReachRun, controller: Controlle
 
 
 @functools.lru_cache(maxsize=64)
-def _component_type(archetype: type, field: str) -> tuple[rr.ComponentDescriptor, type]:
-    """The descriptor of ``archetype``'s ``field`` and its component batch class."""
+def _component_type(archetype: type, field: str
+                    ) -> tuple[rr.ComponentDescriptor, type, pa.DataType | None]:
+    """``archetype``'s ``field``: its descriptor, batch class and Arrow type (or None).
+
+    The Arrow type is given when ``_component_column`` builds the column straight
+    from a NumPy array: float32 vectors and scalars, uint32 colours.
+    """
     descriptor = getattr(archetype, f"descriptor_{field}")()
     name = descriptor.component_type.rsplit(".", 1)[-1]
-    return descriptor, getattr(rr.components, f"{name}Batch")
+    batch = getattr(rr.components, f"{name}Batch")
+    arrow_type = getattr(batch, "_ARROW_DATATYPE", None)
+    numeric = arrow_type is not None and (
+        arrow_type in (pa.float32(), pa.uint32())
+        or (pa.types.is_fixed_size_list(arrow_type)
+            and arrow_type.value_type == pa.float32()))
+    return descriptor, batch, arrow_type if numeric else None
 
 
 def _component_column(archetype: type, field: str, values: np.ndarray,
-                      lengths: list[int] | None = None) -> rr.ComponentColumn:
+                      lengths: list[int] | None = None) -> rr.ComponentColumn | _ArrowColumn:
     """One component of ``archetype`` as a column: one value a row, or ``lengths`` a row.
 
     What ``archetype.columns(field=values)`` builds, without validating every
-    other field of the archetype (~50 us an entity).
+    other field of the archetype (~50 us an entity); a NumPy array of a float32
+    vector, a float32 or a uint32 component goes straight into Arrow (rerun's
+    conversion of each costs ~40 us).
     """
-    descriptor, batch = _component_type(archetype, field)
-    return rr.ComponentColumn(descriptor, batch(values), lengths=lengths)
+    descriptor, batch, arrow_type = _component_type(archetype, field)
+    if arrow_type is None or not isinstance(values, np.ndarray):
+        return rr.ComponentColumn(descriptor, batch(values), lengths=lengths)
+    if pa.types.is_fixed_size_list(arrow_type):
+        flat = np.ascontiguousarray(values, dtype=np.float32).reshape(-1)
+        array = pa.FixedSizeListArray.from_arrays(pa.array(flat), type=arrow_type)
+    else:
+        array = pa.array(np.ascontiguousarray(values, dtype=arrow_type.to_pandas_dtype())
+                         .reshape(-1), type=arrow_type)
+    offsets = (np.arange(len(array) + 1, dtype=np.int32) if lengths is None else
+               np.concatenate([[0], np.cumsum(lengths, dtype=np.int32)]).astype(np.int32))
+    return _ArrowColumn(descriptor, pa.ListArray.from_arrays(pa.array(offsets), array))
 
 
 def _log_failure(stream: rr.RecordingStream, error: BaseException, run: ReachRun | None
