@@ -11,6 +11,7 @@ import numpy as np
 import pyarrow as pa
 import pytest
 import rerun as rr
+from PIL import Image
 from rerun.chunk import RrdReader
 from rerun.error_utils import RerunWarning
 
@@ -771,16 +772,94 @@ def test_the_eye_frames_the_arm_and_its_target(name):
     assert position[2] > look[2]  # from above
 
 
-def test_viewer_screenshots_without_the_tools_is_one_line_and_exit_2(monkeypatch, capsys):
+def test_viewer_screenshots_without_xvfb_run_is_one_line_and_exit_2(tmp_path):
+    """As on CI (no Xvfb): the script says what is missing in one line, exit 2, writes nothing."""
+    import subprocess
+
+    out = tmp_path / "shots"
+    environment = {**os.environ, "PATH": str(tmp_path / "empty")}  # no xvfb-run on it
+    process = subprocess.run([sys.executable, "scripts/viewer_screenshots.py", "--out", str(out)],
+                             cwd=ROOT, env=environment, capture_output=True, text=True,
+                             timeout=120, check=False)
+    assert process.returncode == 2, process.stderr
+    assert process.stderr.splitlines() == [
+        "viewer_screenshots: error: xvfb-run not found (Debian: apt-get install xvfb)"]
+    assert not out.exists()
+
+
+def test_viewer_screenshots_names_each_missing_tool_and_bad_options(monkeypatch, capsys):
     from scripts import viewer_screenshots as script
 
-    monkeypatch.setattr(script.shutil, "which", lambda name: None)
-    assert script.main(["--out", "/nonexistent-never-written"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "xvfb-run not found" in err[0]
     monkeypatch.setattr(script.shutil, "which", lambda name: f"/usr/bin/{name}")
     monkeypatch.setattr(script.ctypes.util, "find_library", lambda name: None)
     assert script.main([]) == 2
     assert "no Vulkan loader" in capsys.readouterr().err
     assert script.main(["--window", "big"]) == 2
     assert "--window must be WxH" in capsys.readouterr().err
+
+
+#: Stands in for ``xvfb-run ... rerun --window-size WxH --screenshot-to PNG RRD`` on a machine
+#: without Xvfb: logs its arguments, checks the recording is whole, writes a 2x noisy PNG.
+_FAKE_XVFB_RUN = """#!{python}
+import json, os, sys
+import numpy as np
+from PIL import Image
+from rerun.chunk import RrdReader
+args = sys.argv[1:]
+png, rrd = args[args.index("--screenshot-to") + 1], args[-1]
+width, height = map(int, args[args.index("--window-size") + 1].split("x"))
+RrdReader(rrd).store()
+with open(os.environ["FAKE_LOG"], "a") as log:
+    log.write(json.dumps({{"args": args, "home": os.environ["HOME"]}}) + "\\n")
+noise = np.random.default_rng(0).integers(0, 255, (2 * height, 2 * width, 3), np.uint8)
+Image.fromarray(noise).save(png)
+"""
+
+
+def test_viewer_screenshots_records_renders_and_saves_each_run(tmp_path, monkeypatch, capsys):
+    """The whole script but the viewer (a stand-in for xvfb-run).
+
+    The recordings it makes, the command it runs for each, the PNGs it saves.
+    """
+    from scripts import viewer_screenshots as script
+
+    tools = tmp_path / "bin"
+    tools.mkdir()
+    fake = tools / "xvfb-run"
+    fake.write_text(_FAKE_XVFB_RUN.format(python=sys.executable))
+    fake.chmod(0o755)
+    monkeypatch.setenv("PATH", f"{tools}{os.pathsep}{os.environ['PATH']}")
+    monkeypatch.setenv("FAKE_LOG", str(tmp_path / "log.jsonl"))
+    monkeypatch.setattr(script, "missing_tools", lambda: None)  # no Vulkan needed here
+    out, kept = tmp_path / "docs", tmp_path / "rrd"
+    assert script.main(["--out", str(out), "--keep-rrd", str(kept), "--width", "480",
+                        "--window", "480x270"]) == 0
+    printed = capsys.readouterr().out.splitlines()
+    assert len(printed) == len(script.DEFAULT_RUNS)
+    calls = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
+    for run, call in zip(script.DEFAULT_RUNS, calls, strict=True):
+        args = call["args"]
+        assert args[:3] == ["-a", "-s", "-screen 0 480x780x24"]  # the pointer below the window
+        assert args[-1] == str(kept / f"{run}.rrd") and "--window-size" in args
+        assert Path(call["home"]).name == "home" and str(Path.home()) != call["home"]
+        with Image.open(out / f"viewer_{run}.png") as image:
+            assert image.size == (480, 270)
+    names = {run: _recording_name(kept / f"{run}.rrd") for run in script.DEFAULT_RUNS}
+    assert names == {"pinv": "planar2 pinv: stretched -> (1, 1)",
+                     "guarded": "planar2 guarded: stretched -> (1, 1)",
+                     "ur5_wrist_cross": "singular_ur5/wrist-cross: ur5 guarded: home -> "
+                                        "(0.4869, 0.1878, 0.5385) + orientation"}
+    kinds = {run: " ".join(text for _, _, text in _events(kept / f"{run}.rrd"))
+             for run in script.DEFAULT_RUNS}
+    assert "spike: joint2" in kinds["pinv"] and "spike prevented" not in kinds["pinv"]
+    assert "spike prevented: joint2" in kinds["guarded"] and "spike:" not in kinds["guarded"]
+    assert kinds["ur5_wrist_cross"].count("singularity guard engaged") == 2
+
+
+def _recording_name(path: Path) -> str:
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path == "/__properties":
+            batch = chunk.to_record_batch()
+            if "RecordingInfo:name" in batch.schema.names:
+                return batch.column("RecordingInfo:name").to_pylist()[0][0]
+    raise AssertionError("no recording name")
