@@ -66,9 +66,29 @@ def _static_entities(path: Path) -> set[str]:
     return {chunk.entity_path for chunk in RrdReader(path).stream() if chunk.is_static}
 
 
+#: The per-step entities: logged without the rows equal to both neighbours.
+PER_STEP = set(paths.step_series(False)) | set(paths.step_series(True))
+
+
 def _scalars(path: Path, entity: str) -> tuple[np.ndarray, np.ndarray]:
-    steps, _, values = _series(path, entity)
-    return steps, np.array(values, dtype=float)
+    """An entity's steps and values; a per-step entity's at every step (``_dense``)."""
+    steps, times, values = _series(path, entity)
+    values = np.array(values, dtype=float)
+    return _dense(steps, values) if entity in PER_STEP else (steps, values)
+
+
+def _dense(steps: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows logged only where they change, at every step: each the last logged at or before.
+
+    Checks what ``recording.changing_rows`` promises: the first step is logged, and no
+    row logged equals both its neighbours.
+    """
+    assert steps.size and steps[0] == 0 and np.all(np.diff(steps) > 0)
+    bits = values.reshape(len(values), -1).view(np.int64)
+    same = np.all(bits[1:] == bits[:-1], axis=1)
+    assert not np.any(same[:-1] & same[1:]), "a row logged that repeats both neighbours"
+    every = np.arange(steps[-1] + 1)
+    return every, values[np.searchsorted(steps, every, side="right") - 1]
 
 
 def _events(path: Path) -> list[tuple[int, str, str]]:
@@ -148,12 +168,36 @@ def test_recorded_series_equal_the_trace_step_for_step(which, request):
     path, run, _ = request.getfixturevalue(which)
     for entity, entries in paths.step_series(orientation=False).items():
         steps, times, values = _series(path, entity)
-        np.testing.assert_array_equal(steps, np.arange(run.steps), err_msg=entity)
-        np.testing.assert_array_equal(times, np.round(run.trace.t * 1e9).astype(int))
-        got = np.array(values, dtype=float)
+        assert steps[-1] == run.steps - 1, entity  # the last step is always logged
+        np.testing.assert_array_equal(times, np.round(run.trace.t[steps] * 1e9).astype(int))
+        _, got = _dense(steps, np.array(values, dtype=float))
         expected = np.column_stack([_expected(run, entry) for entry in entries])
         assert got.shape == expected.shape, entity
         np.testing.assert_array_equal(got, expected, err_msg=entity)  # exact; NaN where NaN
+
+
+def test_changing_rows_keeps_what_the_line_needs():
+    nan = np.nan
+    values = np.array([[1.0, nan], [1.0, nan], [1.0, nan], [2.0, nan], [2.0, 0.5], [2.0, 0.5],
+                       [2.0, 0.5], [-0.0, 0.5], [0.0, 0.5], [0.0, 0.5]])
+    keep = recording.changing_rows(values)
+    assert keep.tolist() == [True, False, True, True, True, False, True, True, True, True]
+    steps = np.flatnonzero(keep)
+    assert np.array_equal(_dense(steps, values[keep])[1], values, equal_nan=True)
+    rng = np.random.default_rng(3)
+    for _ in range(200):  # runs of repeats, NaN among them: forward filling gives them back
+        values = rng.choice([0.0, 1.0, nan], size=(rng.integers(1, 30), 2))
+        keep = recording.changing_rows(values)
+        assert keep[0] and keep[-1]
+        np.testing.assert_array_equal(_dense(np.flatnonzero(keep), values[keep])[1], values)
+
+
+def test_an_idle_signal_costs_two_rows(singular_pinv):
+    """pinv has no guards: the guard scales are NaN (not drawn) at every step, logged twice."""
+    path, run, _ = singular_pinv
+    steps, _, _ = _series(path, paths.GUARD_SCALES)
+    assert steps.tolist() == [0, run.steps - 1]
+    assert _series(path, paths.QDOT)[0].size == run.steps  # a moving arm: every step
 
 
 def test_raw_signals_are_logged_as_they_are(singular_guarded):

@@ -530,14 +530,15 @@ def log_reach(stream: rr.RecordingStream, run: ReachRun, controller: Controller,
     trace = run.trace
     steps = np.arange(run.steps)
     nanoseconds = _nanoseconds(trace.t)
-    indexes = _indexes(steps, nanoseconds)
     ends = _indexes(steps[[0, -1]], nanoseconds[[0, -1]])  # constant lines: first and last step
     caps = run.velocity_caps
     orientation = len(TASK_ROWS[run.mask]) > 3
-    # One column block a panel's signals, one entity a panel (``paths.step_series``).
+    # One column block a panel's signals, one entity a panel (``paths.step_series``), without
+    # the rows equal to both neighbours (``changing_rows``: the lines drawn are the same).
     for path, fields in paths.step_series(orientation).items():
-        _send_scalars(stream, path, indexes, np.column_stack([
-            _signal(trace, field, caps) for field in fields]))
+        values = np.column_stack([_signal(trace, field, caps) for field in fields])
+        keep = changing_rows(values)
+        _send_scalars(stream, path, _indexes(steps[keep], nanoseconds[keep]), values[keep])
     # The caps as lines: +cap_i then -cap_i on the first and last step, styled on both rows.
     stream.send_columns(paths.CAPS, indexes=ends, columns=[
         _scalar_column(np.tile(np.concatenate([caps, -caps]), (2, 1))),
@@ -569,6 +570,22 @@ def _cap_styles(joint_names: tuple[str, ...]) -> rr.ComponentColumnList:
     names = [f"{name} {sign}cap" for sign in "+-" for name in joint_names]
     colors = np.tile(_tint(_colors(len(joint_names)), 0.3), (4, 1))
     return _series_lines(names, [1.0] * len(names), colors, rows=2)
+
+
+def changing_rows(values: np.ndarray) -> np.ndarray:
+    """Which rows of ``values`` (N, k) to log: all but those bit-equal to both neighbours.
+
+    A line through the rows kept is the line through all of them (a run of equal
+    rows keeps its first and last; a run of NaN still breaks the line), and the
+    step's value is the last row logged at or before it, as the viewer reads it.
+    The first and last rows are always kept. Idle guards (NaN), an empty null
+    space (0) or a halted arm then cost nothing per step.
+    """
+    bits = np.ascontiguousarray(values, dtype=np.float64).reshape(len(values), -1).view(np.int64)
+    keep = np.ones(len(values), dtype=bool)
+    same = np.all(bits[1:] == bits[:-1], axis=1)  # row i + 1 equals row i
+    keep[1:-1] = ~(same[:-1] & same[1:])
+    return keep
 
 
 @functools.lru_cache(maxsize=16)
