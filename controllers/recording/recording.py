@@ -530,6 +530,7 @@ def log_reach(stream: rr.RecordingStream, run: ReachRun, controller: Controller,
     trace = run.trace
     steps = np.arange(run.steps)
     nanoseconds = _nanoseconds(trace.t)
+    indexes = _indexes(steps, nanoseconds)
     ends = _indexes(steps[[0, -1]], nanoseconds[[0, -1]])  # constant lines: first and last step
     caps = run.velocity_caps
     orientation = len(TASK_ROWS[run.mask]) > 3
@@ -538,7 +539,10 @@ def log_reach(stream: rr.RecordingStream, run: ReachRun, controller: Controller,
     for path, fields in paths.step_series(orientation).items():
         values = np.column_stack([_signal(trace, field, caps) for field in fields])
         keep = changing_rows(values)
-        _send_scalars(stream, path, _indexes(steps[keep], nanoseconds[keep]), values[keep])
+        if keep.all():  # no copy of a signal that changes at every step
+            _send_scalars(stream, path, indexes, values)
+        else:
+            _send_scalars(stream, path, _indexes(steps[keep], nanoseconds[keep]), values[keep])
     # The caps as lines: +cap_i then -cap_i on the first and last step, styled on both rows.
     stream.send_columns(paths.CAPS, indexes=ends, columns=[
         _scalar_column(np.tile(np.concatenate([caps, -caps]), (2, 1))),
