@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import os
 import shutil
 import statistics
 import subprocess
@@ -58,6 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     settings = [ReachSettings(duration=d, position_tolerance=1e-300, stall_time=longest + 1.0)
                 for d in args.durations]
 
+    load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as folder:
         paths = [Path(folder) / f"{i}.rrd" for i in range(len(settings))]
         # Warm up both (imports, numba, rerun's first stream and blueprint), then rounds: in
@@ -92,7 +94,8 @@ def main(argv: list[str] | None = None) -> int:
 
     print(f"{args.robot} / {args.controller} from {args.start_name} to {position.tolist()}, "
           f"run to timeouts of {args.durations} s; {args.repeats} rounds, each length with and "
-          f"without recording (record_reach against run_reach, ABBA order)")
+          f"without recording (record_reach against run_reach, ABBA order); load average "
+          f"{load_before:.1f} before, {os.getloadavg()[0]:.1f} after")
     medians = np.median(overhead, axis=1)  # [clock, length]
     print("   steps  loop alone [us/step]  recording adds [ms]: wall (IQR)       CPU  .rrd [kB]")
     for i, n in enumerate(steps):
