@@ -267,6 +267,13 @@ def test_every_series_is_named(singular_guarded):
     assert names[-1] == f"{law.robot.joint_names[-1]} measured"
     names = static[paths.SPEED_RATIO].column("SeriesLines:names").to_pylist()[0]
     assert names[-2:] == ["demanded (largest joint)", "cap (every joint)"]
+    # Marker entities: one legend entry each, in words (not the event kinds' identifiers).
+    legends = {entity: {name[0] for name in _series(path, entity, "SeriesPoints:names")[2]}
+               for entity in (paths.SPEED_MARKERS, paths.GUARD_MARKERS,
+                              paths.SIGMA_CROSSING_MARKERS)}
+    assert legends == {paths.SPEED_MARKERS: {"spike prevented"},
+                       paths.GUARD_MARKERS: {"guard engaged / released"},
+                       paths.SIGMA_CROSSING_MARKERS: {"σ below σ_guard / above"}}
 
 
 def test_caps_and_threshold_lines_span_the_run(singular_guarded):
@@ -332,6 +339,12 @@ def test_recording_is_named_after_the_run(singular_pinv, singular_guarded):
                    for row in chunk.to_record_batch().to_pydict().get("RecordingInfo:name", [])]
         names.append(name[0])
         assert RrdReader(path).recordings()[0].application_id == "rrc_planar2"
+        # The name is also the event log's first row (the Events view shows /events/**):
+        # visible without opening the collapsed side panel that lists recordings.
+        steps, times, texts = _series(path, paths.RUN_NAME, "TextLog:text")
+        _, _, levels = _series(path, paths.RUN_NAME, "TextLog:level")
+        assert (steps.tolist(), times.tolist(), texts, levels) == ([0], [0], [[name[0]]],
+                                                                   [["INFO"]])
     assert names == ["planar2 pinv: stretched -> (1, 1)", "planar2 guarded: stretched -> (1, 1)"]
 
 

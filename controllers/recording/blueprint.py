@@ -1,9 +1,9 @@
 """Where a reach recording puts each signal (entity paths) and how the viewer lays it out.
 
 The paths are shared by the recorder (``controllers/recording/recording.py``) and the
-blueprint below; the README's "Recordings (rerun)" section lists them. Every
+blueprint below; docs/recordings.md lists them. Every
 time series is logged on two timelines, ``step`` (control step index) and
-``sim_time`` (simulated time [s]).
+``sim_time`` (simulated time [s]), at the steps where it changes (``recording.changing_rows``).
 
 The layout is what a person sees on opening a file, without touching anything
 (checked on screenshots of the real viewer: ``scripts/viewer_screenshots.py``):
@@ -71,6 +71,10 @@ NULL_NOISE = 1e-12
 
 # Event log (rr.TextLog).
 EVENTS = "/events"
+#: The recording's name as the event log's first row (step 0): the viewer shows a
+#: recording's name only in its collapsed side panel. A child of ``EVENTS``, so the
+#: Events view shows it and ``EVENTS`` itself holds only the detected events.
+RUN_NAME = "/events/run"
 
 # 3D, world frame (z up), decimated.
 #: The world frame: z up, and its axes (x red, y green, z blue) a quarter of the reach long.

@@ -194,6 +194,11 @@ def open_recording(path: Path, recording_id_: str, eye: paths.Eye | None = None,
     _RENAMES[stream] = (temporary, path)
     if name is not None:
         stream.send_recording_name(name)
+        # Also the event log's first row: the name shows without opening a side panel.
+        stream.send_columns(paths.RUN_NAME, indexes=_indexes(np.zeros(1, np.int64),
+                                                             _nanoseconds(np.zeros(1))),
+                            columns=[_component_column(rr.TextLog, "text", [name]),
+                                     _component_column(rr.TextLog, "level", ["INFO"])])
     return stream
 
 
@@ -709,6 +714,13 @@ _MARKERS = {  # kind -> (entity, marker shape, colour): none of them a series' c
     "sigma_below": (paths.SIGMA_CROSSING_MARKERS, "down", (255, 40, 40)),
     "sigma_above": (paths.SIGMA_CROSSING_MARKERS, "up", (190, 190, 190)),
 }
+#: A marker entity's legend entry (its series name), in words.
+_MARKER_LEGENDS = {
+    paths.SPEED_MARKERS: {"spike": "spike", "spike_prevented": "spike prevented",
+                          "halt": "halt"},
+    paths.GUARD_MARKERS: {"guard_engaged": "guard engaged", "guard_released": "released"},
+    paths.SIGMA_CROSSING_MARKERS: {"sigma_below": "σ below σ_guard", "sigma_above": "above"},
+}
 #: Marker kinds drawn on a log10 plot: their ``Event.value`` goes through log10.
 _LOG10_MARKERS = ("sigma_below", "sigma_above")
 
@@ -733,7 +745,8 @@ def _log_events(stream: rr.RecordingStream, events: list[Event], nanoseconds: np
         keep = np.append(marker_steps[1:] != marker_steps[:-1], True)
         kept = [event for event, kept in zip(group, keep, strict=True) if kept]
         # Each marker row carries its style (the shape and colour of its own kind).
-        styles = [_marker_style(" / ".join(kinds), event.kind) for event in kept]
+        legend = " / ".join(_MARKER_LEGENDS[path][kind] for kind in kinds)
+        styles = [_marker_style(legend, event.kind) for event in kept]
         style_columns = [_ArrowColumn(descriptor, pa.concat_arrays([row[i][1] for row in styles]))
                          for i, (descriptor, _) in enumerate(styles[0])]
         stream.send_columns(path, indexes=_indexes(marker_steps[keep],
