@@ -6,6 +6,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
 
+from rrc.models.build import tcp_frame_id
 from rrc.models.robot import Robot
 
 WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -30,7 +31,7 @@ class Kinematics:
         self.robot = robot
         self.model = robot.pinocchio_model()
         self.data = self.model.createData()
-        self.frame_id = self.model.getFrameId(robot.tcp_frame)
+        self.frame_id = tcp_frame_id(self.model, robot.tcp_frame)
         self._frame_placements = self.data.oMf  # the vector Pinocchio updates in place
 
     def tcp_pose(self, q: ArrayLike) -> tuple[np.ndarray, np.ndarray]:

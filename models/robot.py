@@ -15,13 +15,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from rrc.common.errors import InvalidInput, ModelError, NonFiniteInput
+from rrc.common.errors import InvalidInput, NonFiniteInput
 
 if TYPE_CHECKING:
     import mujoco
     import pinocchio as pin
-
-PACKAGE_SCHEME = "package://"
 
 
 @dataclass(frozen=True, eq=False)
@@ -31,11 +29,11 @@ class Robot:
     Arrays are stored read-only; `load_robot` shares one instance per name.
 
     Attributes:
-        name: Registry name (``"planar2"``, ``"panda"``, ``"ur5"``).
+        name: The robot's name (a built-in's, the robot file's ``name`` or its stem).
         source: The URDF or MJCF file both models are built from.
         joint_names: Controlled joints, in model order.
-        tcp_frame: Name of the tool centre point frame (a Pinocchio frame and a
-            MuJoCo body of the source).
+        tcp_frame: Name of the tool centre point frame (a Pinocchio frame, and a
+            MuJoCo body or MJCF site, of the source).
         home: Non-singular home configuration inside the limits, shape (n,) [rad].
         lower: Lower joint position limits read from the source, shape (n,) [rad].
         upper: Upper joint position limits read from the source, shape (n,) [rad].
@@ -46,13 +44,22 @@ class Robot:
             (base at the origin), shape (3,) [m].
         named_configurations: ``"home"`` plus named (mostly singular)
             configurations, each shape (n,) [rad].
-        locked_joints: Joints of the source that are not controlled; they are
-            locked at 0 in Pinocchio and deleted (bodies kept) in MuJoCo.
-        package_dir: Folder that ``package://<package>/...`` mesh URIs resolve
-            against, or None when the source has no such URIs.
+        locked_values: The source's joints that are not controlled, each with the
+            value it is locked at [rad or m] (one-dof joints; free-floating, planar
+            and ball joints are locked at their neutral pose, listed with 0). They
+            are locked in Pinocchio and deleted (bodies kept) in MuJoCo.
+        package_dirs: Folders that ``package://<package>/...`` mesh URIs resolve
+            against (``DIR/<package>/...``), tried in order.
         disabled_collisions: Link pairs whose mutual collisions are not checked
             (the maker's SRDF collision matrix, as MoveIt uses it); MuJoCo
             already skips parent and child.
+        joint_kinds: ``"revolute"``, ``"continuous"`` (a revolute joint without
+            limits in the source, given `rrc.models.sources.CONTINUOUS_RANGE`) or
+            ``"prismatic"`` (then its limits are [m] and its caps [m/s], [m/s^2])
+            per controlled joint; empty means all revolute.
+        robot_file: The robot file (TOML) this robot was loaded from, if any.
+        dimensions: Sizes given in the robot file instead of derived from the
+            model (`rrc.models.dimensions`), e.g. ``{"tool_radius": 0.1}`` [m].
     """
 
     name: str
@@ -67,9 +74,12 @@ class Robot:
     planar: bool
     demo_target: np.ndarray
     named_configurations: Mapping[str, np.ndarray]
-    locked_joints: tuple[str, ...] = ()
-    package_dir: Path | None = field(default=None)
+    locked_values: Mapping[str, float] = field(default_factory=dict)
+    package_dirs: tuple[Path, ...] = ()
     disabled_collisions: tuple[tuple[str, str], ...] = ()
+    joint_kinds: tuple[str, ...] = ()
+    robot_file: Path | None = None
+    dimensions: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         n = len(self.joint_names)
@@ -89,6 +99,15 @@ class Robot:
                 raise InvalidInput(label, "must be within the joint limits")
             configurations[key] = q
         object.__setattr__(self, "named_configurations", MappingProxyType(configurations))
+        object.__setattr__(self, "locked_values", MappingProxyType(
+            {str(k): float(v) for k, v in self.locked_values.items()}))
+        object.__setattr__(self, "dimensions", MappingProxyType(
+            {str(k): float(v) for k, v in self.dimensions.items()}))
+        kinds = tuple(self.joint_kinds) or ("revolute",) * n
+        if len(kinds) != n or not set(kinds) <= {"revolute", "continuous", "prismatic"}:
+            raise InvalidInput("joint_kinds", f"needs {n} of revolute, continuous, prismatic")
+        object.__setattr__(self, "joint_kinds", kinds)
+        object.__setattr__(self, "package_dirs", tuple(Path(p) for p in self.package_dirs))
 
     @property
     def nq(self) -> int:
@@ -103,83 +122,35 @@ class Robot:
                         f"limits [{low:.4f}, {high:.4f}]")
         return None
 
+    @property
+    def locked_joints(self) -> tuple[str, ...]:
+        """The source's joints that are not controlled (locked at `locked_values`)."""
+        return tuple(self.locked_values)
+
     def pinocchio_model(self) -> pin.Model:
-        """A fresh Pinocchio model: joints in `joint_names` order, locked joints at 0.
+        """A fresh Pinocchio model: joints in `joint_names` order, the others locked.
 
         Raises:
             ModelError: The source does not hold the expected joints or TCP frame.
         """
-        model = load_pinocchio_model(self.source, self.locked_joints)
-        names = tuple(model.names[1:])
-        if names != self.joint_names:
-            raise ModelError(f"{self.source}: Pinocchio joints {names} != {self.joint_names}")
-        if not model.existFrame(self.tcp_frame):
-            raise ModelError(f"{self.source}: no frame {self.tcp_frame!r}")
-        return model
+        from rrc.models.build import pinocchio_model
+
+        return pinocchio_model(self)
 
     def mujoco_spec(self) -> mujoco.MjSpec:
         """A fresh MuJoCo spec of the robot alone (no floor, no actuators).
 
         Fixed-joint bodies are kept (``fusestatic`` off) so the TCP frame stays a
-        body; ``package://`` mesh URIs point at real files; locked joints and the
-        equalities that involve them are deleted, their bodies kept.
+        body; mesh files point at real files (COLLADA converted); locked joints and
+        the equalities that involve them are deleted, their bodies kept at the
+        locked values (`rrc.models.build.mujoco_spec`).
 
         Raises:
             ModelError: The source does not hold the expected joints or TCP body.
         """
-        import mujoco
+        from rrc.models.build import mujoco_spec
 
-        spec = mujoco.MjSpec.from_file(str(self.source))
-        spec.compiler.fusestatic = False
-        for mesh in spec.meshes:
-            mesh.file = self._resolve_uri(mesh.file)
-        for equality in list(spec.equalities):
-            if {equality.name1, equality.name2} & set(self.locked_joints):
-                spec.delete(equality)
-        for name in self.locked_joints:
-            spec.delete(spec.joint(name))
-        names = tuple(joint.name for joint in spec.joints)
-        if names != self.joint_names:
-            raise ModelError(f"{self.source}: MuJoCo joints {names} != {self.joint_names}")
-        if spec.body(self.tcp_frame) is None:
-            raise ModelError(f"{self.source}: no body {self.tcp_frame!r}")
-        return spec
-
-    def _resolve_uri(self, uri: str) -> str:
-        """A mesh file path with a ``package://`` prefix replaced by `package_dir`."""
-        if not uri.startswith(PACKAGE_SCHEME):
-            return uri
-        if self.package_dir is None:
-            raise ModelError(f"{self.source}: {uri} needs a package_dir")
-        return str(self.package_dir / uri.removeprefix(PACKAGE_SCHEME))
-
-
-def load_pinocchio_model(source: Path, locked_joints: tuple[str, ...] = ()) -> pin.Model:
-    """Parse a URDF or MJCF file into a Pinocchio model, locking some joints at 0.
-
-    Args:
-        source: A ``.urdf`` or ``.xml`` (MJCF) file.
-        locked_joints: Joint names to remove with `pin.buildReducedModel`, locked
-            at the neutral configuration (0 for revolute and prismatic joints).
-
-    Raises:
-        ModelError: The file type is unknown or a locked joint does not exist.
-    """
-    import pinocchio as pin
-
-    if source.suffix == ".urdf":
-        model = pin.buildModelFromUrdf(str(source))
-    elif source.suffix == ".xml":
-        model = pin.buildModelFromMJCF(str(source))
-    else:
-        raise ModelError(f"{source}: expected a .urdf or an MJCF .xml file")
-    if not locked_joints:
-        return model
-    missing = [name for name in locked_joints if not model.existJointName(name)]
-    if missing:
-        raise ModelError(f"{source}: no joints {missing} to lock")
-    ids = [model.getJointId(name) for name in locked_joints]
-    return pin.buildReducedModel(model, ids, pin.neutral(model))
+        return mujoco_spec(self)
 
 
 def _frozen_vector(values: object, size: int, name: str) -> np.ndarray:

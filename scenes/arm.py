@@ -16,6 +16,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from rrc.models.build import tcp_placement
 from rrc.models.robot import Robot
 
 ARMATURE = 0.1  # rotor inertia added to every arm joint [kg m^2]
@@ -30,7 +31,9 @@ def arm_spec(robot: Robot) -> mujoco.MjSpec:
     Actuators are named after their joints, in `robot.joint_names` order. The
     link pairs of ``robot.disabled_collisions`` are excluded from collision
     (the SRDF collision matrix: the same self-collisions MoveIt ignores); this
-    also skips their narrow phase, about 40 % of a panda step.
+    also skips their narrow phase, about 40 % of a panda step. So are the first
+    moving links against the static base (`base_adjacent_pairs`) and the pairs
+    touching at home (`touching_at`).
 
     Args:
         robot: The robot to prepare.
@@ -41,13 +44,19 @@ def arm_spec(robot: Robot) -> mujoco.MjSpec:
             body.gravcomp = 1.0
     for joint in spec.joints:
         joint.armature = ARMATURE
-    spec.body(robot.tcp_frame).add_site(
-        name=TCP_SITE, size=[0.01, 0.01, 0.01], rgba=[1.0, 0.5, 0.0, 0.6], group=1
-    )
+    body, pos, quat = tcp_placement(spec, robot.tcp_frame)
+    body.add_site(name=TCP_SITE, pos=pos, quat=quat, size=[0.01, 0.01, 0.01],
+                  rgba=[1.0, 0.5, 0.0, 0.6], group=1)
     bodies = {body.name for body in spec.bodies}
+    excluded = set()
     for link1, link2 in robot.disabled_collisions:
-        if link1 in bodies and link2 in bodies:
+        if link1 in bodies and link2 in bodies and frozenset((link1, link2)) not in excluded:
             spec.add_exclude(bodyname1=link1, bodyname2=link2)
+            excluded.add(frozenset((link1, link2)))
+    for link1, link2 in [*base_adjacent_pairs(spec), *touching_at(spec, robot)]:
+        if frozenset((link1, link2)) not in excluded:
+            spec.add_exclude(bodyname1=link1, bodyname2=link2)
+            excluded.add(frozenset((link1, link2)))
     kp, kv = servo_gains(spec, robot.home)
     for i, name in enumerate(robot.joint_names):
         actuator = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
@@ -55,6 +64,51 @@ def arm_spec(robot: Robot) -> mujoco.MjSpec:
         actuator.actlimited = mujoco.mjtLimited.mjLIMITED_TRUE
         actuator.actrange = [robot.lower[i], robot.upper[i]]
     return spec
+
+
+def base_adjacent_pairs(spec: mujoco.MjSpec) -> list[tuple[str, str]]:
+    """(moving body, base body) pairs MuJoCo's parent filter misses.
+
+    MuJoCo never collides a body with its parent, unless the parent is welded to the
+    world: the robot's static base bodies then collide with the first moving link
+    (the so100's base and shoulder overlap by 3 cm at home). Every SRDF disables
+    such adjacent pairs; here they are excluded for every robot, SRDF or not.
+    Returns the pairs of each body with a joint and the static bodies above it.
+    """
+    pairs = []
+    for body in spec.bodies:
+        if body is spec.worldbody or not body.joints:
+            continue
+        parent = body.parent
+        while parent is not None and parent is not spec.worldbody and not parent.joints:
+            if parent.geoms:
+                pairs.append((body.name, parent.name))
+            parent = parent.parent
+        # `parent` is now the world (the base was static) or a moving body (MuJoCo filters)
+        if parent is not None and parent is not spec.worldbody:
+            pairs = [p for p in pairs if p[0] != body.name]
+    return pairs
+
+
+def touching_at(spec: mujoco.MjSpec, robot: Robot) -> list[tuple[str, str]]:
+    """Body pairs of the robot alone that touch at home (after the excludes so far).
+
+    MoveIt's setup assistant disables such pairs ("Default": in collision at the
+    default pose): they overlap by design, like tiago's torso lift link inside its
+    fixed column, and would jam the joint. None for panda, UR5 or planar2.
+    """
+    model = spec.copy().compile()
+    data = mujoco.MjData(model)
+    for name, value in zip(robot.joint_names, robot.home, strict=True):
+        data.qpos[model.jnt_qposadr[model.joint(name).id]] = value
+    mujoco.mj_forward(model, data)
+    pairs = []
+    for contact in data.contact[:data.ncon]:
+        b1, b2 = (int(model.geom_bodyid[g]) for g in contact.geom)
+        pair = (model.body(b1).name, model.body(b2).name)
+        if b1 != b2 and pair not in pairs and pair[::-1] not in pairs:
+            pairs.append(pair)
+    return pairs
 
 
 def servo_gains(spec: mujoco.MjSpec, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 
 from rrc.common.errors import InvalidInput
+from rrc.models import dimensions
 from rrc.models.robot import Robot
 from rrc.scenes.arm import arm_spec
 from rrc.scenes.obstacles import SceneObstacle, add_obstacles
@@ -37,9 +38,10 @@ def control_substeps(control_dt: float, field: str = "control_dt") -> int:
                                   f"{TIMESTEP} s (got {control_dt})")
     return round(ratio)
 
-TABLE_CENTER = (0.6, 0.0, 0.05)  # [m]; the top is at z = 0.1 m, clear of the arms at home
-TABLE_HALF_SIZE = (0.25, 0.4, 0.05)  # [m]
-PLANAR_FLOOR_Z = -0.1  # a planar arm lies in z = 0; its floor sits below its links [m]
+# Sizes come from the arm's own model (`rrc.models.dimensions`): the table and the camera
+# are the panda/UR5 layout (table centre (0.6, 0, 0.05), half sizes (0.25, 0.4, 0.05),
+# top at 0.1 m) scaled by reach / 0.95 m; a planar arm's floor sits 0.06 m below its
+# lowest geometry (planar2: z = -0.1 m).
 
 
 def build_scene(robot: Robot, *, table: bool | None = None,
@@ -68,7 +70,7 @@ def build_scene(robot: Robot, *, table: bool | None = None,
     scene.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
 
     world = scene.worldbody
-    floor_z = PLANAR_FLOOR_Z if robot.planar else 0.0
+    floor_z = dimensions.floor_z(robot)
     world.add_geom(
         name="floor",
         type=mujoco.mjtGeom.mjGEOM_PLANE,
@@ -84,10 +86,11 @@ def build_scene(robot: Robot, *, table: bool | None = None,
     )
     _add_camera(world, robot)
     if table:
-        world.add_body(name=TABLE, pos=list(TABLE_CENTER)).add_geom(
+        center, half_size = dimensions.table_box(robot)
+        world.add_body(name=TABLE, pos=list(center)).add_geom(
             name=TABLE,
             type=mujoco.mjtGeom.mjGEOM_BOX,
-            size=list(TABLE_HALF_SIZE),
+            size=list(half_size),
             rgba=[0.55, 0.4, 0.25, 1.0],
         )
     _add_target(world, robot.demo_target)
@@ -117,9 +120,11 @@ def _add_target(world: mujoco.MjsBody, position: np.ndarray) -> None:
 
 
 def _add_camera(world: mujoco.MjsBody, robot: Robot) -> None:
-    """A fixed camera ``overview`` looking at the arm's workspace from the front right."""
-    look_at = np.array([0.0, 0.0, 0.0] if robot.planar else [0.3, 0.0, 0.3])  # [m]
-    eye = look_at + (np.array([1.0, -2.0, 3.0]) if robot.planar else np.array([1.3, -1.3, 0.8]))
+    """A fixed camera ``overview`` looking at the arm's workspace from the front right.
+
+    Placed by `rrc.models.dimensions.camera` (scaled with the arm's reach).
+    """
+    eye, look_at = dimensions.camera(robot)
     forward = (look_at - eye) / np.linalg.norm(look_at - eye)
     right = np.cross(forward, [0.0, 0.0, 1.0])
     right /= np.linalg.norm(right)

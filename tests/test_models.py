@@ -9,6 +9,7 @@ import pytest
 
 from rrc.common.errors import InvalidInput, ModelError, UnknownName
 from rrc.models import ROBOT_NAMES, Kinematics, Robot, example_robot_data, load_robot
+from rrc.models.dimensions import dimensions, table_top
 from rrc.scenes import Simulation
 
 N_RANDOM = 50
@@ -43,8 +44,8 @@ def random_configurations(robot: Robot, count: int, seed: int) -> np.ndarray:
 def test_unknown_robot_lists_the_names():
     with pytest.raises(UnknownName) as caught:
         load_robot("kuka")
-    assert caught.value.allowed == ROBOT_NAMES
-    for name in ROBOT_NAMES:
+    assert caught.value.allowed[:len(ROBOT_NAMES)] == ROBOT_NAMES
+    for name in (*ROBOT_NAMES, ".toml robot file", ".urdf/.xml file with its TCP"):
         assert name in str(caught.value)
     assert str(caught.value).startswith("robot:")
 
@@ -166,7 +167,8 @@ def test_demo_target_is_reachable_and_non_trivial(robot, kinematics):
     """Damped least squares on the position alone, from home, inside the limits."""
     q = robot.home.copy()
     start, _ = kinematics.tcp_pose(q)
-    assert np.linalg.norm(robot.demo_target - start) > 0.2
+    # 0.2 m for the arms of ~1 m reach; a small arm (so100, 0.4 m) a third of its reach.
+    assert np.linalg.norm(robot.demo_target - start) > min(0.2, 0.3 * dimensions(robot).reach)
     rows = slice(0, 2) if robot.planar else slice(0, 3)
     for _ in range(200):
         position, _, jacobian = kinematics.update(q)
@@ -178,7 +180,7 @@ def test_demo_target_is_reachable_and_non_trivial(robot, kinematics):
         q = np.clip(q + step, robot.lower, robot.upper)
     assert np.linalg.norm(error) < 1e-9
     if not robot.planar:
-        assert robot.demo_target[2] > 0.2  # above the table top (0.1 m)
+        assert robot.demo_target[2] > 2 * table_top(robot)  # above the table (0.1 m for panda)
 
 
 # --- one source, two models -------------------------------------------------------------

@@ -155,7 +155,9 @@ def test_no_path_is_named_and_runs_nothing():
     robot, start, target, obstacles = _task("ur5_wall")
     planned = run_planned_reach(robot, target, start, obstacles, "visibility")
     assert planned.run is None and not planned.reached
-    assert planned.plan.reason == NoPathReason.DIFFERENT_ISLANDS
+    # The UR5's derived plane clearance (0.19 m: its wrist_1 link sits 0.155 m from the tool
+    # axis) puts the home TCP, 0.17 m from the wall, inside the inflated footprint.
+    assert planned.plan.reason == NoPathReason.START_IN_COLLISION
     robot, start, _, obstacles = _task("panda_wall")
     inside = Target(np.array([0.45, 0.17, 0.3]))  # the wall's centre
     for planner in ("visibility", "vcd", "prm"):
@@ -216,7 +218,7 @@ def test_cli_no_path_exits_1_with_the_reason(tmp_path, capsys):
     assert code == 1
     result = json.loads(out.read_text())
     assert not result["success"] and result["end_reason"] == "no_path"
-    assert result["plan_reason"] == "start and goal in different free-space islands"
+    assert result["plan_reason"] == "start in collision"  # see test_no_path_is_named...
     assert "no path" in capsys.readouterr().out
 
 

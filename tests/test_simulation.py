@@ -7,6 +7,7 @@ from rrc.common.errors import InvalidInput, NonFiniteInput
 from rrc.models import ROBOT_NAMES, Kinematics, Robot, load_robot
 from rrc.scenes import Simulation
 from rrc.scenes.arm import SERVO_BANDWIDTH, SERVO_DAMPING_RATIO
+from rrc.scenes.scene import PREFIX
 from rrc.scenes.simulation import _selector
 
 COMMAND = 0.5  # [rad/s]
@@ -83,7 +84,13 @@ def test_tracks_a_constant_joint_velocity_on_every_joint(robot, simulation):
         np.testing.assert_allclose(velocities[settled:], COMMAND, rtol=0.05)
         advance = simulation.q[joint] - robot.home[joint]
         assert advance == pytest.approx(COMMAND * DURATION, abs=0.015)
-        assert advance == pytest.approx(COMMAND * DURATION - lag, abs=1e-3)
+        # The source's joint damping and friction (z1: 1 N m s/rad, 1 N m) lag the servo
+        # by (damping v + friction) / kp more.
+        model = simulation.model
+        dof = model.jnt_dofadr[model.joint(PREFIX + robot.joint_names[joint]).id]
+        kp = model.actuator_gainprm[model.actuator(PREFIX + robot.joint_names[joint]).id, 0]
+        passive = (model.dof_damping[dof] * COMMAND + model.dof_frictionloss[dof]) / kp
+        assert advance == pytest.approx(COMMAND * DURATION - lag - passive, abs=1e-3)
         others = np.delete(simulation.q - robot.home, joint)
         assert np.abs(others).max() < 1e-3
         assert all(w.number == 0 for w in simulation.data.warning)

@@ -94,6 +94,25 @@ class TaskFileError(DataFileError):
         super().__init__(path, None if task is None else f"reach {task!r}", field, message)
 
 
+class RobotFileError(DataFileError):
+    """A robot file (TOML), or a bare URDF/MJCF given as a robot, is bad input.
+
+    The message names the file and the key, on one line (a parser's multi-line
+    message is joined): ``arm.toml: tcp: no frame 'tool9' in arm.urdf; closest:
+    tool0, tool_link``. A source that does not parse, a mesh that is missing, a
+    cap that is missing or not positive are all this error.
+
+    Args:
+        path: The robot file (or the bare URDF/MJCF), as the user named it.
+        section: Always None (a robot file has no sections); there for `Fields`.
+        field: The offending key (``source``, ``tcp``, ``velocity_caps.joint3``...).
+        message: What is wrong and what is allowed.
+    """
+
+    def __init__(self, path: str, section: str | None, field: str, message: str):
+        super().__init__(path, section, field, " ".join(str(message).split()))
+
+
 class RunInterrupted(KeyboardInterrupt):
     """Ctrl-C stopped a batch of reaches (a suite) before its end, or while it was reported.
 

@@ -15,10 +15,10 @@ What each planner guarantees:
   height (planar2: its own plane z = 0): the shortest path among the obstacles'
   footprints, or the path through the cells of a vertical cell decomposition.
   The footprints of the obstacles that reach into the plane (top above
-  ``plane - PLANE_BAND_BELOW``) are inflated by the robot's ``PLANE_CLEARANCE``,
+  ``plane - PLANE_BAND_BELOW``) are inflated by the robot's plane clearance,
   the radius of the tool and wrist around the TCP axis plus a margin, so the
   TCP's tool clears them; a disc around the base and the outside of a reach
-  circle are kept out too (``PLANE_REACH``). Nothing is guaranteed for the links
+  circle are kept out too (`models.dimensions.plane_reach`). Nothing is guaranteed for the links
   above or behind the tool: these planners suit obstacles that sit below the arm's
   links (only the tool dips into their height), or planar2 tasks whose
   obstacles lie outside the disc its links sweep. A spatial arm first moves
@@ -63,6 +63,7 @@ from rrc.law.solution import Solution
 from rrc.law.task import Target
 from rrc.loop.closed_loop import ReachRun, ReachSettings, ReachTrace, run_reach
 from rrc.models import Kinematics, Robot
+from rrc.models.dimensions import dimensions, plane_clearance, plane_reach
 from rrc.planners.path import NoPathReason, PlanResult
 from rrc.planners.prm import CLEARANCE, CollisionChecker, PrmResult, PrmSettings, Roadmap
 from rrc.planners.vertical_cell_decomposition import plan_vcd
@@ -93,16 +94,17 @@ PRM_WAYPOINT_STEP = 0.1
 PRM_MIN_SIGMA = 0.02
 #: ``reason`` of a plan whose target no inverse-kinematics solve reached.
 GOAL_UNREACHABLE = "goal unreachable (no inverse-kinematics solution)"
-#: Footprint inflation for the plane planners [m]: the radius of the tool and wrist
-#: around the TCP axis (planar2: its capsule radius, 0.04 m; panda: the hand,
-#: 0.104 m half-width; ur5: the wrist links, ~0.12 m) plus 0.03 m.
-PLANE_CLEARANCE = {"planar2": 0.07, "panda": 0.14, "ur5": 0.15}
+# Footprint inflation for the plane planners [m]: `models.dimensions.plane_clearance`, the
+# radius of the tool and wrist around the tool axis (measured on the arm's geometry:
+# planar2 its capsule, 0.04 m; panda the hand, 0.104 m; ur5 the wrist links, 0.155 m)
+# plus 0.03 m, rounded up to 1 cm: 0.07, 0.14, 0.19 m.
 #: Obstacles whose top is above ``plane - PLANE_BAND_BELOW`` reach into the plane [m]
 #: (the panda's fingertips are 0.01 m below its TCP; planar2's capsules 0.04 m).
 PLANE_BAND_BELOW = 0.05
-#: Keep-out radii around the base axis in the plane [m]: inside ``inner`` and
-#: outside ``outer`` the TCP is not sent (base and links / beyond a comfortable reach).
-PLANE_REACH = {"planar2": (0.3, 1.95), "panda": (0.2, 0.8), "ur5": (0.2, 0.8)}
+# Keep-out radii around the base axis in the plane [m]: inside ``inner`` and outside
+# ``outer`` the TCP is not sent (base and links / beyond a comfortable reach):
+# `models.dimensions.plane_reach`, from the base radius, the smallest reach and the
+# reach less the clearance, to 5 cm: planar2 (0.3, 1.95), panda (0.3, 0.8), ur5 (0.3, 0.75).
 #: Plane-path waypoints closer than this to the previous one are dropped [m].
 MIN_WAYPOINT_SPACING = 1e-3
 #: Margin around start, goal and footprints that the plane world's box adds [m].
@@ -212,8 +214,9 @@ def plan_reach(robot: Robot, target: Target, start: ArrayLike | None = None,
             the target; the straight-line reach).
         table: Passed to the scene (None: the robot's default).
         prm_settings: PRM settings (``prm`` only).
-        clearance: Obstacle inflation [m]; default ``PLANE_CLEARANCE`` of the robot
-            for the plane planners, ``rrc.planners.prm.CLEARANCE`` for PRM.
+        clearance: Obstacle inflation [m]; default the robot's
+            `rrc.models.dimensions.plane_clearance` for the plane planners,
+            ``rrc.planners.prm.CLEARANCE`` for PRM.
         mask: Task mask of the final waypoint; default from the robot and target.
 
     Returns:
@@ -240,7 +243,7 @@ def plan_reach(robot: Robot, target: Target, start: ArrayLike | None = None,
         return _plan_prm(robot, kinematics, target, start_q, start_tcp, obstacles, table,
                          prm_settings, CLEARANCE if clearance is None else clearance, mask)
     return _plan_plane(robot, target, start_tcp, obstacles, planner,
-                       PLANE_CLEARANCE[robot.name] if clearance is None else clearance)
+                       plane_clearance(robot) if clearance is None else clearance)
 
 
 def run_plan(plan: ReachPlan, robot: Robot, start: ArrayLike | None = None,
@@ -535,7 +538,7 @@ def plane_world(robot: Robot, obstacles: Sequence[SceneObstacle], plane_z: float
     ``plane_z - PLANE_BAND_BELOW``; for a planar arm also bottom below
     ``plane_z + PLANE_BAND_BELOW``, while a spatial arm's links rise above its tool),
     inflated by ``clearance`` [m] (mitred corners), plus the keep-out regions of
-    ``PLANE_REACH`` (a disc around the base axis and the outside of the reach
+    `models.dimensions.plane_reach` (a disc around the base axis and the outside of the reach
     circle), in a box holding ``points`` (x, y [m]) and the footprints with
     ``PLANE_MARGIN`` around them.
     """
@@ -550,11 +553,12 @@ def plane_world(robot: Robot, obstacles: Sequence[SceneObstacle], plane_z: float
     xy = np.array([p[:2] for p in points])
     boxes = [shapely_box(*xy.min(axis=0), *xy.max(axis=0))] + inflated
     xmin, ymin, xmax, ymax = shapely.unary_union(boxes).bounds
-    inner, outer = PLANE_REACH[robot.name]
+    inner, outer = plane_reach(robot)
     box = shapely_box(xmin - PLANE_MARGIN, ymin - PLANE_MARGIN, xmax + PLANE_MARGIN,
                       ymax + PLANE_MARGIN)
-    keep_out = [Point(0.0, 0.0).buffer(inner, quad_segs=4),
-                box.difference(Point(0.0, 0.0).buffer(outer, quad_segs=16))]
+    axis = Point(*dimensions(robot).base_origin[:2])  # the first joint's vertical line
+    keep_out = [axis.buffer(inner, quad_segs=4),
+                box.difference(axis.buffer(outer, quad_segs=16))]
     parts = []
     for region in [*inflated, *keep_out]:
         clipped = region.intersection(box)
