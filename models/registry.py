@@ -25,16 +25,13 @@ def robot_file_path(name: str) -> Path:
     return ROBOTS_DIR / f"{name}{ROBOT_FILE_SUFFIX}"
 
 
-def load_robot(name: str | Path, tcp: str | None = None, *, tcp_key: str = "tcp",
-               base: Path | None = None) -> Robot:
+def load_robot(name: str | Path, tcp: str | None = None, *, tcp_key: str = "tcp") -> Robot:
     """The robot `name` names (one shared, read-only instance per name or file).
 
     Args:
         name: One of `ROBOT_NAMES`, a robot file (``.toml``), or a URDF/MJCF path.
         tcp: The TCP frame, for a URDF/MJCF path only.
         tcp_key: How `tcp` is named in errors (``--tcp`` on the command line).
-        base: The folder a relative path is taken from (a task file's); default the
-            current folder.
 
     Raises:
         UnknownName: `name` is neither a built-in nor a file name.
@@ -54,8 +51,6 @@ def load_robot(name: str | Path, tcp: str | None = None, *, tcp_key: str = "tcp"
         raise UnknownName("robot", label, (*ROBOT_NAMES, "a .toml robot file",
                                            "a .urdf/.xml file with its TCP"))
     path = Path(label).expanduser()
-    if base is not None and not path.is_absolute():
-        path = base / path
     if path.suffix.lower() == ROBOT_FILE_SUFFIX:
         if tcp is not None:
             raise RobotFileError(label, None, tcp_key,

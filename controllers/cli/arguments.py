@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from rrc.common.errors import InvalidInput
 
@@ -41,3 +41,24 @@ def floats(field: str, values: Sequence[str] | None) -> np.ndarray | None:
     if not np.all(np.isfinite(array)):
         raise InvalidInput(field, "must be finite numbers (got NaN or inf)")
     return array
+
+
+def add_robot_arguments(parser: argparse.ArgumentParser, required: bool = True) -> None:
+    """``--robot`` (a built-in name, a robot file or a URDF/MJCF file) and ``--tcp``."""
+    from rrc.models.names import ROBOT_HELP
+
+    parser.add_argument("--robot", required=required, help=ROBOT_HELP)
+    parser.add_argument("--tcp", metavar="FRAME", help="with a URDF/MJCF --robot: its TCP "
+                        "frame (a link, a frame, an MJCF body or site)")
+
+
+def robot_from(args: argparse.Namespace) -> Any:
+    """The robot ``--robot`` and ``--tcp`` name (`rrc.models.load_robot`).
+
+    Raises:
+        InvalidInput: Unknown name, a bad robot file (one line naming it and its key),
+            ``--tcp`` missing for a URDF/MJCF or given for a built-in or robot file.
+    """
+    from rrc.models import load_robot
+
+    return load_robot(args.robot, args.tcp, tcp_key="--tcp")

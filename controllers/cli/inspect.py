@@ -1,25 +1,38 @@
-"""``rrc inspect``: the SVD of the TCP Jacobian at a configuration."""
+"""``rrc inspect``: a robot as loaded, the Jacobian SVD at a configuration, its singularities."""
 
 from __future__ import annotations
 
 import argparse
+import time
 from typing import Any
 
-from rrc.cli.arguments import floats
+from rrc.cli.arguments import add_robot_arguments, floats, robot_from
 from rrc.common.errors import InvalidInput
+
+#: Most starts ``--singularities`` takes (each is one bounded minimisation).
+MAX_STARTS = 10_000
 
 
 def add_parser(commands: Any) -> None:
     """Register ``rrc inspect`` on the ``rrc`` subcommands."""
     from rrc.law.names import TASK_ROWS
-    from rrc.models import ROBOT_NAMES
 
-    inspect = commands.add_parser("inspect", help="print the Jacobian SVD at a configuration")
-    inspect.add_argument("--robot", required=True, help=f"one of {', '.join(ROBOT_NAMES)}")
-    inspect.add_argument("--q", nargs="+", required=True, metavar="Q",
-                         help="joint positions [rad]")
-    inspect.add_argument("--task", choices=tuple(TASK_ROWS), help="task rows (default: "
-                         "planar_xy for planar arms, pose otherwise)")
+    inspect = commands.add_parser(
+        "inspect", help="print a robot as loaded, the Jacobian SVD at a configuration "
+                        "(--q), or the singular configurations found (--singularities)")
+    add_robot_arguments(inspect)
+    what = inspect.add_mutually_exclusive_group()
+    what.add_argument("--q", nargs="+", metavar="Q", help="joint positions [rad]: print the "
+                      "TCP pose and the Jacobian's SVD there")
+    what.add_argument("--singularities", action="store_true", help="search the joint space "
+                      "for singular configurations (seeded multi-start minimisation of the "
+                      "smallest singular value, clustered) and print each")
+    inspect.add_argument("--task", "--mask", dest="task", choices=tuple(TASK_ROWS),
+                         help="task rows (default: planar_xy for planar arms, pose otherwise)")
+    inspect.add_argument("--starts", type=int, default=32, help="--singularities: seeded "
+                         "starting configurations (default 32)")
+    inspect.add_argument("--seed", type=int, default=0,
+                         help="--singularities: seed of the starts (default 0)")
     inspect.add_argument("--eps", type=float, default=1e-9,
                          help="singular values below this span the null space")
     inspect.set_defaults(run=run)
@@ -27,21 +40,28 @@ def add_parser(commands: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``rrc inspect``; returns the exit code."""
+    robot = robot_from(args)
+    mask = args.task or ("planar_xy" if robot.planar else "pose")
+    if args.singularities:
+        return _singularities(robot, mask, args.starts, args.seed)
+    if args.q is None:
+        return _describe(robot, mask)
+    return _svd(robot, floats("--q", args.q), mask, args.eps)
+
+
+def _svd(robot: Any, q: Any, mask: str, eps: float) -> int:
     from rrc.law.names import TASK_ROWS
     from rrc.law.svd import condition_number, jacobian_svd, manipulability, null_space_basis
-    from rrc.models import Kinematics, load_robot
+    from rrc.models import Kinematics
 
-    robot = load_robot(args.robot)
-    q = floats("--q", args.q)
     if q.shape != (robot.nq,):
         raise InvalidInput("--q", f"needs {robot.nq} joint positions [rad] for {robot.name} "
                                   f"(got {q.size})")
-    mask = args.task or ("planar_xy" if robot.planar else "pose")
     kinematics = Kinematics(robot)
     position, rotation, jacobian_full = kinematics.update(q)
     jacobian = jacobian_full[list(TASK_ROWS[mask])]
     svd = jacobian_svd(jacobian)
-    null = null_space_basis(svd, args.eps)
+    null = null_space_basis(svd, eps)
     import numpy as np
 
     with np.printoptions(precision=6, suppress=True, linewidth=120):
@@ -56,5 +76,73 @@ def run(args: argparse.Namespace) -> int:
         print(f"V^T =\n{svd.Vt}")
         print(f"manipulability = {manipulability(svd.sigma):.6g}")
         print(f"condition number = {condition_number(svd.sigma):.6g}")
-        print(f"null-space basis (columns, sigma < {args.eps:g}) =\n{null}")
+        print(f"null-space basis (columns, sigma < {eps:g}) =\n{null}")
+    return 0
+
+
+def _home_sigma(robot: Any, mask: str) -> float:
+    from rrc.models import Kinematics
+    from rrc.models.singularities import MASK_ROWS, sigma_values
+
+    rows = MASK_ROWS[mask]
+    return float(sigma_values(Kinematics(robot), robot.home, rows)[min(len(rows), robot.nq) - 1])
+
+
+def _describe(robot: Any, mask: str) -> int:
+    """The robot as loaded: source, joints, caps, home, named configurations, sizes."""
+    from rrc.models.dimensions import dimensions, plane_clearance, plane_reach, table_box
+
+    def numbers(values: Any) -> str:
+        return "[" + ", ".join(f"{x:.4g}" for x in values) + "]"
+
+    print(f"robot {robot.name}: {robot.source}" + (f" (robot file {robot.robot_file})"
+                                                    if robot.robot_file else ""))
+    print(f"  TCP frame {robot.tcp_frame}; {robot.nq} joints"
+          + (", planar (x, y only)" if robot.planar else ""))
+    for i, name in enumerate(robot.joint_names):
+        unit = "m" if robot.joint_kinds[i] == "prismatic" else "rad"
+        print(f"  {i + 1}. {name} ({robot.joint_kinds[i]}): [{robot.lower[i]:.4g}, "
+              f"{robot.upper[i]:.4g}] {unit}, caps {robot.velocity_caps[i]:.4g} {unit}/s, "
+              f"{robot.acceleration_caps[i]:.4g} {unit}/s^2")
+    if robot.locked_joints:
+        print("  locked: " + ", ".join(f"{k} = {v:.4g}" for k, v in robot.locked_values.items()))
+    for label, q in robot.named_configurations.items():
+        print(f"  {label}: {numbers(q)}")
+    print(f"  sigma_min at home ({mask}): {_home_sigma(robot, mask):.4g}")
+    size = dimensions(robot)
+    inner, outer = plane_reach(robot)
+    print(f"  reach {size.reach:.3g} m, tool radius {size.tool_radius:.3f} m, base radius "
+          f"{size.base_radius:.3f} m; demo target {numbers(robot.demo_target)} m")
+    if not robot.planar:
+        center, half = table_box(robot)
+        print(f"  table centre {numbers(center)}, half sizes {numbers(half)} m")
+    print(f"  plane planners: clearance {plane_clearance(robot):.2f} m, ring "
+          f"[{inner:.2f}, {outer:.2f}] m")
+    return 0
+
+
+def _singularities(robot: Any, mask: str, starts: int, seed: int) -> int:
+    from rrc.models.singularities import find_singularities
+
+    if not 1 <= starts <= MAX_STARTS:
+        raise InvalidInput("--starts", f"must be 1 to {MAX_STARTS} (got {starts})")
+    began = time.perf_counter()
+    found = find_singularities(robot, mask, starts=starts, seed=seed)
+    elapsed = time.perf_counter() - began
+    hits = sum(s.hits for s in found)
+    print(f"robot {robot.name}, TCP frame {robot.tcp_frame}, task rows {mask}: "
+          f"sigma_min at home {_home_sigma(robot, mask):.4g}")
+    print(f"{starts} starts (seed {seed}), {hits} ended singular (sigma_min < 1e-6): "
+          f"{len(found)} distinct configurations in "
+          f"{len({s.family for s in found})} families, {elapsed:.1f} s")
+    family = None
+    for singularity in found:
+        if singularity.family != family:
+            family = singularity.family
+            members = [s for s in found if s.family == family]
+            joints = sorted({j for s in members for j in s.joints},
+                            key=robot.joint_names.index)
+            print(f"family {family}: {len(members)} configurations, "
+                  f"{sum(s.hits for s in members)} hits; joints {', '.join(joints)}")
+        print(f"  {singularity.describe()}")
     return 0

@@ -7,7 +7,13 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from rrc.cli.arguments import EXIT_NOT_REACHED, EXIT_REACHED, floats
+from rrc.cli.arguments import (
+    EXIT_NOT_REACHED,
+    EXIT_REACHED,
+    add_robot_arguments,
+    floats,
+    robot_from,
+)
 from rrc.common.errors import InvalidInput
 from rrc.common.files import output_file, write_json_atomic
 
@@ -19,10 +25,9 @@ def add_parser(commands: Any) -> None:
     """Register ``rrc reach`` on the ``rrc`` subcommands."""
     from rrc.control.names import CONTROLLER_NAMES
     from rrc.law.names import POLICY_NAMES
-    from rrc.models import ROBOT_NAMES
 
     reach = commands.add_parser("reach", help="run one headless reach in MuJoCo")
-    reach.add_argument("--robot", required=True, help=f"one of {', '.join(ROBOT_NAMES)}")
+    add_robot_arguments(reach)
     reach.add_argument("--target", nargs="+", metavar="X", help="TCP target x y z [m], world "
                        "frame (planar2: x y); default: the robot's demo target")
     reach.add_argument("--rpy", nargs="+", metavar="A", help="target roll pitch yaw [rad]; "
@@ -70,9 +75,8 @@ def run(args: argparse.Namespace) -> int:
     from rrc.law.task import Target, task_mask
     from rrc.loop.closed_loop import ReachSettings, run_reach
     from rrc.loop.metrics import summarize
-    from rrc.models import load_robot
 
-    robot = load_robot(args.robot)
+    robot = robot_from(args)
     if args.start is not None and args.start_name is not None:
         raise InvalidInput("--start-name", "give --start or --start-name, not both")
     task = None  # an obstacle file's own [task]: its target and start, unless given here

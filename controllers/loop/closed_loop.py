@@ -210,9 +210,13 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
     robot = controller.robot
     settings = settings or ReachSettings()
     dt = controller.params.dt
-    if simulation is not None and simulation.robot.name != robot.name:
-        raise InvalidInput("simulation", f"simulates {simulation.robot.name}; the controller "
-                                         f"drives {robot.name}")
+    if simulation is not None and simulation.robot is not robot:  # one object per robot
+        simulated, driven = simulation.robot.name, robot.name
+        if simulated == driven:  # two robots of one name (robot files in two folders)
+            simulated = f"{simulated} of {simulation.robot.robot_file or simulation.robot.source}"
+            driven = f"{driven} of {robot.robot_file or robot.source}"
+        raise InvalidInput("simulation", f"simulates {simulated}; the controller drives "
+                                         f"{driven}")
     if simulation is not None and abs(simulation.control_dt - dt) > 1e-12:
         raise InvalidInput("simulation", f"steps {simulation.control_dt:g} s per control step; "
                                          f"the controller's dt is {dt:g} s")

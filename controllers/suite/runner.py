@@ -96,11 +96,10 @@ def _run_checked(job: Job
     from rrc.control.factory import make_controller
     from rrc.loop.closed_loop import run_reach
     from rrc.loop.metrics import accel_ratios, speed_ratios, summarize
-    from rrc.models import load_robot
     from rrc.suite.gate import check_bounds
 
     suite, reach = job.suite, job.reach
-    robot = load_robot(suite.robot)
+    robot = suite.load_robot()
     controller = make_controller(suite.controller, robot, reach.mask,
                                  **params_arrays(suite.params))
     start = np.array(reach.start)
@@ -179,14 +178,16 @@ def _target(robot: Any, reach: ReachSpec, start: np.ndarray) -> Any:
 
 # One simulation and one kinematics per robot and process, reused across reaches
 # (run_reach resets the simulation; compiling a scene costs more than a short reach).
-_SIMULATIONS: dict[tuple[str, float], Any] = {}
-_KINEMATICS: dict[str, Any] = {}
+# Keyed by the Robot object itself (load_robot shares one per name or file): two robot
+# files may give their robots one name.
+_SIMULATIONS: dict[tuple[Any, float], Any] = {}
+_KINEMATICS: dict[Any, Any] = {}
 
 
 def _simulation(robot: Any, dt: float) -> Any:
     from rrc.scenes.simulation import Simulation
 
-    key = (robot.name, dt)
+    key = (robot, dt)
     if key not in _SIMULATIONS:
         _SIMULATIONS[key] = Simulation(robot, control_dt=dt)
     return _SIMULATIONS[key]
@@ -195,9 +196,9 @@ def _simulation(robot: Any, dt: float) -> Any:
 def _kinematics(robot: Any) -> Any:
     from rrc.models import Kinematics
 
-    if robot.name not in _KINEMATICS:
-        _KINEMATICS[robot.name] = Kinematics(robot)
-    return _KINEMATICS[robot.name]
+    if robot not in _KINEMATICS:
+        _KINEMATICS[robot] = Kinematics(robot)
+    return _KINEMATICS[robot]
 
 
 def _finite(value: Any) -> Any:

@@ -4,7 +4,9 @@ A suite file names one robot, a start configuration, a controller and its
 parameters, and a list of reaches, each with an expectation::
 
     description = "UR5: wrist, elbow and shoulder singularities"
-    robot = "ur5"
+    robot = "ur5"                 # a built-in name, a robot file (.toml) or a URDF/MJCF file,
+                                  # relative to this file
+    tcp = "tool0"                 # with a URDF/MJCF file only: its TCP frame
     controller = "guarded"        # any make_controller name; `rrc suite --controller` overrides
     start = "home"                # a robot.named_configurations name, or one number a joint [rad]
     obstacles = "../obstacles/ur5_wall.toml"   # optional: an obstacle file (scenes/obstacles.py),
@@ -62,7 +64,7 @@ from typing import Any
 
 import numpy as np
 
-from rrc.common.errors import InvalidInput, TaskFileError
+from rrc.common.errors import InvalidInput, RobotFileError, TaskFileError
 from rrc.common.toml_file import Fields, read_toml, shown
 from rrc.law.params import ControllerParams
 from rrc.law.task import Target
@@ -71,8 +73,8 @@ from rrc.models import Kinematics, Robot, load_robot
 
 EXPECTATIONS = ("reach", "closest", "hold")
 
-FILE_KEYS = ("description", "robot", "controller", "start", "obstacles", "params", "settings",
-             "reach")
+FILE_KEYS = ("description", "robot", "tcp", "controller", "start", "obstacles", "params",
+             "settings", "reach")
 REACH_KEYS = ("name", "note", "target", "rpy", "start", "expect", "duration",
               "position_tolerance", "orientation_tolerance", "settle_time", "stall_time",
               "stall_progress", "residual", "residual_tolerance", "sigma_below",
@@ -135,7 +137,10 @@ class SuiteFile:
         path: The file as the user named it.
         name: Its stem; reaches are keyed ``<name>/<reach name>`` in reports and baselines.
         description: Free text.
-        robot: Robot name.
+        robot: Robot name (the robot's own, for reports).
+        robot_source: What `load_robot` takes: the built-in name, or the robot file's or
+            URDF/MJCF's absolute path.
+        tcp: The TCP frame given with a URDF/MJCF file, else None.
         controller: Controller name (after any command-line override).
         params: ``ControllerParams`` overrides; vectors as tuples.
         reaches: In file order.
@@ -152,6 +157,12 @@ class SuiteFile:
     reaches: tuple[ReachSpec, ...]
     obstacles_file: str | None = None
     obstacles: tuple[Any, ...] = ()
+    robot_source: str = ""
+    tcp: str | None = None
+
+    def load_robot(self) -> Robot:
+        """The suite's robot (shared: the same object for every suite naming it)."""
+        return load_robot(self.robot_source or self.robot, self.tcp)
 
     @property
     def has_obstacles(self) -> bool:
@@ -204,9 +215,11 @@ def load_suite(path: str | Path, controller: str | None = None) -> SuiteFile:
 
 def _suite(where: Fields, data: dict[str, Any], controller_override: str | None) -> SuiteFile:
     where.known_keys(data, FILE_KEYS, "")
-    robot_name = where.string("robot", where.required(data, "robot"))
+    robot_source, tcp = _robot_source(where, data)
     try:
-        robot = load_robot(robot_name)
+        robot = load_robot(robot_source, tcp, tcp_key="tcp")
+    except RobotFileError as error:  # names the robot file and its key: kept whole
+        raise where.error("robot", str(error)) from None
     except InvalidInput as error:
         raise where.wrap(error) from None
     controller = where.string("controller", data.get("controller", "guarded"))
@@ -247,7 +260,27 @@ def _suite(where: Fields, data: dict[str, Any], controller_override: str | None)
     return SuiteFile(path=where.path, name=Path(where.path).stem, description=description,
                      robot=robot.name, controller=controller, params=params,
                      reaches=tuple(reaches), obstacles_file=obstacles_file,
-                     obstacles=obstacles)
+                     obstacles=obstacles, robot_source=robot_source, tcp=tcp)
+
+
+def _robot_source(where: Fields, data: dict[str, Any]) -> tuple[str, str | None]:
+    """The file's ``robot`` as `load_robot` takes it (a path made absolute), and ``tcp``."""
+    from rrc.models.names import MJCF_SUFFIXES, ROBOT_NAMES, URDF_SUFFIXES, is_robot_path
+
+    written = where.string("robot", where.required(data, "robot"))
+    tcp = None if "tcp" not in data else where.string("tcp", data["tcp"])
+    if written in ROBOT_NAMES or not is_robot_path(written):
+        source = written
+    else:
+        source = str((Path(where.path).parent / Path(written).expanduser()).resolve())
+    bare = Path(written).suffix.lower() in (*URDF_SUFFIXES, *MJCF_SUFFIXES)
+    if tcp is not None and not bare:
+        raise where.error("tcp", "only with a URDF or MJCF robot (a built-in or a robot file "
+                                 "names its TCP); leave it out")
+    if tcp is None and bare:
+        raise where.error("tcp", f"required with a URDF or MJCF robot ({shown(written)}): "
+                                 f"the name of its TCP frame")
+    return source, tcp
 
 
 def _obstacles(where: Fields, value: object) -> tuple[str | None, tuple[Any, ...]]:
