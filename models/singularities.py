@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
+from rrc.models.blas import single_threaded
 from rrc.models.kinematics import Kinematics
 from rrc.models.robot import Robot
 
@@ -90,8 +91,9 @@ def sigma_values(kinematics: Kinematics, q: np.ndarray, rows: tuple[int, ...]) -
     return np.linalg.svd(jacobian, compute_uv=False)
 
 
+@single_threaded
 def find_singularities(robot: Robot, mask: str = "pose", *, starts: int = DEFAULT_STARTS,
-                       seed: int = 0) -> list[Singularity]:
+                       seed: int = 0, margin: float = 0.0) -> list[Singularity]:
     """The distinct singular configurations found from `starts` seeded starts.
 
     Args:
@@ -99,6 +101,9 @@ def find_singularities(robot: Robot, mask: str = "pose", *, starts: int = DEFAUL
         mask: ``pose``, ``position`` or ``planar_xy`` (the task rows).
         starts: Number of seeded starting configurations (uniform within the limits).
         seed: Seed of the starts.
+        margin: Search this far inside the limits [rad, m] (at most a quarter of a
+            joint's range): configurations a reach can start from (a start on a limit
+            is pushed back by the simulated limit).
 
     Returns:
         The clusters, most hits first (ties: smaller sigma first).
@@ -114,7 +119,9 @@ def find_singularities(robot: Robot, mask: str = "pose", *, starts: int = DEFAUL
     kinematics = Kinematics(robot)
     k = min(len(rows), robot.nq)
     revolute = np.array([kind != "prismatic" for kind in robot.joint_kinds])
-    bounds = list(zip(robot.lower, robot.upper, strict=True))
+    inset = np.minimum(max(margin, 0.0), (robot.upper - robot.lower) / 4.0)
+    lower, upper = robot.lower + inset, robot.upper - inset
+    bounds = list(zip(lower, upper, strict=True))
 
     def objective(q: np.ndarray) -> float:
         return float(sigma_values(kinematics, q, rows)[k - 1] ** 2)
@@ -122,9 +129,9 @@ def find_singularities(robot: Robot, mask: str = "pose", *, starts: int = DEFAUL
     rng = np.random.default_rng(seed)
     minima = []
     for start in rng.uniform(robot.lower, robot.upper, (starts, robot.nq)):
-        result = minimize(objective, start, method="L-BFGS-B", bounds=bounds,
-                          options={"ftol": 1e-30, "gtol": 1e-14, "maxiter": 400})
-        q = np.clip(result.x, robot.lower, robot.upper)
+        result = minimize(objective, np.clip(start, lower, upper), method="L-BFGS-B",
+                          bounds=bounds, options={"ftol": 1e-30, "gtol": 1e-14, "maxiter": 400})
+        q = np.clip(result.x, lower, upper)
         sigma = math.sqrt(max(objective(q), 0.0))
         if sigma < SINGULAR_SIGMA:
             minima.append((sigma, q))
@@ -211,3 +218,36 @@ def _close(a: np.ndarray, b: np.ndarray, involved: tuple[int, ...], revolute: np
 def _signed(vector: np.ndarray) -> np.ndarray:
     """`vector` with the sign that makes its largest-magnitude entry positive."""
     return vector if vector[np.argmax(np.abs(vector))] >= 0 else -vector
+
+
+
+@single_threaded
+def singular_near(robot: Robot, singularity: Singularity, toward: np.ndarray,
+                  mask: str = "pose", *, margin: float = 0.0) -> tuple[np.ndarray, float]:
+    """`toward` with the joints involved in `singularity` moved back onto its singular set.
+
+    Starts from `toward` (e.g. home) with the involved joints set to the singularity's
+    values, then minimises sigma_k^2 over those joints only (bounded L-BFGS-B, `margin`
+    inside the limits as in `find_singularities`). Returns the configuration and its
+    sigma_k, which is not singular when the set depends on the other joints too.
+    """
+    rows = MASK_ROWS[mask]
+    kinematics = Kinematics(robot)
+    k = min(len(rows), robot.nq)
+    involved = [robot.joint_names.index(name) for name in singularity.joints]
+    inset = np.minimum(max(margin, 0.0), (robot.upper - robot.lower) / 4.0)
+    lower, upper = robot.lower + inset, robot.upper - inset
+    q = np.clip(np.asarray(toward, dtype=float), lower, upper)
+    q[involved] = np.clip(singularity.q[involved], lower[involved], upper[involved])
+
+    def sigma_squared(x: np.ndarray) -> float:
+        full = q.copy()
+        full[involved] = x
+        return float(sigma_values(kinematics, full, rows)[k - 1] ** 2)
+
+    if involved:
+        result = minimize(sigma_squared, q[involved], method="L-BFGS-B",
+                          bounds=list(zip(lower[involved], upper[involved], strict=True)),
+                          options={"ftol": 1e-30, "gtol": 1e-14, "maxiter": 400})
+        q[involved] = np.clip(result.x, lower[involved], upper[involved])
+    return q, float(sigma_values(kinematics, q, rows)[k - 1])
