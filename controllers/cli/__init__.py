@@ -2,8 +2,9 @@
 
 ``rrc reach`` runs one headless reach in MuJoCo (optionally planned around obstacles:
 ``--plan``, ``--obstacles``) and writes its JSON result;
-``rrc inspect`` prints the SVD of the TCP Jacobian at a configuration;
-``rrc suite`` runs reach suites and gates them for CI; ``rrc bench`` measures speed.
+``rrc inspect`` prints a robot, the SVD of its TCP Jacobian at a configuration, or its
+singular configurations; ``rrc suite`` runs reach suites and gates them for CI;
+``rrc gauntlet`` writes a suite for any arm from its model; ``rrc bench`` measures speed.
 Exit codes: 0 reached, 1 not reached, 2 bad input (one line on stderr), 130
 interrupted (Ctrl-C outside a reach's loop, or during a suite; one line on stderr).
 """
@@ -20,13 +21,13 @@ from rrc.common.errors import RrcError
 
 def build_parser() -> Parser:
     """The ``rrc`` argument parser."""
-    from rrc.cli import bench, inspect, reach, suite
+    from rrc.cli import bench, gauntlet, inspect, reach, suite
     from rrc.common.version import __version__
 
     parser = Parser(prog="rrc", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"rrc {__version__}")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
-    for command in (reach, inspect, suite, bench):
+    for command in (reach, inspect, suite, gauntlet, bench):
         command.add_parser(commands)
     return parser
 

@@ -4,7 +4,7 @@
 (`rrc.models.singularities.find_singularities`) and builds reaches of six kinds:
 
 - ``reach``: from home to the TCP pose (or position) of a seeded configuration
-  (``home + 0.6 (uniform - home)``), the line there clear of singularities;
+  (home plus uniform offsets), the line there clear of singularities;
 - ``start``: from a singular configuration to the pose of a nearby one;
 - ``cross``: from ``q_s - a n`` to the pose at ``q_s + a n``, ``n`` the joint direction
   across the singular set (`rrc.models.reachability.crossing_direction`), ``a`` =
@@ -69,14 +69,20 @@ CROSS_OFFSET = 0.3
 APPROACH_FROM = 0.6
 #: ``start``: the goal configuration is the singular one plus uniform offsets this big [rad].
 START_SPREAD = 0.6
-#: ``reach``: the goal is ``home + REACH_SPREAD (uniform - home)``.
-REACH_SPREAD = 0.6
+#: ``reach``: the goal is home plus uniform offsets of up to ``REACH_SPREAD`` of each
+#: joint's half range, at most ``MAX_SPREAD`` [rad or m], clipped to the limits.
+REACH_SPREAD, MAX_SPREAD = 0.6, 1.2
 #: ``outside``: the target's distance from the first joint, in reaches.
 OUTSIDE_FACTOR = 1.3
 #: Timeouts of the reaches [s]: four times the checked path's joint travel at the caps
 #: plus 3 s, within these (a reach ends when it has settled: the timeout costs nothing
 #: when it is met).
 MIN_DURATION, MAX_DURATION = 5.0, 12.0
+#: The shortest timeout of a reach from or past a singularity, or to an unreachable target
+#: (whose closest point is singular) [s]: the guarded law slows there, and a redundant
+#: arm's path may pass closer to the set than the checked line (a panda approach reached
+#: at 9.5 s, passing sigma 0.004 where the line kept 0.024).
+SINGULAR_DURATION = 12.0
 #: Goals' smallest singular value (the reach's mask) at least this: twice the guarded
 #: law's ``sigma_damping``, below which its damping slows the convergence along the thin
 #: direction (rate ``gain sigma^2 / (sigma^2 + damping^2)``: 0.1 /s at sigma 0.006).
@@ -116,6 +122,11 @@ RESIDUAL_FRACTION = 0.02
 #: Seeded starts of the multi-start search for an outside target's closest point (besides
 #: where the descents from home end).
 CLOSEST_STARTS = 6
+#: ``closest``: the stall window [s] (twice the default): an arm swinging through its
+#: stretched singularity at the boundary bounces by up to 10 mm before it settles (the
+#: ur10 at 1.3 reaches: 0.4134, 0.4217, then 0.4116 m), and the expectation holds over the
+#: window before the stall.
+CLOSEST_STALL_TIME = 1.0
 #: Iterations of the task-space pursuit of an outside target (clipped damped least squares).
 PURSUIT_ITERATIONS = 1500
 #: Claim ``sigma_below`` on reaches starting where the masked sigma_min is below 1e-6.
@@ -137,6 +148,7 @@ class GauntletReach:
     duration: float = 4.0
     residual: float | None = None
     residual_tolerance: float | None = None
+    stall_time: float | None = None
     sigma_below: float | None = None
     position_tolerance: float | None = None
     orientation_tolerance: float | None = None
@@ -153,6 +165,7 @@ class Gauntlet:
     singularities: tuple = ()
     reaches: tuple[GauntletReach, ...] = ()
     skipped: dict[str, int] = field(default_factory=dict)
+    home_free: bool = True
 
 
 def default_mask(robot: Robot) -> str:
@@ -195,8 +208,14 @@ def generate_gauntlet(robot: Robot, mask: str | None = None, count: int = DEFAUL
                        CollisionChecker(robot, clearance=CLEARANCE))
     singular = [s for s in found if builder.free(s.q)]
     reaches, skipped = builder.build(count, singular)
+    if not reaches:
+        raise InvalidInput("--robot", f"no reach of {robot.name} passed the checks"
+                                      + ("" if builder.free(robot.home) else
+                                         " (its home configuration touches the table, the "
+                                         "floor or itself: give the robot file a home)"))
     return Gauntlet(robot=robot, mask=mask, seed=seed, count=count,
-                    singularities=tuple(found), reaches=tuple(reaches), skipped=skipped)
+                    singularities=tuple(found), reaches=tuple(reaches), skipped=skipped,
+                    home_free=builder.free(robot.home))
 
 
 def _allocation(count: int, singular: bool) -> dict[str, int]:
@@ -245,7 +264,7 @@ class _Builder:
         return target, rpy, np.array(target), pin.rpy.rpyToMatrix(np.array(rpy))
 
     def reachable(self, start: np.ndarray, goal: np.ndarray, goal_sigma: float = 0.0,
-                  path_sigma: float = 0.0) -> tuple | None:
+                  path_sigma: float = 0.0, shortest: float = MIN_DURATION) -> tuple | None:
         """The written target of `goal`'s pose, if the straight line to it is trackable.
 
         `start` and `goal` are free, the goal's sigma_min (the reach's mask) is at least
@@ -279,7 +298,7 @@ class _Builder:
         if path_sigma > 0.0 and min(_sigma(self.kinematics, q, self._reach_mask(rpy))
                                     for q in descent.path[::3]) < path_sigma:
             return None
-        return target, rpy, self._duration(descent.path)
+        return target, rpy, self._duration(descent.path, shortest)
 
     def _duration(self, path: np.ndarray, shortest: float = MIN_DURATION) -> float:
         """A reach's timeout [s]: the joint travel of `path` at the caps, four times, + 3 s."""
@@ -300,7 +319,8 @@ class _Builder:
                 skipped[kind] = number - len(made)
         missing = count - len(reaches)
         if missing > 0:  # what a kind could not give, reachable targets make up
-            extra = list(self._reach(missing, first=1 + sum(r.kind == "reach" for r in reaches)))
+            extra = list(self._reach(missing, first=1 + sum(r.kind == "reach" for r in reaches),
+                                     tries=4 * TRIES))
             reaches += extra
         return reaches, skipped
 
@@ -314,14 +334,16 @@ class _Builder:
         else:
             yield from self._singular(number, singular)
 
-    def _reach(self, number: int, first: int = 1) -> Iterator[GauntletReach]:
+    def _reach(self, number: int, first: int = 1, tries: int = TRIES
+               ) -> Iterator[GauntletReach]:
         robot = self.robot
         made = 0
-        for _ in range(number * TRIES):
+        for _ in range(number * tries):
             if made == number:
                 return
-            goal = robot.home + REACH_SPREAD * (self.rng.uniform(robot.lower, robot.upper)
-                                                - robot.home)
+            spread = np.minimum(REACH_SPREAD * (robot.upper - robot.lower) / 2.0, MAX_SPREAD)
+            goal = np.clip(robot.home + self.rng.uniform(-spread, spread), robot.lower,
+                           robot.upper)
             checked = self.reachable(robot.home, goal, GOAL_SIGMA, PATH_SIGMA)
             if checked is None:
                 continue
@@ -370,7 +392,8 @@ class _Builder:
                     goal = s.q + sign * near * normal
                     note = (f"towards the singular set of {what}: from {APPROACH_FROM} away "
                             f"to the pose {near} from it")
-                checked = self.reachable(start, goal, APPROACH_SIGMA if kind == "approach"
+                checked = self.reachable(start, goal, shortest=SINGULAR_DURATION, goal_sigma=
+                                         APPROACH_SIGMA if kind == "approach"
                                          else GOAL_SIGMA)
                 if checked is None:
                     continue
@@ -440,6 +463,8 @@ class _Builder:
         robot, kinematics = self.robot, self.kinematics
         origin = np.array(self.size.base_origin)
         made = 0
+        if not self.free(robot.home):  # they start at home
+            return
         for _ in range(number * TRIES):
             if made == number:
                 return
@@ -478,9 +503,11 @@ class _Builder:
                 name=f"outside-{made + 1}", kind="outside", expect="closest",
                 note=f"{OUTSIDE_FACTOR} reaches from the first joint: unreachable, the "
                      f"closest point {residual:.4f} m away (multi-start least squares)",
-                target=target, duration=self._duration(np.array([robot.home, local_q]), 6.0),
+                target=target, duration=self._duration(np.array([robot.home, local_q]),
+                                                     SINGULAR_DURATION),
                 residual=round(residual, ROUND),
-                residual_tolerance=round(max(1e-3, RESIDUAL_FRACTION * residual), ROUND))
+                residual_tolerance=round(max(1e-3, RESIDUAL_FRACTION * residual), ROUND),
+                stall_time=CLOSEST_STALL_TIME)
             made += 1
 
 
@@ -531,21 +558,28 @@ def gauntlet_toml(gauntlet: Gauntlet, robot_line: str, tcp: str | None = None,
     """
     robot = gauntlet.robot
     families = sorted({s.family for s in gauntlet.singularities})
-    lines = [f"# Generated by {command or 'rrc gauntlet'} (rrc.suite.gauntlet): do not edit;",
-             "# regenerate instead. Every reach was checked on the model (no controller): "
-             "start and goal",
-             "# collision free, a clipped damped-least-squares descent from the start reaches "
-             "the target,",
-             "# an outside target's closest point is where a local descent from home ends.",
-             f"# {len(gauntlet.singularities)} singular configurations found ({mask_rows(gauntlet)}"
-             f", {len(families)} families), seed {gauntlet.seed}:"]
-    for s in gauntlet.singularities[:12]:
-        lines.append(f"#   {s.describe()[:160]}")
-    if len(gauntlet.singularities) > 12:
-        lines.append(f"#   ... and {len(gauntlet.singularities) - 12} more")
+    lines = [f"# Generated by: {command or 'rrc gauntlet'}",
+             "# Do not edit: regenerate. Every reach was checked on the arm's model, never by",
+             "# running a controller (the checks: rrc.suite.gauntlet, docs/robots.md).",
+             f"# Singular configurations found ({mask_rows(gauntlet)}, seed {gauntlet.seed}): "
+             f"{_plural(len(gauntlet.singularities), 'configuration')} in "
+             f"{_plural(len(families), 'family', 'families')}"]
+    for family in families:
+        members = [s for s in gauntlet.singularities if s.family == family]
+        joints = sorted({j for s in members for j in s.joints}, key=robot.joint_names.index)
+        lines.append(f"#   family {family}: {_plural(len(members), 'configuration')}, "
+                     f"{_plural(sum(s.hits for s in members), 'hit')}; joints "
+                     f"{', '.join(joints) or '-'}; smallest sigma_min "
+                     f"{min(s.sigma_min for s in members):.1e}")
     if gauntlet.skipped:
         lines.append("# Kinds short of candidates (made up with reachable targets): "
                      + ", ".join(f"{k} {v}" for k, v in gauntlet.skipped.items()))
+    if len(gauntlet.reaches) < gauntlet.count:
+        lines.append(f"# {len(gauntlet.reaches)} of the {gauntlet.count} reaches asked for "
+                     f"passed the checks.")
+    if not gauntlet.home_free:
+        lines.append("# The home configuration touches the table, the floor or the arm itself: "
+                     "no reach starts there.")
     description = (f"{robot.name}: generated gauntlet, {gauntlet.mask} mask, "
                    f"{len(gauntlet.reaches)} reaches, seed {gauntlet.seed}")
     lines += [f"description = {_string(description)}", f"robot = {_string(robot_line)}"]
@@ -563,7 +597,7 @@ def gauntlet_toml(gauntlet: Gauntlet, robot_line: str, tcp: str | None = None,
             lines.append(f"rpy = [{', '.join(repr(x) for x in reach.rpy)}]")
         if reach.expect != "reach":
             lines.append(f"expect = {_string(reach.expect)}")
-        for key in ("residual", "residual_tolerance", "position_tolerance",
+        for key in ("residual", "residual_tolerance", "stall_time", "position_tolerance",
                     "orientation_tolerance", "duration", "sigma_below"):
             value = getattr(reach, key)
             if value is not None:
@@ -577,6 +611,10 @@ def mask_rows(gauntlet: Gauntlet) -> str:
     from rrc.models.singularities import MASK_ROWS
 
     return f"{gauntlet.mask} Jacobian {len(MASK_ROWS[gauntlet.mask])}x{gauntlet.robot.nq}"
+
+
+def _plural(count: int, one: str, many: str | None = None) -> str:
+    return f"{count} {one if count == 1 else (many or one + 's')}"
 
 
 def _string(text: str) -> str:

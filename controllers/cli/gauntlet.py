@@ -1,0 +1,96 @@
+"""``rrc gauntlet``: write a suite for any arm, generated from its model (`rrc.suite.gauntlet`)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import time
+from pathlib import Path
+from typing import Any
+
+from rrc.cli.arguments import add_robot_arguments, robot_from
+from rrc.common.files import output_file, write_text_atomic
+
+
+def add_parser(commands: Any) -> None:
+    """Register ``rrc gauntlet`` on the ``rrc`` subcommands."""
+    from rrc.suite.gauntlet import DEFAULT_COUNT, DEFAULT_STARTS
+
+    gauntlet = commands.add_parser(
+        "gauntlet", help="write a suite for an arm: reachable, singular, unreachable and hold "
+                         "reaches from its model (run it with rrc suite)",
+        description=__doc__.splitlines()[0])
+    add_robot_arguments(gauntlet)
+    gauntlet.add_argument("--mask", choices=("position", "pose"), help="task of the reaches "
+                          "and the singularities searched (default: pose with 6 joints or "
+                          "more, else position; planar arms: planar_xy)")
+    gauntlet.add_argument("--count", type=int, default=DEFAULT_COUNT,
+                          help=f"number of reaches (default {DEFAULT_COUNT})")
+    gauntlet.add_argument("--seed", type=int, default=0, help="seed of every draw (default 0)")
+    gauntlet.add_argument("--starts", type=int, default=DEFAULT_STARTS, help="starts of the "
+                          f"singularity search (default {DEFAULT_STARTS})")
+    gauntlet.add_argument("--out", required=True, metavar="FILE.toml",
+                          help="the suite file to write (atomically)")
+    gauntlet.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``rrc gauntlet``; returns the exit code."""
+    from rrc.common.errors import InvalidInput
+    from rrc.models.names import ROBOT_NAMES
+    from rrc.suite.gauntlet import gauntlet_toml, generate_gauntlet
+
+    if not args.out.endswith(".toml"):
+        raise InvalidInput("--out", f"must name a .toml file (got {args.out})")
+    out = output_file("--out", args.out)  # before the work: an unwritable path is bad input
+    robot = robot_from(args)
+    mask = args.mask
+    if robot.planar and mask is not None:
+        raise InvalidInput("--mask", f"{robot.name} moves in a plane: its task is planar_xy; "
+                                     f"leave --mask out")
+    began = time.perf_counter()
+    gauntlet = generate_gauntlet(robot, mask, args.count, args.seed, args.starts)
+    if args.robot in ROBOT_NAMES:
+        robot_line, tcp = args.robot, None
+    else:  # the robot file or URDF/MJCF, relative to the suite file (rrc suite reads it so)
+        source = robot.robot_file or robot.source
+        robot_line = Path(os.path.relpath(source, out.resolve().parent)).as_posix()
+        tcp = None if robot.robot_file else robot.tcp_frame
+    command = " ".join(["rrc gauntlet", *(shlex.quote(a) for a in _argv(args))])
+    write_text_atomic(out, gauntlet_toml(gauntlet, robot_line, tcp, command), "--out")
+    kinds: dict[str, int] = {}
+    for reach in gauntlet.reaches:
+        kinds[reach.kind] = kinds.get(reach.kind, 0) + 1
+    families = len({s.family for s in gauntlet.singularities})
+    count = len(gauntlet.reaches)
+    print(f"{out}: {count} reach{'es' if count != 1 else ''} for {robot.name} ({gauntlet.mask}): "
+          + ", ".join(f"{count} {kind}" for kind, count in kinds.items())
+          + f"; {len(gauntlet.singularities)} singular configurations in {families} "
+            f"famil{'y' if families == 1 else 'ies'}; {time.perf_counter() - began:.1f} s")
+    if gauntlet.skipped:
+        print("  short of candidates, made up with reachable targets: "
+              + ", ".join(f"{kind} {count}" for kind, count in gauntlet.skipped.items()))
+    if len(gauntlet.reaches) < gauntlet.count:
+        print(f"  {len(gauntlet.reaches)} of the {gauntlet.count} reaches asked for passed the "
+              f"checks")
+    if not gauntlet.home_free:
+        print(f"  warning: {robot.name}'s home configuration touches the table, the floor or "
+              f"itself; no reach starts there (give the robot file a home)")
+    print(f"  run it: rrc suite {shlex.quote(str(out))}")
+    return 0
+
+
+def _argv(args: argparse.Namespace) -> list[str]:
+    """The options that made the file, for its header."""
+    words = ["--robot", args.robot]
+    if args.tcp is not None:
+        words += ["--tcp", args.tcp]
+    if args.mask is not None:
+        words += ["--mask", args.mask]
+    words += ["--count", str(args.count), "--seed", str(args.seed)]
+    from rrc.suite.gauntlet import DEFAULT_STARTS
+
+    if args.starts != DEFAULT_STARTS:
+        words += ["--starts", str(args.starts)]
+    return [*words, "--out", Path(args.out).name]
