@@ -6,7 +6,8 @@ controllers interleaved batch by batch so that a load spike hits them all.
 
 Sections:
 
-1. One controller step [us] on planar2, ur5 and panda (FK + Jacobian + SVD +
+1. One controller step [us] on planar2, ur5 and panda, or on the arm of ``--robot``
+   (FK + Jacobian + SVD +
    guards + null space), along the configurations of a real reach, and each
    controller's ratio to ``mink.solve_ik`` alone (the QP peer's own cost). A
    step is what the closed loop calls (``row_solver``: the guarded law's packed
@@ -48,7 +49,7 @@ from rrc.control.factory import make_controller
 from rrc.control.names import CONTROLLER_NAMES, PEER_NAMES
 from rrc.law.task import Target
 from rrc.loop.closed_loop import run_reach
-from rrc.models import load_robot
+from rrc.models import Robot, load_robot
 from rrc.scenes import SUITES_FOLDER
 from rrc.scenes.simulation import Simulation
 
@@ -72,8 +73,19 @@ def machine() -> dict[str, Any]:
             "date": datetime.date.today().isoformat()}
 
 
-def _target(robot_name: str, mask: str) -> Target:
-    robot = load_robot(robot_name)
+def _robot(robot: str | Robot) -> Robot:
+    """A built-in's name loaded, or the robot itself (a robot file's, a URDF's)."""
+    return load_robot(robot) if isinstance(robot, str) else robot
+
+
+def cases_of(robot: Robot) -> tuple[tuple[Robot, str], ...]:
+    """The cases of one robot: planar_xy for a planar arm, else position and pose."""
+    masks = ("planar_xy",) if robot.planar else ("position", "pose")
+    return tuple((robot, mask) for mask in masks)
+
+
+def _target(robot: str | Robot, mask: str) -> Target:
+    robot = _robot(robot)
     if mask == "pose":
         return Target.from_rpy(robot.demo_target, np.array([np.pi, 0.0, 0.0]))
     return Target(robot.demo_target)
@@ -94,15 +106,15 @@ def _median_us(calls: dict[str, Callable[[], None]], repeats: int, batch: int
     return {name: statistics.median(values) for name, values in samples.items()}
 
 
-def step_times(robot_name: str, mask: str, repeats: int = 15, configurations: int = 200
+def step_times(robot_name: str | Robot, mask: str, repeats: int = 15, configurations: int = 200
                ) -> dict[str, float]:
     """Median us of one loop step per controller, ``guarded.solve``, ``mink.solve_ik`` alone.
 
     The configurations come from a guarded reach to the demo target, so every
     controller is timed on the same, realistic states.
     """
-    robot = load_robot(robot_name)
-    target = _target(robot_name, mask)
+    robot = _robot(robot_name)
+    target = _target(robot, mask)
     run = run_reach(make_controller("guarded", robot, mask), target)
     picks = np.linspace(0, run.steps - 1, configurations).astype(int)
     states = [(run.trace.q[i].copy(), run.trace.qdot[i - 1].copy() if i else
@@ -154,7 +166,7 @@ SUITES = SUITES_FOLDER
 GAUNTLET = ("singular_planar2.toml", "singular_panda.toml", "singular_ur5.toml")
 
 
-def loop_rate(robot_name: str = "panda", repeats: int = 5) -> dict[str, float]:
+def loop_rate(robot_name: str | Robot = "panda", repeats: int = 5) -> dict[str, float]:
     """Closed-loop control steps per second, recording off and on (median of demo reaches).
 
     The reaches without recording run first, each followed by MuJoCo's step
@@ -166,8 +178,8 @@ def loop_rate(robot_name: str = "panda", repeats: int = 5) -> dict[str, float]:
     """
     from rrc.recording.recording import record_reach, release_threads
 
-    robot = load_robot(robot_name)
-    controller = make_controller("guarded", robot, "position")
+    robot = _robot(robot_name)
+    controller = make_controller("guarded", robot, "planar_xy" if robot.planar else "position")
     target = Target(robot.demo_target)
     simulation = Simulation(robot, control_dt=controller.params.dt)
     off, mujoco_step, on = [], [], []
@@ -186,7 +198,8 @@ def loop_rate(robot_name: str = "panda", repeats: int = 5) -> dict[str, float]:
             on.append(recorded.steps / (time.perf_counter() - start))
     release_threads()
     return {"steps_per_s": statistics.median(off), "steps_per_s_recording": statistics.median(on),
-            "mujoco_step_us": statistics.median(mujoco_step), "steps": float(run.steps)}
+            "mujoco_step_us": statistics.median(mujoco_step), "steps": float(run.steps),
+            "robot": robot.name}
 
 
 def suite_wall_time(jobs: int = 2, progress: Callable[[int, int, str], None] | None = None
@@ -289,7 +302,7 @@ def _dt(suite: Any) -> float:
 
 def run_bench(repeats: int = 15, configurations: int = 200, jobs: int = 2,
               gauntlet: bool = True, random_reaches: bool = False, seed: int | None = None,
-              progress: Any = None) -> dict[str, Any]:
+              progress: Any = None, robot: Robot | None = None) -> dict[str, Any]:
     """Every section; the JSON-ready result (the random-reach benchmark on request).
 
     Args:
@@ -303,6 +316,8 @@ def run_bench(repeats: int = 15, configurations: int = 200, jobs: int = 2,
             count)`` as each phase starts and ``progress(done, total, key)`` as the items
             of a phase with many (suite reaches, random reaches) finish
             (``rrc.cli.progress.Progress``).
+        robot: Time this robot's steps (its masks, `cases_of`) and loop rate instead
+            of `CASES` and the panda's.
     """
     phases: list[tuple[str, Callable[[], None]]] = []
     result: dict[str, Any] = {"machine": machine(), "step_us": {}}
@@ -311,14 +326,16 @@ def run_bench(repeats: int = 15, configurations: int = 200, jobs: int = 2,
         if progress is not None:
             progress(done, total, key)
 
-    def step(robot: str, mask: str) -> None:
-        result["step_us"][f"{robot}/{mask}"] = step_times(robot, mask, repeats, configurations)
+    def step(arm: str | Robot, mask: str) -> None:
+        result["step_us"][f"{_robot(arm).name}/{mask}"] = step_times(arm, mask, repeats,
+                                                                      configurations)
 
-    for robot, mask in CASES:
-        phases.append((f"step times {robot}/{mask}",
-                       lambda robot=robot, mask=mask: step(robot, mask)))
+    for arm, mask in (CASES if robot is None else cases_of(robot)):
+        phases.append((f"step times {_robot(arm).name}/{mask}",
+                       lambda arm=arm, mask=mask: step(arm, mask)))
     phases.append(("closed-loop rate", lambda: result.update(
-        loop=loop_rate(repeats=max(3, repeats)))))
+        loop=loop_rate(repeats=max(3, repeats)) if robot is None
+        else loop_rate(robot, repeats=max(3, repeats)))))
     if gauntlet:
         phases.append((f"committed suites, --jobs {jobs}", lambda: result.update(
             suite=suite_wall_time(jobs, items))))
@@ -360,7 +377,8 @@ def markdown(result: dict[str, Any]) -> str:
         cells = [f"{times[n]:.1f} ({qp / times[n]:.1f}x)" for n in names]
         lines.append(f"| {case} | " + " | ".join(cells) + " |")
     loop = result["loop"]
-    lines += ["", f"Closed loop (panda, guarded, position task; MuJoCo step + controller + "
+    lines += ["", f"Closed loop ({loop.get('robot', 'panda')}, guarded, position task; MuJoCo "
+                  f"step + controller + "
                   f"trace): {loop['steps_per_s']:,.0f} control steps/s with recording off "
                   f"({1e6 / loop['steps_per_s']:.1f} us a step, of which MuJoCo's step alone "
                   f"takes {loop.get('mujoco_step_us', float('nan')):.1f} us in the same run), "

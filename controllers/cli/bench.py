@@ -24,6 +24,9 @@ def add_parser(commands: Any) -> None:
                             "scripts/random_bench.py runs parts of it)")
     bench.add_argument("--seed", type=int, default=None,
                        help="seed of the random reaches (default: the benchmark's, 20261218)")
+    bench.add_argument("--robot", help="time this arm's steps and loop instead of planar2, ur5 "
+                       "and panda's (a built-in name, a robot file, or a URDF/MJCF with --tcp)")
+    bench.add_argument("--tcp", metavar="FRAME", help="with a URDF/MJCF --robot: its TCP frame")
     bench.add_argument("--json", metavar="PATH", help="write the figures here (atomically)")
     bench.add_argument("--markdown", metavar="PATH", help="write the tables here (atomically)")
     bench.set_defaults(run=run)
@@ -45,10 +48,17 @@ def run(args: Any) -> int:
     for option, file in (("--json", args.json), ("--markdown", args.markdown)):
         if file:  # before the minutes of timing, not after
             output_file(option, file)
+    robot = None
+    if args.robot is not None:
+        from rrc.cli.arguments import robot_from
+
+        robot = robot_from(args)
+    elif args.tcp is not None:
+        raise InvalidInput("--tcp", "goes with --robot (a URDF or MJCF file)")
     progress = Progress("rrc bench")
     try:
         result = run_bench(args.repeats, args.configurations, args.jobs, not args.no_gauntlet,
-                           args.random_reaches, args.seed, progress)
+                           args.random_reaches, args.seed, progress, robot)
     finally:
         progress.close()
     text = markdown(result)
