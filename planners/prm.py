@@ -84,7 +84,8 @@ class CollisionChecker:
         obstacles: Scene obstacles (as given to ``Simulation``).
         table: Passed to `rrc.scenes.scene.build_scene` (None: the robot's default).
         clearance: Distance [m] below which a robot geom counts as touching a
-            non-robot geom (>= 0).
+            non-robot geom (>= 0); the floor's is at most half the gap the arm leaves
+            it at home.
         min_sigma: Smallest singular value allowed ([m/rad] for position rows);
             0 turns the singularity check off.
         task_rows: Twist rows of the Jacobian the singularity check uses
@@ -125,10 +126,27 @@ class CollisionChecker:
         model.geom_margin[~self._robot] = self.clearance
         self._body_names = body_names
         self.checks = 0
+        self._floor_margin(robot.home)
         self._excluded: set[tuple[int, int]] = set()
         self._excluded = set(self._self_pairs(robot.home))
         self.excluded_pairs = tuple(sorted(
             (body_names[a], body_names[b]) for a, b in self._excluded))
+
+    def _floor_margin(self, home: np.ndarray) -> None:
+        """The floor keeps at most half the gap the arm leaves it at home.
+
+        A small arm's first moving link turns close above the floor it stands on (the
+        so100's shoulder, 1.5 cm): with the full clearance its home would be a collision.
+        Arms higher above it keep the clearance (panda, UR5: unchanged).
+        """
+        model, data = self.model, self.data
+        floor = model.geom("floor").id
+        self._collide(np.asarray(home, dtype=float))
+        gaps = [float(contact.dist) for contact in data.contact[: data.ncon]
+                if floor in (int(contact.geom[0]), int(contact.geom[1]))]
+        if gaps:
+            model.geom_margin[floor] = max(0.0, min(self.clearance, 0.5 * min(gaps)))
+        self.checks = 0
 
     def _collide(self, q: np.ndarray) -> None:
         data = self.data
