@@ -86,7 +86,7 @@ def test_committed_suites_cover_what_the_issue_asks():
     suites = load_suites(ALL_FILES)
     reaches = [(suite.robot, reach) for suite in suites for reach in suite.reaches]
     assert len(reaches) >= 40
-    assert {robot for robot, _ in reaches} == {"planar2", "panda", "ur5"}
+    assert {robot for robot, _ in reaches} == {"planar2", "panda", "ur5", "ur10", "z1", "so100"}
     from rrc.models import load_robot
 
     for name in ("planar2", "panda", "ur5"):  # every exact singular configuration is a start
