@@ -13,7 +13,7 @@ from rrc.cli import main
 from rrc.models import ROBOT_NAMES, Kinematics, load_robot
 from rrc.suite.gauntlet import gauntlet_toml, generate_gauntlet
 from rrc.suite.task_file import load_suite
-from tests.test_robot_files import arm_urdf, write
+from tests.test_robot_files import arm_urdf, joint, link, write
 
 ROOT = Path(__file__).resolve().parents[1]
 SUITES = ROOT / "scenes" / "suites"
@@ -184,3 +184,91 @@ def test_the_rerun_recording_of_a_new_arm_holds_its_meshes(tmp_path):
     out = tmp_path / "so100.rrd"
     assert main(["reach", "--robot", "so100", "--rerun", str(out), "--quiet"]) == 0
     assert out.stat().st_size > 10_000
+
+
+# --- bad robots on the command line and in task files ---------------------------------
+
+
+BAD_ROBOTS = [
+    ("<robot name='x'><link name='a'/>", "", "source: arm.urdf is not valid XML"),
+    (arm_urdf(), 'tcp = "tol"\n', "tcp: no frame 'tol' in arm.urdf; closest: tool"),
+    (arm_urdf(), 'joints = ["j1", "j5"]\n', "joints: no joint 'j5'"),
+    (arm_urdf(links=[link("base"), link("l1", '<mesh filename="meshes/gone.stl"/>'),
+                     link("l2"), link("l3")]), "", "source: mesh meshes/gone.stl not found"),
+    (arm_urdf(joints=[joint("j1", "base", "l1"), joint("j2", "l1", "l2"),
+                      joint("j3", "l2", "l3", limit='lower="-1" upper="1" effort="1" '
+                                                    'velocity="0"')]), "",
+     "velocity_caps: joint j3 has no velocity limit in the source"),
+    (arm_urdf(), "velocity_caps = 0\n", "velocity_caps.j1: must be a positive number"),
+    (arm_urdf(), "home = [0.0, 2.5, 0.0]\n", "home: j2 = 2.5 is outside its limits"),
+]
+
+
+@pytest.mark.parametrize("urdf,toml,fragment", BAD_ROBOTS)
+def test_a_bad_robot_file_is_one_line_and_exit_2(urdf, toml, fragment, tmp_path, capfd):
+    write(tmp_path, "arm.urdf", urdf)
+    keys = toml if toml.startswith("tcp") else 'tcp = "tool"\n' + toml
+    path = write(tmp_path, "arm.toml", 'source = "arm.urdf"\n' + keys)
+    assert main(["reach", "--robot", str(path), "--quiet"]) == 2
+    captured = capfd.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert captured.out == "" and len(lines) == 1, captured.err
+    assert lines[0].startswith(f"rrc reach: error: {path}: ") and fragment in lines[0], lines[0]
+
+
+def test_a_bare_urdf_on_the_command_line_needs_its_tcp(tmp_path, capsys):
+    source = write(tmp_path, "arm.urdf", arm_urdf())
+    assert main(["reach", "--robot", str(source), "--quiet"]) == 2
+    assert "--tcp: a URDF or MJCF robot needs the name of its TCP frame" in capsys.readouterr().err
+    assert main(["reach", "--robot", str(source), "--tcp", "tool", "--quiet"]) == 0
+    assert main(["inspect", "--robot", "ur5", "--tcp", "tool0"]) == 2
+    assert "--tcp: a built-in robot has its TCP; leave it out" in capsys.readouterr().err
+    assert main(["reach", "--robot", str(tmp_path / "nope.urdf"), "--tcp", "x"]) == 2
+    assert "source: no such file" in capsys.readouterr().err
+
+
+def _suite(folder: Path, robot_lines: str) -> Path:
+    path = folder / "suite.toml"
+    path.write_text(robot_lines + '\n[[reach]]\nname = "up"\nexpect = "hold"\nduration = 0.2\n')
+    return path
+
+
+def test_task_files_name_robots_by_file_relative_to_themselves(tmp_path, monkeypatch):
+    arms = tmp_path / "arms"
+    arms.mkdir()
+    write(arms, "arm.urdf", arm_urdf())
+    (arms / "arm.toml").write_text('source = "arm.urdf"\ntcp = "tool"\nhome = [0, 0.4, 0.8]\n')
+    suites = tmp_path / "suites"
+    suites.mkdir()
+    monkeypatch.chdir(tmp_path / "arms")  # the path is the file's, not the current folder's
+    suite = load_suite(_suite(suites, 'robot = "../arms/arm.toml"'))
+    assert suite.robot == "arm" and suite.robot_source == str(arms / "arm.toml")
+    assert suite.load_robot() is load_robot(str(arms / "arm.toml"))
+    bare = load_suite(_suite(suites, 'robot = "../arms/arm.urdf"\ntcp = "tool"'))
+    assert bare.load_robot().tcp_frame == "tool" and bare.tcp == "tool"
+    assert main(["suite", str(suites / "suite.toml")]) == 0
+
+
+@pytest.mark.parametrize("lines,fragment", [
+    ('robot = "../arms/arm.urdf"', "tcp: required with a URDF or MJCF robot"),
+    ('robot = "ur5"\ntcp = "tool0"', "tcp: only with a URDF or MJCF robot"),
+    ('robot = "../arms/arm.toml"\ntcp = "tool"', "tcp: only with a URDF or MJCF robot"),
+    ('robot = "../arms/bad.toml"', "robot: "),
+    ('robot = "../arms/none.toml"', "robot: "),
+])
+def test_task_file_robot_errors_are_one_line(lines, fragment, tmp_path):
+    from rrc.common.errors import TaskFileError
+
+    arms = tmp_path / "arms"
+    arms.mkdir()
+    write(arms, "arm.urdf", arm_urdf())
+    (arms / "arm.toml").write_text('source = "arm.urdf"\ntcp = "tool"\n')
+    (arms / "bad.toml").write_text('source = "arm.urdf"\ntcp = "tol"\n')
+    (tmp_path / "suites").mkdir()
+    path = _suite(tmp_path / "suites", lines)
+    with pytest.raises(TaskFileError) as caught:
+        load_suite(path)
+    message = str(caught.value)
+    assert "\n" not in message and message.startswith(f"{path}: {fragment}"), message
+    if "bad.toml" in lines:  # the robot file's own line, whole: its file and its key
+        assert f"{arms / 'bad.toml'}: tcp: no frame 'tol'" in message
