@@ -30,6 +30,7 @@ if TYPE_CHECKING:
         InvalidInput,
         ModelError,
         NonFiniteInput,
+        RobotFileError,
         RrcError,
         RunInterrupted,
         TaskFileError,
@@ -76,14 +77,14 @@ _API = {
     # errors
     **{name: "rrc.common.errors" for name in (
         "RrcError", "InvalidInput", "NonFiniteInput", "UnknownName", "ModelError",
-        "TaskFileError", "RunInterrupted")},
+        "TaskFileError", "RobotFileError", "RunInterrupted")},
 }
 
 __all__ = [  # every name of the API (tests check it against _API)
     "__version__",
     "CONTROLLER_NAMES", "Controller", "ControllerParams", "InvalidInput", "Kinematics",
     "Limits", "ModelError", "NonFiniteInput", "POLICY_NAMES", "ROBOT_NAMES", "ReachRun",
-    "ReachSettings", "ReachTrace", "ResolvedRateController", "Robot", "RrcError",
+    "ReachSettings", "ReachTrace", "ResolvedRateController", "Robot", "RobotFileError", "RrcError",
     "RunInterrupted", "Simulation", "Solution", "SuiteCheck", "TASK_ROWS", "Target",
     "TaskFileError", "UnknownName", "check_suites", "controller_limits", "load_robot",
     "load_suites", "make_controller", "record_reach", "run_reach", "run_suites", "summarize",

@@ -15,6 +15,8 @@ from rrc.common.errors import RobotFileError, UnknownName
 from rrc.models.names import ROBOT_NAMES, is_robot_path
 from rrc.models.robot import Robot
 
+#: A file under example-robot-data's ``robots/`` folder: ``example-robot-data:<path>``.
+EXAMPLE_ROBOT_DATA = "example-robot-data:"
 #: Where the built-in robot files are.
 ROBOTS_DIR = Path(__file__).with_name("robots")
 ROBOT_FILE_SUFFIX = ".toml"
@@ -29,7 +31,8 @@ def load_robot(name: str | Path, tcp: str | None = None, *, tcp_key: str = "tcp"
     """The robot `name` names (one shared, read-only instance per name or file).
 
     Args:
-        name: One of `ROBOT_NAMES`, a robot file (``.toml``), or a URDF/MJCF path.
+        name: One of `ROBOT_NAMES`, a robot file (``.toml``), or a URDF/MJCF path; a
+            path may be ``example-robot-data:<path in its robots/ folder>``.
         tcp: The TCP frame, for a URDF/MJCF path only.
         tcp_key: How `tcp` is named in errors (``--tcp`` on the command line).
 
@@ -50,7 +53,16 @@ def load_robot(name: str | Path, tcp: str | None = None, *, tcp_key: str = "tcp"
     if not is_robot_path(label):
         raise UnknownName("robot", label, (*ROBOT_NAMES, "a .toml robot file",
                                            "a .urdf/.xml file with its TCP"))
-    path = Path(label).expanduser()
+    if label.startswith(EXAMPLE_ROBOT_DATA):  # a file of example-robot-data's robots/ folder
+        from rrc.common.errors import ModelError
+        from rrc.models import example_robot_data
+
+        try:
+            path = example_robot_data.robot_file(label.removeprefix(EXAMPLE_ROBOT_DATA))
+        except ModelError as error:
+            raise RobotFileError(label, None, "source", str(error)) from None
+    else:
+        path = Path(label).expanduser()
     if path.suffix.lower() == ROBOT_FILE_SUFFIX:
         if tcp is not None:
             raise RobotFileError(label, None, tcp_key,

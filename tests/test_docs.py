@@ -6,7 +6,7 @@
   viewer (``rerun FILES``) cannot open on a headless machine: its files are checked with
   ``rerun rrd verify`` instead. The set-up block is what ``.ci/run`` runs; its demo reach runs.
 - ``python`` blocks run as scripts in the same folder.
-- ``toml`` blocks are read like the files they show (suite or obstacle files).
+- ``toml`` blocks are read like the files they show (suite, obstacle or robot files).
 - ``text`` blocks are output and synopses: not run. Every other language is an error, so no
   block is left out by a typo.
 
@@ -152,8 +152,13 @@ def test_toml_block_reads_as_the_file_it_shows(block, tmp_path):
     if "reach" in data:
         suite = load_suite(path)
         assert len(suite.reaches) == len(data["reach"])
+    elif "source" in data and "tcp" in data:  # a robot file
+        from rrc.models.robot_file import load_robot_file
+
+        robot = load_robot_file(path)
+        assert robot.tcp_frame == data["tcp"]
     else:
-        assert "obstacles" in data, "a toml block shows a suite or an obstacle file"
+        assert "obstacles" in data, "a toml block shows a suite, an obstacle or a robot file"
         assert len(load_obstacle_file(path).obstacles) == len(data["obstacles"])
 
 

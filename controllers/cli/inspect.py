@@ -108,7 +108,11 @@ def _describe(robot: Any, mask: str) -> int:
         print("  locked: " + ", ".join(f"{k} = {v:.4g}" for k, v in robot.locked_values.items()))
     for label, q in robot.named_configurations.items():
         print(f"  {label}: {numbers(q)}")
-    print(f"  sigma_min at home ({mask}): {_home_sigma(robot, mask):.4g}")
+    from rrc.planners.prm import CollisionChecker
+
+    touching = CollisionChecker(robot, clearance=0.0).why_not_free(robot.home)
+    print(f"  sigma_min at home ({mask}): {_home_sigma(robot, mask):.4g}"
+          + (f"; warning: home {touching} (give the robot file a home)" if touching else ""))
     size = dimensions(robot)
     inner, outer = plane_reach(robot)
     print(f"  reach {size.reach:.3g} m, tool radius {size.tool_radius:.3f} m, base radius "
@@ -142,7 +146,8 @@ def _singularities(robot: Any, mask: str, starts: int, seed: int) -> int:
             members = [s for s in found if s.family == family]
             joints = sorted({j for s in members for j in s.joints},
                             key=robot.joint_names.index)
-            print(f"family {family}: {len(members)} configurations, "
-                  f"{sum(s.hits for s in members)} hits; joints {', '.join(joints)}")
-        print(f"  {singularity.describe()}")
+            hits = sum(s.hits for s in members)
+            print(f"family {family}: {len(members)} configuration{'s' * (len(members) != 1)}, "
+                  f"{hits} hit{'s' * (hits != 1)}; joints {', '.join(joints)}")
+        print(f"  {singularity.describe().split(': ', 1)[1]}")  # less its "family N: "
     return 0
