@@ -46,6 +46,14 @@ def test_every_shipped_arm_reaches_and_passes_its_short_gauntlet(name, tmp_path,
     assert set(starts) <= set(over)  # from an exact singularity pinv always blows its caps
 
 
+def test_the_command_line_defaults_are_the_generator_s():
+    import rrc.cli.gauntlet as command
+    import rrc.suite.gauntlet as generator
+
+    assert (command.DEFAULT_COUNT, command.DEFAULT_STARTS) == (generator.DEFAULT_COUNT,
+                                                               generator.DEFAULT_STARTS)
+
+
 def test_the_same_seed_gives_the_same_file_and_another_seed_another():
     robot = load_robot("ur5")
     first = gauntlet_toml(generate_gauntlet(robot, count=4, seed=3, starts=6), "ur5")

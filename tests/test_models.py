@@ -139,14 +139,20 @@ def test_named_singular_configurations_are_singular(robot, kinematics):
 
 def test_the_named_singularities_are_of_the_full_pose_task_as_the_docs_say(robot, kinematics):
     """docs/reach.md: the named configurations are singular for the full pose; the position
-    task (x, y, z) keeps its rank there on the spatial arms (the wrist offsets)."""
-    assert "exact singularities of the full-pose Jacobian" in " ".join(
-        (Path(__file__).resolve().parents[1] / "docs" / "reach.md").read_text().split())
+    task (x, y, z) keeps its rank there on panda, ur5 and ur10 (the wrist offsets); on z1 and
+    so100 it is close to singular too (sigma_min 0.002-0.03)."""
+    text = " ".join((Path(__file__).resolve().parents[1] / "docs" / "reach.md").read_text()
+                    .split())
+    assert "exact singularities of the full-pose Jacobian" in text
+    assert "on z1 and so100 the position task is close to singular there too" in text
     if robot.planar:
         return
     for name, q in robot.named_configurations.items():
         position = np.linalg.svd(kinematics.tcp_jacobian(q)[:3], compute_uv=False)[-1]
-        assert position > 0.05, (name, position)
+        if robot.name in ("z1", "so100") and name != "home":
+            assert position < 0.05, (name, position)
+        else:
+            assert position > 0.05, (name, position)
 
 
 def test_home_is_not_singular(robot, kinematics):

@@ -12,11 +12,13 @@ from typing import Any
 from rrc.cli.arguments import add_robot_arguments, robot_from
 from rrc.common.files import output_file, write_text_atomic
 
+#: ``rrc.suite.gauntlet``'s defaults, here so that parsing imports nothing heavy (a test
+#: keeps them equal).
+DEFAULT_COUNT, DEFAULT_STARTS = 12, 32
+
 
 def add_parser(commands: Any) -> None:
     """Register ``rrc gauntlet`` on the ``rrc`` subcommands."""
-    from rrc.suite.gauntlet import DEFAULT_COUNT, DEFAULT_STARTS
-
     gauntlet = commands.add_parser(
         "gauntlet", help="write a suite for an arm: reachable, singular, unreachable and hold "
                          "reaches from its model (run it with rrc suite)",
@@ -89,8 +91,6 @@ def _argv(args: argparse.Namespace) -> list[str]:
     if args.mask is not None:
         words += ["--mask", args.mask]
     words += ["--count", str(args.count), "--seed", str(args.seed)]
-    from rrc.suite.gauntlet import DEFAULT_STARTS
-
     if args.starts != DEFAULT_STARTS:
         words += ["--starts", str(args.starts)]
     return [*words, "--out", Path(args.out).name]
