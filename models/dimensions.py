@@ -67,6 +67,7 @@ class Dimensions:
     base_origin: tuple[float, float, float]
     lowest_z: float
     highest_z: float
+    static_lowest_z: float = 0.0
 
 
 @functools.lru_cache(maxsize=32)
@@ -134,7 +135,9 @@ def dimensions(robot: Robot) -> Dimensions:
         reach=given.get("reach", reach), tool_radius=given.get("tool_radius", tool_radius),
         base_radius=given.get("base_radius", base_radius), min_reach=min_reach,
         base_origin=tuple(float(x) for x in origin), lowest_z=float(every[:, 2].min()),
-        highest_z=float(every[:, 2].max()))
+        highest_z=float(every[:, 2].max()),
+        static_lowest_z=min((float(points[b][:, 2].min()) for b in points
+                             if groups[b] < 0 and len(points[b])), default=0.0))
 
 
 def scale(robot: Robot) -> float:
@@ -172,15 +175,22 @@ def camera(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
 
 
 def floor_z(robot: Robot) -> float:
-    """The floor's height [m]: 0, or `FLOOR_GAP` below the robot's lowest geometry.
+    """The floor's height [m]: 0, or `FLOOR_GAP` below the robot's static geometry.
 
-    The floor moves down when the geometry at home reaches below
-    `FLOOR_TOLERANCE` (a planar arm lying in z = 0: planar2 -0.1 m as before; a robot
-    on a pedestal below its origin, like baxter).
+    A planar arm's floor lies `FLOOR_GAP` below its lowest geometry at home (planar2:
+    -0.1 m as before). A spatial arm's is at z = 0 unless its static geometry (the links
+    welded to the world) reaches below `FLOOR_TOLERANCE`: then it stands on that (baxter's
+    pedestal, 0.97 m below its origin). Links that dip below z = 0 at home touch the floor
+    (`rrc inspect` warns). A robot file's ``dimensions.floor_z`` sets it (an arm hung at
+    its shoulder).
     """
-    lowest = dimensions(robot).lowest_z
-    if robot.planar or lowest < -FLOOR_TOLERANCE:
-        return -round(max(0.0, -lowest) + FLOOR_GAP, 2)
+    if "floor_z" in robot.dimensions:
+        return float(robot.dimensions["floor_z"])
+    size = dimensions(robot)
+    if robot.planar:
+        return -round(max(0.0, -size.lowest_z) + FLOOR_GAP, 2)
+    if size.static_lowest_z < -FLOOR_TOLERANCE:
+        return -round(-size.static_lowest_z + FLOOR_GAP, 2)
     return 0.0
 
 

@@ -61,7 +61,7 @@ ACCELERATION_RAMP_TIME = 0.2
 KEYS = ("name", "source", "package_dirs", "tcp", "joints", "locked", "limits",
         "velocity_caps", "acceleration_caps", "home", "srdf", "named", "planar",
         "demo_target", "dimensions", "description")
-DIMENSION_KEYS = ("reach", "tool_radius", "base_radius")
+DIMENSION_KEYS = ("reach", "tool_radius", "base_radius", "floor_z")
 #: How many frame names a "no such frame" error lists.
 CLOSEST = 5
 
@@ -550,7 +550,11 @@ def _dimensions(where: Fields, value: Any) -> dict[str, float]:
         if key not in DIMENSION_KEYS:
             raise where.error(f"dimensions.{key}", f"unknown; allowed: "
                                                    f"{', '.join(DIMENSION_KEYS)}")
-        if not _is_number(x) or not (math.isfinite(x) and x > 0):
+        if key == "floor_z":
+            if not _is_number(x) or not (math.isfinite(x) and abs(x) <= 100):
+                raise where.error(f"dimensions.{key}", f"must be a height within +-100 m "
+                                                       f"(got {x!r})")
+        elif not _is_number(x) or not (math.isfinite(x) and x > 0):
             raise where.error(f"dimensions.{key}", f"must be a positive number [m] (got {x!r})")
         result[key] = float(x)
     return result

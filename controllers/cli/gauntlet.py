@@ -55,11 +55,10 @@ def run(args: argparse.Namespace) -> int:
     gauntlet = generate_gauntlet(robot, mask, args.count, args.seed, args.starts)
     if args.robot in ROBOT_NAMES:
         robot_line, tcp = args.robot, None
-    else:  # the robot file or URDF/MJCF, relative to the suite file (rrc suite reads it so)
-        source = robot.robot_file or robot.source
-        robot_line = Path(os.path.relpath(source, out.resolve().parent)).as_posix()
+    else:
+        robot_line = _robot_line(Path(robot.robot_file or robot.source), out.resolve().parent)
         tcp = None if robot.robot_file else robot.tcp_frame
-    command = " ".join(["rrc gauntlet", *(shlex.quote(a) for a in _argv(args))])
+    command = " ".join(["rrc gauntlet", *(shlex.quote(a) for a in _argv(args, robot_line))])
     write_text_atomic(out, gauntlet_toml(gauntlet, robot_line, tcp, command), "--out")
     kinds: dict[str, int] = {}
     for reach in gauntlet.reaches:
@@ -74,18 +73,43 @@ def run(args: argparse.Namespace) -> int:
         print("  short of candidates, made up with reachable targets: "
               + ", ".join(f"{kind} {count}" for kind, count in gauntlet.skipped.items()))
     if len(gauntlet.reaches) < gauntlet.count:
+        from rrc.suite.gauntlet import rejections
+
         print(f"  {len(gauntlet.reaches)} of the {gauntlet.count} reaches asked for passed the "
-              f"checks")
+              f"checks; candidates rejected: {rejections(gauntlet)}")
     if not gauntlet.home_free:
         print(f"  warning: {robot.name}'s home configuration touches the table, the floor or "
-              f"itself; no reach starts there (give the robot file a home)")
+              f"itself (give the robot file a home)")
+    if gauntlet.start is not None:
+        print("  the reaches start at a configuration near home, not at home: "
+              + "[" + ", ".join(f"{x:.3f}" for x in gauntlet.start) + "]")
     print(f"  run it: rrc suite {shlex.quote(str(out))}")
     return 0
 
 
-def _argv(args: argparse.Namespace) -> list[str]:
-    """The options that made the file, for its header."""
-    words = ["--robot", args.robot]
+def _robot_line(source: Path, folder: Path) -> str:
+    """How the suite names its robot file or URDF/MJCF.
+
+    ``example-robot-data:<path>`` for one of its files, else relative to the suite's
+    folder (as rrc suite reads it) when they share more than the root, else absolute.
+    """
+    from rrc.common.errors import ModelError
+    from rrc.models import example_robot_data
+
+    try:
+        robots = (example_robot_data.share_dir() / example_robot_data.PACKAGE / "robots").resolve()
+    except ModelError:
+        robots = None
+    if robots is not None and source.is_relative_to(robots):
+        return "example-robot-data:" + source.relative_to(robots).as_posix()
+    if os.path.commonpath([source, folder]) == folder.anchor:
+        return source.as_posix()
+    return Path(os.path.relpath(source, folder)).as_posix()
+
+
+def _argv(args: argparse.Namespace, robot_line: str) -> list[str]:
+    """The options that made the file, for its header (the robot as the file names it)."""
+    words = ["--robot", robot_line]
     if args.tcp is not None:
         words += ["--tcp", args.tcp]
     if args.mask is not None:

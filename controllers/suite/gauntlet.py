@@ -105,6 +105,8 @@ DESCENT_TOLERANCE = (1e-5, 1e-4)
 CLEARANCE = 0.01
 #: A goal must lie at least this many reaches from its start's TCP.
 MIN_TRAVEL = 0.1
+#: Seeded configurations about home tried for the file's start when home will not do.
+START_TRIES = 200
 #: Candidates drawn per kept reach before the kind is given up.
 TRIES = 12
 #: Hold tolerances [m, rad] and duration [s] (the committed singular suites').
@@ -166,6 +168,8 @@ class Gauntlet:
     reaches: tuple[GauntletReach, ...] = ()
     skipped: dict[str, int] = field(default_factory=dict)
     home_free: bool = True
+    start: tuple[float, ...] | None = None
+    rejected: dict[str, int] = field(default_factory=dict)
 
 
 def default_mask(robot: Robot) -> str:
@@ -215,7 +219,9 @@ def generate_gauntlet(robot: Robot, mask: str | None = None, count: int = DEFAUL
                                          "floor or itself: give the robot file a home)"))
     return Gauntlet(robot=robot, mask=mask, seed=seed, count=count,
                     singularities=tuple(found), reaches=tuple(reaches), skipped=skipped,
-                    home_free=builder.free(robot.home))
+                    home_free=builder.free(robot.home), rejected=builder.rejected,
+                    start=None if np.array_equal(builder.start, robot.home)
+                    else tuple(float(x) for x in builder.start))
 
 
 def _allocation(count: int, singular: bool) -> dict[str, int]:
@@ -241,6 +247,29 @@ class _Builder:
         self.size = dimensions(robot)
         self.table_top = -math.inf if robot.planar else table_top(robot)
         self.pose = mask == "pose"
+        self.rejected: dict[str, int] = {}
+        self.start = self._start()
+
+    def _start(self) -> np.ndarray:
+        """Where the reachable and outside reaches start: home if it is fit, else near it.
+
+        Home if it is free and out of the damped band; else the nearest seeded
+        configuration about home that is (a source's mid-range home can be singular or
+        touch the floor: a UR's stretched zero).
+        """
+        robot = self.robot
+        mask = self._reach_mask(() if self.pose else None)
+        if self.free(robot.home) and _sigma(self.kinematics, robot.home, mask) >= GOAL_SIGMA:
+            return robot.home.copy()
+        rng = np.random.default_rng(int(self.rng.integers(2**31)))
+        spread = np.minimum(REACH_SPREAD * (robot.upper - robot.lower) / 2.0, MAX_SPREAD)
+        candidates = np.clip(robot.home + rng.uniform(-spread, spread, (START_TRIES, robot.nq)),
+                             robot.lower, robot.upper)
+        order = np.argsort(np.linalg.norm(candidates - robot.home, axis=1))
+        for q in candidates[order]:
+            if self.free(q) and _sigma(self.kinematics, q, mask) >= GOAL_SIGMA:
+                return q
+        return robot.home.copy()
 
     # --- checks -----------------------------------------------------------------
 
@@ -277,28 +306,32 @@ class _Builder:
         from rrc.models.reachability import track_line
 
         if not (self.free(start) and self.free(goal)):
-            return None
+            return self._reject("start or goal touches the table, the floor or the arm")
         target, rpy, position, rotation = self.goal(goal)
         if goal_sigma > 0.0 and _sigma(self.kinematics, goal, self._reach_mask(rpy)) < goal_sigma:
-            return None
+            return self._reject(f"goal sigma_min below {goal_sigma:.3g}")
         start_tcp = self.kinematics.tcp_pose(start)[0]
         if np.linalg.norm(position - start_tcp) < MIN_TRAVEL * self.size.reach:
-            return None
+            return self._reject("goal too close to the start")
         descent = track_line(self.kinematics, start, position, rotation,
                              planar=self.robot.planar)
         if descent is None or (descent.position_error > DESCENT_TOLERANCE[0]
                 or descent.orientation_error > DESCENT_TOLERANCE[1]):
-            return None
+            return self._reject("straight line not trackable")
         if not all(self.free(q) for q in descent.path[::2]):
-            return None
+            return self._reject("straight line touches")
         robot = self.robot
         margins = np.minimum(descent.path - robot.lower, robot.upper - descent.path)
         if margins.min() < LIMIT_MARGIN or np.min(margins[-1]) < GOAL_LIMIT_MARGIN:
-            return None  # the line needs a joint at a limit: any controller would stop there
+            return self._reject("a joint at a limit on the way")
         if path_sigma > 0.0 and min(_sigma(self.kinematics, q, self._reach_mask(rpy))
                                     for q in descent.path[::3]) < path_sigma:
-            return None
+            return self._reject(f"line passes sigma_min below {path_sigma:.3g}")
         return target, rpy, self._duration(descent.path, shortest)
+
+    def _reject(self, reason: str) -> None:
+        """Count a rejected candidate under `reason`; None."""
+        self.rejected[reason] = self.rejected.get(reason, 0) + 1
 
     def _duration(self, path: np.ndarray, shortest: float = MIN_DURATION) -> float:
         """A reach's timeout [s]: the joint travel of `path` at the caps, four times, + 3 s."""
@@ -337,19 +370,20 @@ class _Builder:
     def _reach(self, number: int, first: int = 1, tries: int = TRIES
                ) -> Iterator[GauntletReach]:
         robot = self.robot
+        where = "home" if np.array_equal(self.start, robot.home) else "the start"
         made = 0
         for _ in range(number * tries):
             if made == number:
                 return
             spread = np.minimum(REACH_SPREAD * (robot.upper - robot.lower) / 2.0, MAX_SPREAD)
-            goal = np.clip(robot.home + self.rng.uniform(-spread, spread), robot.lower,
+            goal = np.clip(self.start + self.rng.uniform(-spread, spread), robot.lower,
                            robot.upper)
-            checked = self.reachable(robot.home, goal, GOAL_SIGMA, PATH_SIGMA)
+            checked = self.reachable(self.start, goal, GOAL_SIGMA, PATH_SIGMA)
             if checked is None:
                 continue
             target, rpy, duration = checked
             yield GauntletReach(name=f"reach-{first + made}", kind="reach",
-                                note="from home to the TCP " + ("pose" if rpy else "position")
+                                note=f"from {where} to the TCP " + ("pose" if rpy else "position")
                                      + f" of a seeded configuration {_vector(goal)}",
                                 target=target, rpy=rpy, duration=duration)
             made += 1
@@ -426,6 +460,7 @@ class _Builder:
                 continue
             q, sigma = singular_near(robot, s, robot.home, self.mask, margin=LIMIT_MARGIN)
             if sigma >= 1e-6 or not self.free(q) or self._null_pull(q, mask) > HOLD_NULL_PULL:
+                self._reject("hold: not singular near home, touching, or pulled along v_k")
                 continue
             families.add(s.family)
             made += 1
@@ -463,8 +498,6 @@ class _Builder:
         robot, kinematics = self.robot, self.kinematics
         origin = np.array(self.size.base_origin)
         made = 0
-        if not self.free(robot.home):  # they start at home
-            return
         for _ in range(number * TRIES):
             if made == number:
                 return
@@ -482,7 +515,7 @@ class _Builder:
                 target = (target[0], target[1], 0.0)
             point = np.array(target)
             rows = slice(0, 2) if robot.planar else slice(0, 3)
-            local = minimize(_distance(kinematics, point, rows), robot.home, jac=True,
+            local = minimize(_distance(kinematics, point, rows), self.start, jac=True,
                              method="L-BFGS-B",
                              bounds=list(zip(robot.lower, robot.upper, strict=True)),
                              options={"ftol": 1e-15, "gtol": 1e-12, "maxiter": 500})
@@ -490,20 +523,23 @@ class _Builder:
             local_distance = math.sqrt(max(float(local.fun), 0.0))
             seed = int(self.rng.integers(2**31))
             if local_distance <= 0.05 * self.size.reach or not self.free(local_q):
+                self._reject("outside: reachable, or its closest point touches")
                 continue
-            pursuit = descend(kinematics, robot.home, point, planar=robot.planar,
+            pursuit = descend(kinematics, self.start, point, planar=robot.planar,
                               iterations=PURSUIT_ITERATIONS)
             if pursuit.position_error - local_distance > 0.5 * RESIDUAL_FRACTION * local_distance:
+                self._reject("outside: a task-space pursuit stops short")
                 continue  # pursued in task space (as a resolved-rate law does) it stops short
             residual, _ = closest_reachable(kinematics, point, starts=CLOSEST_STARTS,
                                             extra_starts=(local_q, pursuit.q), seed=seed)
             if local_distance - residual > 1e-4:
+                self._reject("outside: a local minimum on the way")
                 continue  # a descent from home stops short: a local minimum on the way
             yield GauntletReach(
                 name=f"outside-{made + 1}", kind="outside", expect="closest",
                 note=f"{OUTSIDE_FACTOR} reaches from the first joint: unreachable, the "
                      f"closest point {residual:.4f} m away (multi-start least squares)",
-                target=target, duration=self._duration(np.array([robot.home, local_q]),
+                target=target, duration=self._duration(np.array([self.start, local_q]),
                                                      SINGULAR_DURATION),
                 residual=round(residual, ROUND),
                 residual_tolerance=round(max(1e-3, RESIDUAL_FRACTION * residual), ROUND),
@@ -577,15 +613,22 @@ def gauntlet_toml(gauntlet: Gauntlet, robot_line: str, tcp: str | None = None,
     if len(gauntlet.reaches) < gauntlet.count:
         lines.append(f"# {len(gauntlet.reaches)} of the {gauntlet.count} reaches asked for "
                      f"passed the checks.")
+    if len(gauntlet.reaches) < gauntlet.count or gauntlet.skipped:
+        lines.append("# Candidates rejected: " + rejections(gauntlet))
     if not gauntlet.home_free:
-        lines.append("# The home configuration touches the table, the floor or the arm itself: "
-                     "no reach starts there.")
+        lines.append("# The home configuration touches the table, the floor or the arm itself.")
     description = (f"{robot.name}: generated gauntlet, {gauntlet.mask} mask, "
                    f"{len(gauntlet.reaches)} reaches, seed {gauntlet.seed}")
     lines += [f"description = {_string(description)}", f"robot = {_string(robot_line)}"]
     if tcp is not None:
         lines.append(f"tcp = {_string(tcp)}")
-    lines += ['controller = "guarded"', 'start = "home"', ""]
+    if gauntlet.start is None:
+        lines += ['controller = "guarded"', 'start = "home"', ""]
+    else:
+        lines += ['controller = "guarded"',
+                  "# home touches the table, the floor or the arm, or is near a singularity: the",
+                  "# reaches start at the nearest seeded configuration about it that is not",
+                  f"start = [{', '.join(repr(x) for x in gauntlet.start)}]", ""]
     for reach in gauntlet.reaches:
         lines += ["[[reach]]", f"name = {_string(reach.name)}", f"note = {_string(reach.note)}"]
         if reach.start is not None:
@@ -604,6 +647,12 @@ def gauntlet_toml(gauntlet: Gauntlet, robot_line: str, tcp: str | None = None,
                 lines.append(f"{key} = {value!r}")
         lines.append("")
     return "\n".join(lines)
+
+
+def rejections(gauntlet: Gauntlet, most: int = 4) -> str:
+    """The most frequent reasons candidates were rejected, with their counts."""
+    top = sorted(gauntlet.rejected.items(), key=lambda item: -item[1])[:most]
+    return "; ".join(f"{reason} ({count})" for reason, count in top) or "none"
 
 
 def mask_rows(gauntlet: Gauntlet) -> str:
