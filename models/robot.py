@@ -60,6 +60,8 @@ class Robot:
         robot_file: The robot file (TOML) this robot was loaded from, if any.
         dimensions: Sizes given in the robot file instead of derived from the
             model (`rrc.models.dimensions`), e.g. ``{"tool_radius": 0.1}`` [m].
+        servo_tip: The frame MoveIt's move group for this arm ends at (the servo
+            peer's 6-row Jacobian), when it is not the TCP; None: the TCP.
     """
 
     name: str
@@ -80,6 +82,7 @@ class Robot:
     joint_kinds: tuple[str, ...] = ()
     robot_file: Path | None = None
     dimensions: Mapping[str, float] = field(default_factory=dict)
+    servo_tip: str | None = None
 
     def __post_init__(self) -> None:
         n = len(self.joint_names)

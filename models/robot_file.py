@@ -20,6 +20,7 @@ A robot file (every key but ``source`` and ``tcp`` optional)::
     demo_target = [0.4, 0.2, 0.3]       # default: derived (rrc.models.dimensions.demo_target)
     dimensions = { tool_radius = 0.1 }  # override a derived size (rrc.models.dimensions) [m]
     description = "free text"
+    servo_tip = "link8"                 # MoveIt's move-group tip (the servo peer); default: tcp
 
 Units: joint values, limits and caps are [rad], [rad/s], [rad/s^2] for revolute
 joints and [m], [m/s], [m/s^2] for prismatic ones.
@@ -60,7 +61,7 @@ EXAMPLE_ROBOT_DATA = "example-robot-data:"
 ACCELERATION_RAMP_TIME = 0.2
 KEYS = ("name", "source", "package_dirs", "tcp", "joints", "locked", "limits",
         "velocity_caps", "acceleration_caps", "home", "srdf", "named", "planar",
-        "demo_target", "dimensions", "description")
+        "demo_target", "dimensions", "description", "servo_tip")
 DIMENSION_KEYS = ("reach", "tool_radius", "base_radius", "floor_z")
 #: How many frame names a "no such frame" error lists.
 CLOSEST = 5
@@ -156,6 +157,10 @@ def build_robot(table: Mapping[str, Any], where: Fields, base: Path, *, default_
     disabled = () if srdf is None else _srdf_pairs(
         where, _data_path(where, "srdf", _string(where, table, "srdf", None), base))
     dimensions = _dimensions(where, table.get("dimensions"))
+    servo_tip = table.get("servo_tip")
+    if servo_tip is not None:
+        servo_tip = _tcp(where, "servo_tip", _string(where, table, "servo_tip", None), source,
+                         full, raw)
     home_tcp = _tcp_position(full, joints, locked, tcp, home)
     try:
         robot = Robot(
@@ -163,7 +168,8 @@ def build_robot(table: Mapping[str, Any], where: Fields, base: Path, *, default_
             lower=lower, upper=upper, velocity_caps=velocity, acceleration_caps=acceleration,
             planar=planar, demo_target=home_tcp, named_configurations=named,
             locked_values=locked, package_dirs=package_dirs, disabled_collisions=disabled,
-            joint_kinds=kinds, robot_file=robot_file, dimensions=dimensions)
+            joint_kinds=kinds, robot_file=robot_file, dimensions=dimensions,
+            servo_tip=servo_tip)
     except InvalidInput as error:  # already checked above; kept as a one-line backstop
         raise where.error(error.field, str(error).split(": ", 1)[-1]) from None
     if n == 0:

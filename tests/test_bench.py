@@ -102,6 +102,14 @@ def test_rrc_bench_rejects_bad_repeats(capsys):
     assert "--repeats" in capsys.readouterr().err
 
 
+def test_rrc_bench_random_reaches_take_a_shipped_arm_only(tmp_path, capsys):
+    (tmp_path / "arm.toml").write_text('source = "example-robot-data:ur_description/urdf/'
+                                       'ur10_robot.urdf"\ntcp = "tool0"\n')
+    assert main(["bench", "--random-reaches", "--robot", str(tmp_path / "arm.toml")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--robot: the random reaches are generated for the shipped" in err[0]
+
+
 def test_behaviour_table_separates_guarded_from_pinv():
     from rrc.bench.bench import behaviour, markdown
 

@@ -11,7 +11,6 @@ from rrc.common.errors import InvalidInput, NonFiniteInput, UnknownName
 from rrc.control.factory import make_controller
 from rrc.control.names import CONTROLLER_NAMES
 from rrc.control.peers.servo import (
-    GROUP_TIPS,
     ServoParams,
     acceleration_limited,
     singularity_scale,
@@ -367,7 +366,7 @@ def test_servo_condition_is_the_6_row_tip_jacobians():
     rng = np.random.default_rng(7)
     for _ in range(5):
         q = rng.uniform(robot.lower, robot.upper)
-        jacobian = pin.computeFrameJacobian(model, data, q, model.getFrameId(GROUP_TIPS["panda"]),
+        jacobian = pin.computeFrameJacobian(model, data, q, model.getFrameId("panda_link8"),
                                             pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
         sigma = np.linalg.svd(jacobian, compute_uv=False)
         solution = controller.solve(q, Target(robot.demo_target), np.zeros(7))

@@ -82,7 +82,29 @@ def test_bad_input_is_one_line_naming_the_field(call, field):
 
 
 def test_the_set_has_the_issues_sizes():
-    sizes = {robot: sum(count for _, count in kinds) for robot, kinds in KINDS.items()}
-    assert sizes == {"panda": 180, "ur5": 180, "planar2": 100}
+    from rrc.bench.random_bench import ROBOTS
+
+    sizes = {robot: sum(count for _, count in KINDS[robot]) for robot in ROBOTS}
+    assert sizes == {"panda": 180, "ur5": 180, "planar2": 100}  # the benchmark's 460
     assert sum(count for kind, count in KINDS["panda"] if kind.startswith("pose")) == 30
     assert parse_id("ur5-pose_singular_goal-004") == ("ur5", "pose_singular_goal", 4)
+
+
+def test_the_other_shipped_arms_get_the_spatial_kinds_and_the_set_is_unchanged():
+    """ur10, z1 and so100 generate; the benchmark's own reaches are still the results file's."""
+    import json
+    from pathlib import Path
+
+    stored = json.loads((Path(__file__).parents[1] / "docs" / "random_reaches.json").read_text())
+    by_id = {reach["id"]: reach for reach in stored["reaches"]}
+    for reach_id in ("planar2-outside-003", "panda-random_pair-011", "ur5-pose_random-002"):
+        assert reach_by_id(reach_id).as_json() == by_id[reach_id]
+    for name in ("ur10", "z1", "so100"):
+        robot = load_robot(name)
+        reaches = generate(name, 3, kinds=["random_home", "pose_singular_goal"], per_kind=1)
+        assert [r.id for r in reaches] == [f"{name}-random_home-000",
+                                           f"{name}-pose_singular_goal-000"]
+        assert reaches[1].mask == "pose" and reaches[1].goal_sigma < SIGMA_GUARD
+        for reach in reaches:
+            assert len(reach.start) == robot.nq and reach.duration == 6.0
+        assert reach_by_id(reaches[1].id, 3) == reaches[1]

@@ -111,7 +111,8 @@ def test_robot_file_keys(tmp_path):
         acceleration_caps = 7.0
         home = { j2 = 0.5 }
         demo_target = [0.1, 0.2, 0.5]
-        dimensions = { tool_radius = 0.05 }
+        dimensions = { tool_radius = 0.05, floor_z = -0.3 }
+        servo_tip = "j3"
         [named]
         bent = [0.1, 1.0, -0.5]
         up = { j2 = 0.0 }
@@ -124,7 +125,8 @@ def test_robot_file_keys(tmp_path):
     np.testing.assert_array_equal(robot.home, [0, 0.5, 0.25])  # j3: middle of [-1, 1.5]
     np.testing.assert_array_equal(robot.named_configurations["up"], [0, 0, 0.25])
     np.testing.assert_array_equal(robot.demo_target, [0.1, 0.2, 0.5])
-    assert dimensions(robot).tool_radius == 0.05
+    assert dimensions(robot).tool_radius == 0.05 and floor_z(robot) == -0.3
+    assert robot.servo_tip == "l3"  # a URDF joint names its child link, as tcp does
     assert Kinematics(robot).model.upperPositionLimit[2] == 1.5  # both models take the range
     assert Simulation(robot).model.jnt_range[2, 1] == 1.5
 
@@ -336,6 +338,9 @@ def test_load_robot_takes_a_name_a_robot_file_or_a_bare_path(tmp_path):
     (arm_urdf(), "planar = true", ("planar", "leaves the plane")),
     (arm_urdf(), "limits = { j1 = [1.0, -1.0] }", ("limits.j1", "not a range")),
     (arm_urdf(), "home = [", ("syntax", "Invalid value")),
+    (arm_urdf(), 'servo_tip = "tip"', ("servo_tip", "no frame 'tip'", "closest")),
+    (arm_urdf(), "dimensions = { floor_z = 1e3 }", ("dimensions.floor_z", "within +-100 m")),
+    (arm_urdf(), "dimensions = { reach = 0 }", ("dimensions.reach", "positive")),
 ])
 def test_bad_robot_files_are_one_line(tmp_path, urdf, toml, keys):
     write(tmp_path, "arm.urdf", urdf)

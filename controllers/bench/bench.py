@@ -317,7 +317,8 @@ def run_bench(repeats: int = 15, configurations: int = 200, jobs: int = 2,
             of a phase with many (suite reaches, random reaches) finish
             (``rrc.cli.progress.Progress``).
         robot: Time this robot's steps (its masks, `cases_of`) and loop rate instead
-            of `CASES` and the panda's.
+            of `CASES` and the panda's, and run its random reaches (a shipped arm's,
+            ``rrc.bench.random_reaches.KINDS``) instead of the benchmark's three arms.
     """
     phases: list[tuple[str, Callable[[], None]]] = []
     result: dict[str, Any] = {"machine": machine(), "step_us": {}}
@@ -347,7 +348,8 @@ def run_bench(repeats: int = 15, configurations: int = 200, jobs: int = 2,
 
         def random_section() -> None:
             section = run_random_bench(jobs=jobs, seed=DEFAULT_SEED if seed is None else seed,
-                                       progress=items)
+                                       progress=items,
+                                       **({} if robot is None else {"robots": (robot.name,)}))
             result["random_reaches"] = {
                 **section, "reaches": [reach.as_json() for reach in section["reaches"]],
                 "records": [compact(record) for record in section["records"]]}

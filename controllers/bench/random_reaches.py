@@ -47,13 +47,14 @@ from scipy.optimize import minimize
 from rrc.common.errors import InvalidInput, RrcError, UnknownName
 from rrc.law.names import TASK_ROWS
 from rrc.models import Kinematics, Robot, load_robot
+from rrc.models.names import ROBOT_NAMES
 from rrc.scenes.contacts import ContactCounter
 from rrc.scenes.simulation import Simulation
 
 #: The guard threshold the singular kinds are generated below [m/rad].
 SIGMA_GUARD = 0.05
-#: Timeout of every reach [s] (issue 13: 6 s, planar2 15 s).
-DURATIONS = {"planar2": 15.0, "panda": 6.0, "ur5": 6.0}
+#: Timeout of every reach [s] (issue 13: 6 s, planar2 15 s; the other shipped arms 6 s).
+DURATIONS = {"planar2": 15.0, "panda": 6.0, "ur5": 6.0, "ur10": 6.0, "z1": 6.0, "so100": 6.0}
 #: Kinds and how many reaches of each, per robot, in generation order.
 KINDS: dict[str, tuple[tuple[str, int], ...]] = {
     "panda": (("random_home", 25), ("random_pair", 35), ("singular_start", 25),
@@ -63,6 +64,10 @@ KINDS: dict[str, tuple[tuple[str, int], ...]] = {
                 ("singular_goal", 10), ("boundary", 10), ("outside", 25), ("hole", 20)),
 }
 KINDS["ur5"] = KINDS["panda"]
+# The other shipped arms take the spatial kinds (not in the benchmark's default set,
+# rrc.bench.random_bench.ROBOTS; so100's pose kinds ask 6 rows of a 5-joint arm).
+for _name in ("ur10", "z1", "so100"):
+    KINDS[_name] = KINDS["panda"]
 #: Default seed of the benchmark set (chosen once, before any result was seen).
 DEFAULT_SEED = 20261218
 #: Kinds whose target is unreachable.
@@ -278,8 +283,7 @@ def _one(name: str, kind: str, index: int, seed: int) -> RandomReach:
     robot = load_robot(name)
     arm = _arm(name)
     kind_index = [k for k, _ in KINDS[name]].index(kind)
-    rng = np.random.default_rng([seed, ["planar2", "panda", "ur5"].index(name), kind_index,
-                                 index])
+    rng = np.random.default_rng([seed, ROBOT_NAMES.index(name), kind_index, index])
     mask = "planar_xy" if robot.planar else ("pose" if kind.startswith("pose") else "position")
     home = np.array(robot.home)
     for _ in range(_ATTEMPTS):
@@ -336,7 +340,8 @@ def generate(robot_name: str, seed: int = DEFAULT_SEED, kinds: Iterable[str] | N
     """The random reaches of one robot for ``seed`` (see the module docstring).
 
     Args:
-        robot_name: ``planar2``, ``panda`` or ``ur5``.
+        robot_name: A shipped arm (``KINDS``; the benchmark's set is ``planar2``,
+            ``panda`` and ``ur5``).
         seed: Benchmark seed, an integer >= 0.
         kinds: Only these kinds (default: all of ``KINDS[robot_name]``).
         per_kind: At most this many reaches of each kind (the first ones: the same

@@ -14,9 +14,9 @@ task command. One ``solve`` call:
    truncation. Only an exact zero singular value gets a zero inverse (to avoid
    NaN); it means an infinite condition number, hence a halt (step 3).
 3. Singularity scale from ``k = s_max / s_min`` of the full 6-row Jacobian at the
-   move group's tip link (``GROUP_TIPS``: ``panda_link8`` for MoveIt's
-   ``panda_arm``, ``tool0`` for the UR ``ur_manipulator``; the TCP frame of an arm
-   without a MoveIt config here), as upstream's
+   move group's tip link (the robot file's ``servo_tip``: ``panda_link8`` for
+   MoveIt's ``panda_arm``; else the TCP frame: ``tool0`` for the UR
+   ``ur_manipulator``, and any arm without a MoveIt config here), as upstream's
    ``robot_state->getJacobian(joint_model_group)``: above ``lower`` (17) the command
    slows linearly, ``1 - (k - lower) / (upper - lower)``, with ``upper`` the hard
    stop (30) when approaching and ``lower + (hard_stop - lower) * multiplier``
@@ -80,14 +80,12 @@ from rrc.law.solution import Solution
 from rrc.law.svd import CONDITION_FLOOR, JacobianSvd, jacobian_svd
 from rrc.law.task import Target, speed_limit_scale, task_error
 from rrc.models import Kinematics, Robot
+from rrc.models.build import tcp_frame_id
 
 _FLOAT_MAX = float(np.finfo(float).max)
 #: Above this smallest singular value ``c_i / sigma_i`` cannot overflow (|c| is speed-limited).
 _NO_OVERFLOW = 1e-150
 _ZERO3 = np.zeros(3)
-#: MoveIt's move group tip link per robot (panda_moveit_config ``panda_arm``: chain
-#: panda_link0 -> panda_link8; ur_moveit_config ``ur_manipulator``: base_link -> tool0).
-GROUP_TIPS = {"panda": "panda_link8", "ur5": "tool0"}
 #: ``AccelerationLimitedPlugin``'s COMMAND_DIFFERENCE_THRESHOLD [rad, rad/s].
 COMMAND_DIFFERENCE_THRESHOLD = 1e-4
 
@@ -271,14 +269,15 @@ class ServoController:
         margin = self.servo_params.joint_limit_margin
         self._inner_lower = self.limits.lower + margin  # [rad]: inside these, no joint halts
         self._inner_upper = self.limits.upper - margin
-        # MoveIt's 6-row Jacobian at the group tip (arms of 6 joints and more; the TCP
-        # frame stands in for the tip of an arm without a MoveIt config here).
-        tip = GROUP_TIPS.get(robot.name, robot.tcp_frame)
+        # MoveIt's 6-row Jacobian at the group tip (arms of 6 joints and more): the robot
+        # file's servo_tip (panda_moveit_config's panda_arm ends at panda_link8), else the
+        # TCP (ur_moveit_config's ur_manipulator ends at tool0, the UR files' TCP).
+        tip = robot.servo_tip or robot.tcp_frame
         self.full_jacobian = robot.nq >= 6 and not robot.planar
         if self.full_jacobian:
             model = self.kinematics.model
             self._tip_model, self._tip_data = model, model.createData()
-            self._tip_id = model.getFrameId(tip)
+            self._tip_id = tcp_frame_id(model, tip)
             self._command6 = np.zeros(6)
 
     def solve(self, q: np.ndarray, target: Target, qdot_prev: np.ndarray) -> Solution:
