@@ -311,7 +311,9 @@ def mujoco_spec(robot: Description) -> mujoco.MjSpec:
 
     for joint, low, high in zip(spec.joints, robot.lower, robot.upper, strict=True):
         joint.limited = mujoco.mjtLimited.mjLIMITED_TRUE
-        joint.range = [float(low), float(high)]
+        unit = 180.0 / np.pi if (spec.compiler.degree  # an MJCF in degrees (its default)
+                                 and joint.type == mujoco.mjtJoint.mjJNT_HINGE) else 1.0
+        joint.range = [float(low) * unit, float(high) * unit]
     if tcp_placement(spec, robot.tcp_frame) is None:
         raise ModelError(f"{robot.source}: no body or site {robot.tcp_frame!r}")
     return spec

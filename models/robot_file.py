@@ -377,6 +377,8 @@ def _check_mujoco_limits(where: Fields, raw: Any, joints: tuple[str, ...], kinds
         if element.limited == mujoco.mjtLimited.mjLIMITED_FALSE:
             continue
         mj_low, mj_high = (float(x) for x in element.range)
+        if raw.compiler.degree and element.type == mujoco.mjtJoint.mjJNT_HINGE:
+            mj_low, mj_high = math.radians(mj_low), math.radians(mj_high)  # MJCF's default unit
         if abs(mj_low - low) > 1e-9 or abs(mj_high - high) > 1e-9:
             raise where.error("source", f"MuJoCo reads joint {joint}'s range as "
                                         f"[{mj_low:g}, {mj_high:g}], Pinocchio as "

@@ -280,3 +280,103 @@ def test_task_file_robot_errors_are_one_line(lines, fragment, tmp_path):
     assert "\n" not in message and message.startswith(f"{path}: {fragment}"), message
     if "bad.toml" in lines:  # the robot file's own line, whole: its file and its key
         assert f"{arms / 'bad.toml'}: tcp: no frame 'tol'" in message
+
+
+# --- a bare URDF or MJCF path and its TCP name, through every command -------------------
+
+
+def test_every_command_on_a_bare_urdf_path_and_its_tcp(tmp_path, capsys):
+    """ur10's URDF as a user has it (a path and a TCP name, no robot file).
+
+    Its default home is mid-range, the stretched zero lying on the derived table: the
+    reaches start from the UR home given with --start.
+    """
+    from rrc.models import example_robot_data
+
+    source = (example_robot_data.share_dir() / example_robot_data.PACKAGE / "robots"
+              / "ur_description" / "urdf" / "ur10_robot.urdf")
+    arm = ["--robot", str(source), "--tcp", "tool0"]
+    start = ["--start", "0", "-1.5708", "1.5708", "-1.5708", "-1.5708", "0"]
+    for controller in ("guarded", "mink", "pink", "servo"):
+        out = tmp_path / f"{controller}.json"
+        assert main(["reach", *arm, *start, "--controller", controller, "--json", str(out),
+                     "--quiet"]) == 0, controller
+        report = _report(out)
+        assert report["robot"] == "ur10_robot" and report["success"], report["end_reason"]
+        assert report["arm_contact_steps"] == 0
+    assert main(["reach", *arm, *start, "--rerun", str(tmp_path / "r.rrd"), "--quiet"]) == 0
+    assert (tmp_path / "r.rrd").stat().st_size > 10_000
+    assert main(["reach", *arm, *start, "--plan", "prm", "--json", str(tmp_path / "prm.json"),
+                 "--quiet"]) == 0
+    assert _report(tmp_path / "prm.json")["planner"] == "prm"
+    capsys.readouterr()
+    assert main(["inspect", *arm]) == 0
+    assert f"robot ur10_robot: {source}" in capsys.readouterr().out
+    assert main(["inspect", *arm, "--singularities", "--starts", "6"]) == 0
+    assert "wrist_2_joint" in capsys.readouterr().out
+    assert main(["bench", *arm, "--no-gauntlet", "--repeats", "1", "--configurations",
+                 "3"]) == 0
+    assert "ur10_robot/pose" in capsys.readouterr().out
+
+
+#: A 3-joint MJCF arm on a post, angles in degrees (MJCF's default unit).
+POST_ARM = """
+<mujoco model="post_arm">
+  <worldbody>
+    <body name="post">
+      <geom type="cylinder" size="0.05 0.2" pos="0 0 0.2"/>
+      <body name="l1" pos="0 0 0.45">
+        <joint name="yaw" axis="0 0 1" range="-170 170"/>
+        <geom type="capsule" fromto="0 0 0 0 0 0.1" size="0.03"/>
+        <body name="l2" pos="0 0 0.1">
+          <joint name="shoulder" axis="0 1 0" range="-115 115"/>
+          <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.03"/>
+          <body name="l3" pos="0.3 0 0">
+            <joint name="elbow" axis="0 1 0" range="-140 140"/>
+            <geom type="capsule" fromto="0 0 0 0.25 0 0" size="0.025"/>
+            <site name="tip" pos="0.25 0 0"/>
+          </body>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+  <actuator>
+    <velocity joint="yaw" kv="5" ctrlrange="-2 2"/>
+    <velocity joint="shoulder" kv="5" ctrlrange="-2 2"/>
+    <velocity joint="elbow" kv="5" ctrlrange="-2 2"/>
+  </actuator>
+  <keyframe><key name="home" qpos="0 -0.6 1.2"/></keyframe>
+</mujoco>
+"""
+
+
+def test_a_bare_mjcf_path_in_degrees_and_its_site_through_the_commands(tmp_path, capsys):
+    from rrc.scenes import Simulation
+    from tests.test_robot_files import assert_models_agree
+
+    source = write(tmp_path, "post_arm.xml", POST_ARM)
+    robot = load_robot(str(source), "tip")
+    np.testing.assert_allclose(robot.upper, np.radians([170, 115, 140]), rtol=1e-12)
+    np.testing.assert_allclose(Simulation(robot).model.jnt_range[:, 1], robot.upper, rtol=1e-12)
+    assert_models_agree(robot)
+    arm = ["--robot", str(source), "--tcp", "tip"]
+    for controller in ("guarded", "mink", "pink"):
+        out = tmp_path / f"{controller}.json"
+        assert main(["reach", *arm, "--controller", controller, "--json", str(out),
+                     "--quiet"]) == 0, controller
+        assert _report(out)["success"] and _report(out)["arm_contact_steps"] == 0
+    assert main(["inspect", *arm, "--singularities", "--mask", "position", "--starts",
+                 "4"]) == 0
+    assert "robot post_arm" in capsys.readouterr().out
+
+
+def test_a_five_joint_arm_s_unreachable_pose_ends_at_the_closest_and_says_so(capsys):
+    """so100's pose task (6 rows, 5 joints): finite, stalled short, the reason printed."""
+    # The home TCP position in the home orientation turned 0.6 rad about the world z: a
+    # 5-joint arm cannot turn its tool about z without moving it.
+    code = main(["reach", "--robot", "so100", "--target", "0.0", "-0.2922", "0.2525", "--rpy",
+                 "-1.5707", "1.4416", "-0.9707"])
+    out = capsys.readouterr().out
+    assert code == 1 and "NOT reached (stalled)" in out, out
+    assert "so100 has 5 joints for the 6 rows of the pose task" in out
+    assert "nan" not in out.lower()

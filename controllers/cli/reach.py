@@ -146,7 +146,19 @@ def run(args: argparse.Namespace) -> int:
         write_json_atomic(Path(args.json), summary, "--json")
     if not args.quiet:
         _print_summary(summary)
+        _print_too_few_joints(robot, mask, run.reached)
     return EXIT_REACHED if run.reached else EXIT_NOT_REACHED
+
+
+def _print_too_few_joints(robot: Any, mask: str, reached: bool) -> None:
+    """Say why an arm with fewer joints than task rows ends short (a 5-joint arm's pose)."""
+    from rrc.law.names import TASK_ROWS
+
+    rows = len(TASK_ROWS[mask])
+    if not reached and robot.nq < rows:
+        print(f"  {robot.name} has {robot.nq} joints for the {rows} rows of the {mask} task: "
+              f"only some poses are reachable; it ends at the closest it can take (the "
+              f"final errors above)")
 
 
 def _planned_reach(args: argparse.Namespace, robot: Any, target: Any, start: np.ndarray | None,
