@@ -380,3 +380,10 @@ def test_a_five_joint_arm_s_unreachable_pose_ends_at_the_closest_and_says_so(cap
     assert code == 1 and "NOT reached (stalled)" in out, out
     assert "so100 has 5 joints for the 6 rows of the pose task" in out
     assert "nan" not in out.lower()
+
+
+def test_a_task_file_names_an_example_robot_data_urdf_as_the_gauntlet_writes_it(tmp_path):
+    suite = load_suite(_suite(tmp_path, 'robot = "example-robot-data:ur_description/urdf/'
+                                        'ur10_robot.urdf"\ntcp = "tool0"'))
+    robot = suite.load_robot()
+    assert robot.name == "ur10_robot" and robot.tcp_frame == "tool0" and robot.nq == 6

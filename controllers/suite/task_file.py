@@ -269,7 +269,8 @@ def _robot_source(where: Fields, data: dict[str, Any]) -> tuple[str, str | None]
 
     written = where.string("robot", where.required(data, "robot"))
     tcp = None if "tcp" not in data else where.string("tcp", data["tcp"])
-    if written in ROBOT_NAMES or not is_robot_path(written):
+    if written in ROBOT_NAMES or not is_robot_path(written) or written.startswith(
+            "example-robot-data:"):  # a name, or example-robot-data's own path
         source = written
     else:
         source = str((Path(where.path).parent / Path(written).expanduser()).resolve())
