@@ -24,6 +24,7 @@ from rrc.loop import closed_loop
 from rrc.loop.closed_loop import ReachTrace
 from rrc.loop.events import detect_events
 from rrc.models import load_robot
+from rrc.models.names import ROBOT_NAMES
 from rrc.recording import blueprint as paths
 from rrc.recording import recording
 from rrc.recording.arm_geometry import arm_geometry, link_poses
@@ -809,7 +810,7 @@ def test_ruff_is_clean_on_the_recording_files():
     assert process.returncode == 0, process.stdout + process.stderr
 
 
-@pytest.mark.parametrize("name", ["planar2", "panda", "ur5"])
+@pytest.mark.parametrize("name", ROBOT_NAMES)
 def test_the_eye_frames_the_arm_and_its_target(name):
     """Every joint, the TCP at home and the demo target are inside the eye's view cone."""
     robot = load_robot(name)

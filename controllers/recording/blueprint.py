@@ -158,8 +158,8 @@ def eye_for_arm(chain: np.ndarray, planar: bool) -> Eye:
     the TCP (m, 3) [m]; its length (the sum of the segments) bounds the reach
     ``R`` from the first joint. A planar arm (moving in z = 0) is seen from
     straight above (+y up on screen), its reach disc filling the view. A spatial arm is
-    seen from the front-right and above (azimuth -60 deg from +x, elevation 22 deg)
-    looking at the middle of its reach, so that the base, the floor under it
+    seen from the front-right and above (azimuth -60 deg from the way it faces,
+    elevation 22 deg) looking at the middle of its reach, so that the base, the floor under it
     and the reach above the shoulder are all in view.
 
     Args:
@@ -174,14 +174,30 @@ def eye_for_arm(chain: np.ndarray, planar: bool) -> Eye:
         centre = (float(shoulder[0]), float(shoulder[1]), 0.0)
         return Eye((centre[0], centre[1], distance), centre, (0.0, 1.0, 0.0))
     height = float(shoulder[2]) + reach  # the highest point the TCP reaches
-    centre = np.array([0.35 * reach, 0.1 * reach, 0.45 * height])
-    azimuth, elevation = np.radians(-60.0), np.radians(22.0)
+    facing = _facing(chain)
+    ahead, aside = 0.35 * reach, 0.1 * reach
+    centre = np.array([ahead * np.cos(facing) - aside * np.sin(facing),
+                       ahead * np.sin(facing) + aside * np.cos(facing), 0.45 * height])
+    azimuth, elevation = facing + np.radians(-60.0), np.radians(22.0)
     direction = np.array([np.cos(azimuth) * np.cos(elevation),
                           np.sin(azimuth) * np.cos(elevation), np.sin(elevation)])
     distance = 0.42 * max(height, reach) / np.sin(EYE_FOV_Y / 2.0)
     position = centre + distance * direction
     return Eye(tuple(float(v) for v in position), tuple(float(v) for v in centre),
                (0.0, 0.0, 1.0))
+
+
+def _facing(chain: np.ndarray) -> float:
+    """The base axis the arm faces at ``chain`` [rad about z]: its TCP's bearing, to 90 deg.
+
+    Arms are modelled facing along a base axis (+x for the Panda and the URs, -y for
+    the SO-100); snapping keeps a small bend at home from turning the view.
+    """
+    horizontal = chain[-1, :2] - chain[0, :2]
+    if float(np.hypot(*horizontal)) < 1e-9:  # TCP straight above the base
+        return 0.0
+    quarter = np.pi / 2.0
+    return float(np.round(np.arctan2(horizontal[1], horizontal[0]) / quarter) * quarter)
 
 
 #: The three main plots' titles (with their units).
