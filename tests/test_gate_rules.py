@@ -526,6 +526,20 @@ def test_closest_at_exactly_its_tolerance_passes_and_the_window_is_the_last_stal
     assert check_bounds(_doctored(run, position_error=error), spec, ROBOT, Bounds()) == []
 
 
+@pytest.mark.parametrize("stall_time", [DT / 4, DT])  # rounds to 0 steps, then to 1
+def test_a_stall_time_under_two_steps_checks_the_last_step_only(stall_time):
+    # The window is at least one step, and one step is one step (not two).
+    spec = _spec("closest", residual=1.0, residual_tolerance=0.0625,
+                 settings=ReachSettings(duration=STEPS * DT, stall_time=stall_time))
+    error = np.full(STEPS, 1.0)
+    error[STEPS - 2] = 3.0  # the step before the window
+    run = _doctored(_closest_run(1.0), position_error=error)
+    assert check_bounds(run, spec, ROBOT, Bounds()) == []
+    error[STEPS - 1] = 3.0
+    (v,) = check_bounds(_doctored(run, position_error=error), spec, ROBOT, Bounds())
+    assert v.step == STEPS - 1 and v.steps_over == 1 and "last 1 steps" in v.message
+
+
 def test_one_contact_step_is_a_violation():
     (v,) = obstacle_contacts(_spec(), 1)
     assert v.steps_over == 1
