@@ -518,3 +518,25 @@ def test_a_bad_mask_or_a_pose_without_rotation_names_the_field_and_says_why(mask
                            UNGUARDED)
     assert raised.value.field == field
     assert all(word in str(raised.value) for word in words), str(raised.value)
+
+
+FAST = ControllerParams(policy="adaptive", gain=10.0, max_linear_speed=1e3)
+
+
+@pytest.mark.parametrize("lower", [0.5, -0.5])
+def test_the_law_brakes_toward_a_lower_limit_of_either_sign(lower):
+    """Every registry robot's lower limits are < 0, where ``q + lower`` is below ``q -
+    lower`` and a clearance computed with it only runs the brake more often; a positive
+    lower limit 0.05 rad away must brake too (``_law__mutmut_166``)."""
+    limits = Limits.create(np.full(2, lower), np.full(2, lower + 4.0), np.full(2, 2.0),
+                           np.full(2, 10.0), np.full(2, lower + 2.0))
+    q = np.array([lower + 0.05, lower + 1.0])
+    bound = float(np.sqrt(2.0 * 10.0 * 0.05))  # 1 rad/s, within the braking distance 0.2
+    position, _, _ = TWO.update(q)
+    beyond = 0  # demands beyond the bound (no task-speed limit): the brake is what holds it
+    for goal in ([0.0, -2.0, 0.0], [2.0, 0.0, 0.0], [-1.0, 1.0, 0.0], [0.5, -1.5, 0.0]):
+        solution = resolved_rate_step(TWO, q, Target(goal), np.array([-bound, 0.0]),
+                                      "planar_xy", limits, FAST)
+        assert -solution.qdot[0] <= bound * (1 + 1e-12), (goal, solution.qdot)
+        beyond += bool(-solution.qdot_demanded[0] > 1.1 * bound)
+    assert beyond >= 2
