@@ -125,7 +125,7 @@ class Simulation:
         MuJoCo zeroes the control or resets the state by itself: a run after which
         these grew is not to be trusted.
         """
-        return np.array([warning.number for warning in self.data.warning])
+        return np.array(self.data.warning.number)  # a copy: the counts go on growing
 
     def set_target(self, position: ArrayLike, quaternion_wxyz: ArrayLike | None = None) -> None:
         """Move the (visual only) target marker to `position` (3,) [m], optional orientation.
