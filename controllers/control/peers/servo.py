@@ -237,8 +237,8 @@ def _guarded_pinv(sigma: np.ndarray, U_k: np.ndarray, Vt_k: np.ndarray, command:
     Only for near-zero singular values, where the servo halts anyway (``k`` is
     huge): the result is recorded as ``qdot_demanded``, never commanded.
     """
-    inverse = np.divide(1.0, sigma, out=np.zeros_like(sigma), where=sigma > 0.0)
-    with np.errstate(over="ignore", invalid="ignore"):
+    with np.errstate(over="ignore", invalid="ignore"):  # a subnormal sigma inverts to inf
+        inverse = np.divide(1.0, sigma, out=np.zeros_like(sigma), where=sigma > 0.0)
         qdot = ((command @ U_k) * inverse) @ Vt_k
     qdot = np.nan_to_num(qdot, nan=0.0, posinf=_FLOAT_MAX, neginf=-_FLOAT_MAX)
     return inverse, qdot
