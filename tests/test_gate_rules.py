@@ -376,8 +376,10 @@ def test_the_simulation_and_reach_violations_word_for_word():
     run = dataclasses.replace(_doctored(REACH, position_error=error,
                                         orientation_error=orientation),
                               reached=False, end_reason="timeout", time_to_reach_s=None)
-    assert _only(run, _spec()) == (
+    assert _only(run, _spec()) == (  # a position task: no orientation error to speak of
         "expectation", None, STEPS - 1, 0.0025, 1e-3, 1,
+        "expectation reach: ended 'timeout' after 1.000 s, position error 2.500 mm")
+    assert _only(dataclasses.replace(run, mask="pose"), _spec())[-1] == (
         "expectation reach: ended 'timeout' after 1.000 s, position error 2.500 mm, "
         "orientation error 0.2500 rad")
 

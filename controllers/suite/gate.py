@@ -27,6 +27,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from rrc.common.errors import InvalidInput
+from rrc.law.names import TASK_ROWS
 from rrc.loop.closed_loop import ReachRun, describe_mujoco_warnings
 from rrc.loop.metrics import accel_ratios, speed_ratios
 from rrc.models import Robot
@@ -150,11 +151,13 @@ def _expectation(run: ReachRun, spec: ReachSpec) -> list[Violation]:
     if spec.expect == "reach":
         if run.reached:
             return []
+        oriented = len(TASK_ROWS[run.mask]) > 3  # a position task has no orientation error
         return [Violation("expectation", None, run.steps - 1, final,
                           settings.position_tolerance, 1,
                           f"expectation reach: ended {run.end_reason!r} after "
-                          f"{run.steps * run.dt:.3f} s, position error {final * 1e3:.3f} mm, "
-                          f"orientation error {float(trace.orientation_error[-1]):.4f} rad")]
+                          f"{run.steps * run.dt:.3f} s, position error {final * 1e3:.3f} mm"
+                          + (f", orientation error {float(trace.orientation_error[-1]):.4f} rad"
+                             if oriented else ""))]
     if spec.expect == "hold":
         problems = []
         for label, error, tolerance, unit in (

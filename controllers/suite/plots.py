@@ -99,7 +99,9 @@ def reach_figure(run: ReachRun, robot: Robot, title: str, violations: Sequence[V
         if any(line.get_color() == "r" for line in axis.get_lines()):
             axis.legend(fontsize=7, ncols=2, loc="upper right")
     axes[3].legend(fontsize=7, ncols=3, loc="lower right")
-    if unshown:
-        figure.text(0.01, 0.005, "\n".join(f"violation: {m}" for m in unshown)[:600],
-                    fontsize=7, color="r", va="bottom", wrap=True)
+    if unshown:  # below the panels, in a strip kept free of them
+        text = "\n".join(f"violation: {m}" for m in unshown)[:600]
+        strip = min(0.25, 0.012 + 0.014 * (text.count("\n") + 1))
+        figure.get_layout_engine().set(rect=(0.0, strip, 1.0, 1.0 - strip))
+        figure.text(0.01, 0.005, text, fontsize=7, color="r", va="bottom", wrap=True)
     return figure
