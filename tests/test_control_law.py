@@ -136,8 +136,15 @@ def test_exact_singularity_pinv_truncates_without_nan():
 def test_singularity_guard_decelerates_approach_and_allows_escape():
     sigma = np.array([2.0, 0.01])
     gains = 1.0 / sigma
-    approach = guards.singularity_caps(sigma, gains, np.array([0.0, -1.0]), 0.05, 2.0)
-    away = guards.singularity_caps(sigma, gains, np.array([0.0, 1.0]), 0.05, 2.0)
+    errors, sensitivity = np.array([0.1, 0.1]), np.array([0.4, 0.4])  # [m], [1/rad]
+    no = np.zeros(2, dtype=bool)
+    approach = guards.singularity_caps(sigma, gains, np.array([0.0, -1.0]), 0.05, 2.0, errors,
+                                       sensitivity, no)
+    away = guards.singularity_caps(sigma, gains, np.array([0.0, 1.0]), 0.05, 2.0, errors,
+                                   sensitivity, no)
+    saddle = guards.singularity_caps(sigma, gains, np.array([0.0, -1.0]), 0.05, 2.0, errors,
+                                     sensitivity, np.array([False, True]))
+    assert gains[1] * saddle[1] == pytest.approx(2.0 * guards.SADDLE_FRACTION)
     # Joint speed allowed along v2: ramped when approaching, full when backing out.
     assert gains[1] * approach[1] == pytest.approx(2.0 * 0.01 / 0.05)
     assert gains[1] * away[1] == pytest.approx(2.0)
@@ -150,11 +157,28 @@ def test_singularity_guard_decelerates_approach_and_allows_escape():
     assert scale < scale_away < 1.0
 
 
+def test_singularity_guard_lets_a_goal_before_the_singularity_be_approached_at_full_speed():
+    # sigma = 0.01 falling at 0.4 per rad along v: at most 0.01^2 / 0.8 = 125 um of error
+    # can go before sigma reaches 0. Beyond that the approach decelerates (ramp 0.2);
+    # at 100 um left it may go at full speed; halfway between, in proportion.
+    sigma, gains = np.array([2.0, 0.01]), np.array([0.5, 100.0])
+    rate, sensitivity = np.array([0.0, -1.0]), np.array([0.0, 0.4])
+
+    def allowed(error: float) -> float:  # joint speed allowed along v2 [rad/s]
+        caps = guards.singularity_caps(sigma, gains, rate, 0.05, 2.0, np.array([0.0, error]),
+                                       sensitivity, np.zeros(2, dtype=bool))
+        return gains[1] * caps[1]
+
+    assert allowed(0.1) == pytest.approx(2.0 * 0.01 / 0.05)  # far: the ramp
+    assert allowed(100e-6) == pytest.approx(2.0)
+    assert allowed(250e-6) == pytest.approx(2.0 * 0.5)
+
+
 def test_guard_scale_is_one_far_from_singularities():
     solution = resolved_rate_step(TWO, np.array([0.3, 1.2]), Target([1.2, 0.9, 0.0]),
                                   np.zeros(2), "planar_xy", limits(2, cap=100, accel=1e6),
                                   ControllerParams())
-    assert solution.scales == (1.0, 1.0, 1.0, 1.0)
+    assert solution.scales == (1.0, 1.0, 1.0, 1.0, 1.0)
     assert solution.binding == "none"
 
 
@@ -164,23 +188,6 @@ def test_velocity_cap_keeps_direction():
     assert scale == pytest.approx(1 / 3)
     assert np.allclose(np.cross(scaled, qdot), 0)
     assert np.max(np.abs(scaled)) == pytest.approx(1.0)
-
-
-def test_acceleration_limit_bounds_change():
-    new, fraction = guards.acceleration_limit(np.array([1.0, 0.0]), np.zeros(2),
-                                              np.array([10.0, 10.0]), 0.002)
-    assert np.max(np.abs(new)) == pytest.approx(0.02)
-    assert fraction == pytest.approx(0.02)
-
-
-def test_position_limit_brake_stops_at_limit_and_lets_go_back():
-    q = np.array([2.999999, 0.0])
-    braked, scale = guards.position_limit_brake(np.array([1.0, 1.0]), q, np.full(2, -3),
-                                                np.full(2, 3), np.full(2, 10))
-    assert braked[0] < 0.01 and braked[1] == 1.0 and scale < 0.01
-    back, scale_back = guards.position_limit_brake(np.array([-1.0, 1.0]), q, np.full(2, -3),
-                                                   np.full(2, 3), np.full(2, 10))
-    assert back[0] == -1.0 and scale_back == 1.0
 
 
 def test_null_space_motion_does_not_move_the_task():

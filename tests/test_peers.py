@@ -15,6 +15,7 @@ from rrc.control.peers.servo import (
     acceleration_limited,
     singularity_scale,
 )
+from rrc.law.guards import GUARD_NAMES
 from rrc.law.names import TASK_ROWS
 from rrc.law.svd import jacobian_svd
 from rrc.law.task import Target, task_error
@@ -109,7 +110,7 @@ def test_peer_never_returns_nan(name, q1, q2, x, y):
     for field in (solution.qdot, solution.qdot_demanded, solution.sigma, solution.twist):
         assert np.all(np.isfinite(field))
     assert np.all(np.abs(solution.qdot) <= robot.velocity_caps * (1.0 + 1e-6))
-    assert len(solution.scales) == 4
+    assert len(solution.scales) == len(GUARD_NAMES)
 
 
 _CONTROLLERS: dict[str, object] = {}
@@ -170,7 +171,7 @@ def test_servo_far_from_singularities_is_the_undamped_pseudo_inverse():
             expected = np.linalg.pinv(jacobian[rows]) @ (
                 controller.params.gain * task_error(position, rotation, target)[rows])
             assert solution.condition < 17.0
-            assert solution.binding == "none" and solution.scales == (1.0, 1.0, 1.0, 1.0)
+            assert solution.binding == "none" and solution.scales == (1.0,) * len(GUARD_NAMES)
             np.testing.assert_allclose(solution.qdot, expected, rtol=1e-9, atol=1e-12)
             np.testing.assert_array_equal(solution.qdot, solution.qdot_demanded)
             assert solution.damping == 0.0 and solution.leak == 0.0
@@ -303,7 +304,7 @@ def test_mink_infeasible_qp_halts(planar_mink):
                                  Target([1.0, 1.0, 0.0]), np.zeros(2))
     assert np.all(solution.qdot == 0.0)
     assert np.max(np.abs(solution.qdot_demanded)) > 1e-3  # what pinv would ask
-    assert solution.scales == (1.0, 1.0, 1.0, 1.0) and solution.binding == "none"
+    assert solution.scales == (1.0,) * len(GUARD_NAMES) and solution.binding == "none"
 
 
 def test_mink_measurements_match_the_pinv_baseline(planar):

@@ -1,21 +1,20 @@
-"""The guards: each takes a command and returns it limited, with its scale factor.
+"""The guards: each limits the command and reports its scale factor.
 
 A scale factor is 1 when the guard left the command alone and falls toward 0
-the harder it acted. They act in this order inside the law
-(``controllers/law/resolved_rate.py``):
+the harder it acted. Inside the law (``controllers/law/resolved_rate.py``):
 
 1. ``singularity_caps`` + ``cap_coefficients``: cap the task speed along thin
    directions of the manipulability ellipsoid so the joint rates they induce
    stay bounded; approaching a singularity decelerates, moving away is always
-   allowed.
-2. ``velocity_cap``: one scale on the whole vector so |q_dot_i| <= cap_i and the
-   direction of q_dot (so the TCP path) is kept.
-3. ``position_limit_brake``: per joint, the speed toward a position limit is held
-   to what the acceleration cap can still stop before the limit (it only lowers
-   speeds, so the caps still hold).
-4. ``acceleration_limit``: moves from the previous command toward the new one by
-   at most a_max dt per joint; the result lies on the segment between two
-   commands inside the caps, so it is inside the caps too.
+   allowed. This shapes the task before it is solved.
+2. The joint box (``controllers/law/joint_box.py``: velocity caps, position-limit
+   braking, acceleration caps), in which the task is re-solved
+   (``controllers/law/saturation.py``). ``box_scales`` reports, per bound kind, how
+   hard its bounds cut the joints they saturated: the smallest ratio of the
+   bound to the joint's unconstrained demand.
+
+``velocity_cap`` (one scale on the whole vector, direction kept) is MoveIt
+Servo's rule, kept for that peer (``controllers/peers/servo.py``).
 
 Compiled with numba (they run inside the control step); callable from Python too.
 """
@@ -26,28 +25,46 @@ import numpy as np
 
 from rrc.law.kernel_cache import kernel
 
+#: Approach speed kept along a thin direction where passing the singularity helps the task,
+#: as a fraction of the singular speed (``singularity_caps``) [-].
+SADDLE_FRACTION = 0.25
+
 #: Guard names in the order their scales are recorded (``Solution.scales``).
-GUARD_NAMES = ("singularity", "position_limit", "velocity_cap", "acceleration")
+GUARD_NAMES = ("singularity", "position_limit", "velocity_cap", "acceleration", "collision")
 
 
 @kernel
 def singularity_caps(sigma: np.ndarray, gains: np.ndarray, sigma_rate: np.ndarray,
-                     sigma_guard: float, singular_speed: float) -> np.ndarray:
+                     sigma_guard: float, singular_speed: float, errors: np.ndarray,
+                     sensitivity: np.ndarray, saddle: np.ndarray) -> np.ndarray:
     """Task-speed caps along each singular direction: the singularity guard.
 
     Direction i, with task speed ``c_i = u_i^T x_dot``, induces joint speed
     ``g_i |c_i|`` along ``v_i``. When ``sigma_i < sigma_guard`` that joint speed is
     held to ``singular_speed`` if the motion moves away from the singularity
-    (``sigma_rate_i >= 0``) and to ``singular_speed * sigma_i / sigma_guard`` if it
-    approaches, so the approach slows to a stop as the ellipsoid flattens while
-    backing out is never blocked.
+    (``sigma_rate_i >= 0``). Approaching, it is held to ``singular_speed *
+    sigma_i / sigma_guard``, so the approach slows to a stop as the ellipsoid
+    flattens, unless the task can be done before the singularity: moving along
+    ``v_i`` with ``sigma`` falling at ``k_i`` per radian removes at most
+    ``sigma_i^2 / (2 k_i)`` of error along ``u_i`` before ``sigma`` reaches 0, so
+    the cap rises to ``singular_speed * min(1, sigma_i^2 / (2 k_i e_i))`` when that is
+    larger (a reachable near-singular goal is approached at full speed, a target
+    beyond the singularity or out of reach is still decelerated for), and to at
+    least ``SADDLE_FRACTION`` of it where moving along ``v_i`` lowers the error at
+    second order whichever way (``saddle``: passing or leaving the singularity
+    helps the task, so the arm neither stops on it nor crawls through). Backing
+    out is never blocked.
 
     Args:
         sigma: (k,) singular values, descending.
-        gains: (k,) inverse gains of the policy, ``q_dot = V diag(gains) c``.
+        gains: (k,) inverse gains, ``q_dot = V diag(gains) c``.
         sigma_rate: (k,) d sigma_i / dt under the unguarded command.
         sigma_guard: Threshold below which a direction counts as thin.
         singular_speed: Joint-space speed allowed along a thin direction [rad/s].
+        errors: (k,) task error along each ``u_i``, ``e_i`` ([m] or [rad]).
+        sensitivity: (k,) ``k_i``: how fast ``sigma_i`` falls per radian of the
+            motion along ``v_i`` (``inf``: unknown, decelerate).
+        saddle: (k,) True where moving along ``v_i`` lowers the error at second order.
 
     Returns:
         (k,) caps on ``|c_i|`` ([m/s] or [rad/s]); ``inf`` for directions left alone.
@@ -57,7 +74,13 @@ def singularity_caps(sigma: np.ndarray, gains: np.ndarray, sigma_rate: np.ndarra
         if sigma[i] < sigma_guard and gains[i] > 0.0:
             allowed = singular_speed
             if sigma_rate[i] < 0.0:
-                allowed = singular_speed * sigma[i] / sigma_guard
+                fraction = sigma[i] / sigma_guard
+                if errors[i] > 0.0 and sensitivity[i] < np.inf:
+                    fraction = max(fraction, min(1.0, sigma[i] * sigma[i]
+                                                 / (2.0 * sensitivity[i] * errors[i])))
+                if saddle[i]:
+                    fraction = max(fraction, SADDLE_FRACTION)
+                allowed = singular_speed * fraction
             caps[i] = allowed / gains[i]
     return caps
 
@@ -103,51 +126,32 @@ def velocity_cap(qdot: np.ndarray, caps: np.ndarray) -> tuple[np.ndarray, float]
 
 
 @kernel
-def position_limit_brake(qdot: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-                         acceleration_caps: np.ndarray) -> tuple[np.ndarray, float]:
-    """Hold each joint's speed toward a limit to ``sqrt(2 a_max d)``.
+def box_scales(qdot_free: np.ndarray, first: np.ndarray, free: np.ndarray, low: np.ndarray,
+               high: np.ndarray, low_kind: np.ndarray, high_kind: np.ndarray
+               ) -> np.ndarray:
+    """Scale of each box bound kind (``joint_box`` kinds, in their code order).
+
+    A saturated joint ``j`` sits at ``low_j`` or ``high_j``; its bound cut the
+    unconstrained demand ``first_j`` to ``qdot_j``: the ratio ``qdot_j / first_j``,
+    clipped to [0, 1] (0 when the bound reversed the joint, e.g. braking). Each
+    kind's scale is the smallest ratio among the joints it saturated, 1 if none.
 
     Args:
-        qdot: (n,) joint velocity command [rad/s].
-        q: (n,) joint positions [rad].
-        lower: (n,) lower position limits [rad].
-        upper: (n,) upper position limits [rad].
-        acceleration_caps: (n,) [rad/s^2], the deceleration assumed available.
-
-    Returns:
-        The braked command and the scale (smallest per-joint ratio applied).
+        qdot_free: (n,) the command [rad/s] (saturated joints at their bounds).
+        first: (n,) the task's unconstrained joint velocity [rad/s].
+        free: (n,) True for joints the task left free.
+        low: (n,) the box's lower side [rad/s].
+        high: (n,) its upper side [rad/s].
+        low_kind: (n,) the kind of bound that set ``low``.
+        high_kind: (n,) the kind of bound that set ``high``.
     """
-    braked = qdot.copy()
-    scale = 1.0
-    for i in range(qdot.shape[0]):
-        up = np.sqrt(2.0 * acceleration_caps[i] * max(upper[i] - q[i], 0.0))
-        down = np.sqrt(2.0 * acceleration_caps[i] * max(q[i] - lower[i], 0.0))
-        value = min(max(qdot[i], -down), up)
-        if value != qdot[i]:
-            scale = min(scale, value / qdot[i])
-            braked[i] = value
-    return braked, scale
-
-
-@kernel
-def acceleration_limit(qdot: np.ndarray, qdot_prev: np.ndarray, acceleration_caps: np.ndarray,
-                       dt: float) -> tuple[np.ndarray, float]:
-    """Move from the previous command toward ``qdot`` by at most a_max dt per joint.
-
-    The step ``qdot - qdot_prev`` is scaled as one vector, so the command moves
-    along the straight segment between the two.
-
-    Args:
-        qdot: (n,) new command [rad/s].
-        qdot_prev: (n,) previous command [rad/s].
-        acceleration_caps: (n,) [rad/s^2], > 0.
-        dt: Control period [s].
-
-    Returns:
-        The limited command and the fraction of the step taken, in [0, 1].
-    """
-    step = qdot - qdot_prev
-    worst = (np.abs(step) / (acceleration_caps * dt)).max()
-    if worst <= 1.0:
-        return qdot, 1.0
-    return qdot_prev + step / worst, 1.0 / worst
+    scales = np.ones(3)  # VELOCITY, POSITION, ACCELERATION
+    for j in range(qdot_free.shape[0]):
+        if free[j]:
+            continue
+        kind = high_kind[j] if qdot_free[j] >= high[j] else low_kind[j]
+        ratio = 0.0
+        if first[j] != 0.0:
+            ratio = min(max(qdot_free[j] / first[j], 0.0), 1.0)
+        scales[kind] = min(scales[kind], ratio)
+    return scales

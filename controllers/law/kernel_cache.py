@@ -37,8 +37,9 @@ from numba import njit
 from numba.core import caching
 
 #: Modules of ``rrc.law`` whose code or constants end up in a compiled kernel.
-KERNEL_MODULES = ("guards", "inverse_policies", "lapack", "names", "null_space", "params",
-                  "resolved_rate", "solution", "svd", "task")
+KERNEL_MODULES = ("guards", "inverse_policies", "joint_box", "lapack", "names",
+                  "null_space", "params", "resolved_rate", "saturation", "solution", "svd",
+                  "task")
 
 FOLDER = Path(__file__).resolve().parent
 MARKER = "kernels.sha256"

@@ -20,10 +20,10 @@ from rrc.law.names import POLICY_NAMES
 #: Layout of ``ControllerParams.vector``, the numbers as the compiled law reads them.
 VECTOR_FIELDS = ("dt", "gain", "max_linear_speed", "max_angular_speed", "policy", "pinv_eps",
                  "damping", "damping_max", "sigma_damping", "guarded", "sigma_guard",
-                 "singular_speed", "null_gain", "limit_margin", "limit_gain")
+                 "singular_speed", "null_gain", "limit_margin", "limit_gain", "null_fraction")
 (P_DT, P_GAIN, P_MAX_LINEAR, P_MAX_ANGULAR, P_POLICY, P_PINV_EPS, P_DAMPING, P_DAMPING_MAX,
  P_SIGMA_DAMPING, P_GUARDED, P_SIGMA_GUARD, P_SINGULAR_SPEED, P_NULL_GAIN, P_LIMIT_MARGIN,
- P_LIMIT_GAIN) = range(len(VECTOR_FIELDS))
+ P_LIMIT_GAIN, P_NULL_FRACTION) = range(len(VECTOR_FIELDS))
 
 
 #: Every positive number of the law lies in this range (and the non-negative ones are 0
@@ -91,6 +91,15 @@ class ControllerParams:
         null_gain: Posture gain toward ``posture`` through the null space [1/s].
         limit_margin: Joint-limit avoidance acts within this distance of a limit [rad].
         limit_gain: Joint-limit avoidance gain [1/s].
+        null_fraction: Null-space (posture and limit avoidance) speed bound, as a
+            fraction of each joint's velocity cap [-], in (0, 1].
+        collision: Apply the collision dampers (``controllers/collision.py``) when
+            guarded: arm links against each other, the table, the floor and the
+            declared obstacles.
+        collision_influence: Pairs closer than this get a damper [m].
+        collision_safety: Distance the dampers keep, below ``collision_influence`` [m].
+        collision_speed: Approach speed allowed at ``collision_influence`` [m/s],
+            falling linearly to 0 at ``collision_safety``.
         velocity_caps: Joint velocity caps [rad/s]; ``None``: the robot's defaults.
         acceleration_caps: Joint acceleration caps [rad/s^2]; ``None``: the robot's.
         posture: Null-space posture reference [rad]; ``None``: the robot's home.
@@ -111,6 +120,11 @@ class ControllerParams:
     null_gain: float = 1.0
     limit_margin: float = 0.15
     limit_gain: float = 2.0
+    null_fraction: float = 0.2
+    collision: bool = True
+    collision_influence: float = 0.06
+    collision_safety: float = 0.01
+    collision_speed: float = 0.3
     velocity_caps: np.ndarray | None = field(default=None, compare=False)
     acceleration_caps: np.ndarray | None = field(default=None, compare=False)
     posture: np.ndarray | None = field(default=None, compare=False)
@@ -121,6 +135,15 @@ class ControllerParams:
             _positive(name, getattr(self, name))
         for name in ("damping", "damping_max", "null_gain", "limit_margin", "limit_gain"):
             _non_negative(name, getattr(self, name))
+        for name in ("collision_influence", "collision_safety", "collision_speed"):
+            _positive(name, getattr(self, name))
+        if self.collision_safety >= self.collision_influence:
+            raise InvalidInput("collision_safety", f"must be below collision_influence "
+                                                   f"({self.collision_influence!r} m; got "
+                                                   f"{self.collision_safety!r})")
+        if not (isinstance(self.null_fraction, int | float) and 0 < self.null_fraction <= 1):
+            raise InvalidInput("null_fraction", f"must be a number in (0, 1] "
+                                                f"(got {self.null_fraction!r})")
         if self.singular_speed is not None:
             _positive("singular_speed", self.singular_speed)
         if self.policy not in POLICY_NAMES:

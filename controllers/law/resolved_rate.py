@@ -9,26 +9,40 @@ command:
 3. Task: error -> desired twist (gain [1/s]); keep the masked rows.
 4. Inverse policy: gains ``g_i`` so that ``q_dot = V diag(g) U^T x_dot``; the
    task-space speed limits apply to the twist this command produces.
-5. Null space: posture and joint-limit avoidance moved through ``I - V_r V_r^T``.
-6. Guards (when guarded): singularity, velocity caps, position limits,
-   acceleration caps, in that order (``controllers/law/guards.py``).
+5. Secondary motion ``z``: posture toward the reference (nearest equivalent
+   angle on joints that turn more than once) and a push away from limits
+   inside the limit margin.
+6. Singularity guard (when guarded): the task speed along thin singular
+   directions is capped, approaching ones decelerating (``controllers/law/guards.py``).
+7. The joint box (``controllers/law/joint_box.py``): velocity caps, position-limit
+   braking and acceleration caps as one interval per joint. The task is solved
+   inside the caps and braking by saturation in the null space
+   (``controllers/law/saturation.py``): the most critical joint is held at its bound
+   and the task re-solved with the others through the same inverse policy,
+   scaled (direction kept) only when no command within them produces it;
+   constraint rows (collision dampers) enter the same loop, and ``z`` rides in
+   the null space left (``null_space.py``). The command then moves from the
+   previous one toward that solution by at most ``a_max dt`` per joint, along
+   the segment between the two (``joint_box.accelerate``), so it lies in the box.
 
 Every intermediate the user may want to inspect comes back in a ``Solution``
 (``controllers/law/solution.py``; the kernel returns it as one packed row).
-The guarantee: with ``params.guarded``, for any finite ``q`` and target, every
-``|solution.qdot[i]| <= velocity_caps[i]``.
+The guarantee: with ``params.guarded``, for any finite ``q`` and target, the
+command lies in the joint box, so every ``|solution.qdot[i]| <= velocity_caps[i]``
+and ``|qdot - qdot_prev| <= a_max dt`` (with ``qdot_prev`` taken within the caps).
 
-Step 1 runs in Python (Pinocchio); steps 2-6 run in one numba-compiled
+Step 1 runs in Python (Pinocchio); steps 2-7 run in one numba-compiled
 kernel, ``_law``, because numpy's per-call cost on 7-vectors would otherwise be
 most of the step. Parameters reach it as one vector (``ControllerParams.vector``),
 the target as one (``Target.vector``) and the joint bounds as one table
 (``Limits.table``), which keeps the call cheap. Near a singularity the guard
-needs dJ/dt along the demanded motion: the kernel then asks for it and is
+needs dJ/dt along each thin direction: the kernel then asks for it and is
 called a second time.
 """
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple, Protocol
 
 import numpy as np
@@ -36,9 +50,22 @@ import numpy as np
 from rrc.common.errors import InvalidInput, NonFiniteInput
 from rrc.law import guards
 from rrc.law.inverse_policies import inverse_gains
+from rrc.law.joint_box import (
+    ACCELERATION,
+    POSITION,
+    VELOCITY,
+    accelerate,
+    limit_box,
+    window_box,
+)
 from rrc.law.kernel_cache import is_ready, kernel
 from rrc.law.names import TASK_SLICES
-from rrc.law.null_space import limit_avoidance_velocity, posture_velocity, project_null
+from rrc.law.null_space import (
+    limit_avoidance_velocity,
+    posture_velocity,
+    project_null,
+    secondary_bounds,
+)
 from rrc.law.params import (
     P_DAMPING,
     P_DAMPING_MAX,
@@ -49,6 +76,7 @@ from rrc.law.params import (
     P_LIMIT_MARGIN,
     P_MAX_ANGULAR,
     P_MAX_LINEAR,
+    P_NULL_FRACTION,
     P_NULL_GAIN,
     P_PINV_EPS,
     P_POLICY,
@@ -57,18 +85,33 @@ from rrc.law.params import (
     P_SINGULAR_SPEED,
     ControllerParams,
 )
+from rrc.law.saturation import (
+    FEASIBILITY_TOLERANCE,
+    NO_CONSTRAINT,
+    brake_for_rows,
+    solve_in_box,
+)
 from rrc.law.solution import (
     I_ACCELERATION,
     I_BINDING,
+    I_BLOCKED_DESCENT,
+    I_BLOCKER,
+    I_CLIPPED,
+    I_COLLISION,
     I_CONDITION,
+    I_CRITICAL,
     I_DAMPING,
+    I_DESCENT,
     I_LEAK,
     I_MANIPULABILITY,
     I_NEEDS_RATE,
+    I_NULL_SCALE,
     I_ORIENTATION_ERROR,
     I_POSITION,
     I_POSITION_ERROR,
+    I_SATURATED,
     I_SINGULARITY,
+    I_TASK_SCALE,
     I_VELOCITY,
     INFO_SIZE,
     NO_BINDING,
@@ -125,9 +168,29 @@ class Limits(NamedTuple):
         return Limits(*arrays, np.ascontiguousarray(np.vstack(arrays)))
 
 
+class Constraints(NamedTuple):
+    """Linear inequality rows on the joint velocity, ``rows @ q_dot >= bounds``.
+
+    Attributes:
+        rows: (r, n) [task units per rad/s], e.g. a close pair's normal times the
+            relative point Jacobian (``controllers/collision.py``).
+        bounds: (r,) [m/s].
+    """
+
+    rows: np.ndarray
+    bounds: np.ndarray
+
+
+@functools.cache
+def no_constraints(n: int) -> Constraints:
+    """No rows, for ``n`` joints."""
+    return Constraints(np.zeros((0, n)), np.zeros(0))
+
+
 def resolved_rate_step(kinematics: KinematicsLike, q: np.ndarray, target: Target,
                        qdot_prev: np.ndarray, mask: str, limits: Limits,
-                       params: ControllerParams) -> Solution:
+                       params: ControllerParams, constraints: Constraints | None = None
+                       ) -> Solution:
     """One step of the resolved-rate law.
 
     Args:
@@ -138,6 +201,8 @@ def resolved_rate_step(kinematics: KinematicsLike, q: np.ndarray, target: Target
         mask: Task mask name, a key of ``rrc.law.task.TASK_ROWS``.
         limits: Joint bounds.
         params: Gains, thresholds and policy.
+        constraints: Inequality rows the command must meet (the box wins when both
+            cannot hold); None for none.
 
     Returns:
         The command and every intermediate, as a ``Solution``.
@@ -146,13 +211,15 @@ def resolved_rate_step(kinematics: KinematicsLike, q: np.ndarray, target: Target
         NonFiniteInput: ``q`` or ``qdot_prev`` holds NaN or inf.
         InvalidInput: Unknown mask, or a pose task without a target orientation.
     """
-    row = resolved_rate_row(kinematics, q, target, qdot_prev, mask, limits, params)
+    row = resolved_rate_row(kinematics, q, target, qdot_prev, mask, limits, params,
+                            constraints)
     return unpack(row, row_layout(limits.table.shape[1], TASK_SLICES[mask].stop))
 
 
 def resolved_rate_row(kinematics: KinematicsLike, q: np.ndarray, target: Target,
                       qdot_prev: np.ndarray, mask: str, limits: Limits,
-                      params: ControllerParams) -> np.ndarray:
+                      params: ControllerParams, constraints: Constraints | None = None
+                      ) -> np.ndarray:
     """``resolved_rate_step`` as a packed row (``controllers/law/solution.py``): the loop's path."""
     rows = TASK_SLICES.get(mask)
     if rows is None:
@@ -165,20 +232,30 @@ def resolved_rate_row(kinematics: KinematicsLike, q: np.ndarray, target: Target,
     if q.shape != (n,) or qdot_prev.shape != (n,):
         _raise_bad_input(q, qdot_prev, n)
 
+    if constraints is None:
+        constraints = no_constraints(n)
+
     # 1. Kinematics.
     placement, jacobian = kinematics.placement_and_jacobian(q)
 
-    # 2-6. The compiled law (SVD onward) on the task rows; near a singularity it asks
-    # for dJ/dt along its demand and is called again with it.
+    # 2-7. The compiled law (SVD onward) on the task rows; near a singularity it asks
+    # for dJ/dt along its thin directions and is called again with them.
     row = _law(jacobian, rows.stop, placement, target.vector, q, qdot_prev, params.vector,
-               limits.table, jacobian, False)
+               limits.table, _NO_RATES, False, constraints.rows, constraints.bounds)
     needs_rate = row[3 * n + I_NEEDS_RATE]
     if needs_rate:
         if needs_rate < 0:  # q or qdot_prev not finite: the kernel checks before any math
             _raise_bad_input(q, qdot_prev, n)
-        jacobian_rate = kinematics.jacobian_time_variation(q, row[n:2 * n])
+        # dJ/dt along each thin direction's right singular vector v_i (unit joint speed).
+        layout = row_layout(n, rows.stop)
+        sigma = row[layout.sigma:layout.tcp]
+        vt = row[layout.vt:layout.size].reshape(layout.k, n)
+        jacobian_rate = np.zeros((layout.k, 6, n))
+        for i in np.flatnonzero(sigma < params.sigma_guard):
+            jacobian_rate[i] = kinematics.jacobian_time_variation(q, vt[i])
         row = _law(jacobian, rows.stop, placement, target.vector, q, qdot_prev,
-                   params.vector, limits.table, jacobian_rate, True)
+                   params.vector, limits.table, jacobian_rate, True, constraints.rows,
+                   constraints.bounds)
     return row
 
 
@@ -186,6 +263,9 @@ def law_kernel_ready() -> bool:
     """True when the next step will not compile the law's kernel (``kernel_cache.is_ready``)."""
     return is_ready(_law)
 
+
+#: The first call's stand-in for the rates (the kernel reads them only when asked).
+_NO_RATES = np.zeros((1, 6, 1))
 
 # Rows of ``Limits.table``.
 _LOWER, _UPPER, _VELOCITY, _ACCELERATION, _POSTURE, _BRAKE = range(6)
@@ -202,13 +282,15 @@ def _raise_bad_input(q: np.ndarray, qdot_prev: np.ndarray, n: int) -> None:
 
 @kernel
 def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, jacobian_rate,
-         have_rate):
-    """Steps 2-6 of the law (see the module docstring) on ``jacobian_full[:task_rows]``.
+         have_rate, rows, bounds):
+    """Steps 2-7 of the law (see the module docstring) on ``jacobian_full[:task_rows]``.
 
     ``placement`` is the TCP's (4, 4), ``target`` is ``Target.vector``, ``p`` is
-    ``params.vector``. Returns the packed row (``controllers/law/solution.py``); its
-    ``info[I_NEEDS_RATE]`` is 1 when dJ/dt is needed, -1 when ``q`` or
-    ``qdot_prev`` is not finite (nothing else is computed then).
+    ``params.vector``; ``rows @ q_dot >= bounds`` are the constraint rows (the
+    collision dampers; (0, n) when there are none). Returns the packed row
+    (``controllers/law/solution.py``); its ``info[I_NEEDS_RATE]`` is 1 when dJ/dt is
+    needed, -1 when ``q`` or ``qdot_prev`` is not finite (nothing else is
+    computed then).
     """
     info = np.zeros(INFO_SIZE)
     if not (np.isfinite(q).all() and np.isfinite(qdot_prev).all()):
@@ -236,7 +318,8 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
     info[I_POSITION_ERROR] = np.sqrt(np.sum(position_error ** 2))
     info[I_ORIENTATION_ERROR] = np.sqrt(np.sum(rotation_error ** 2))
     info[I_SINGULARITY] = info[I_POSITION] = info[I_VELOCITY] = 1.0
-    info[I_ACCELERATION] = 1.0
+    info[I_ACCELERATION] = info[I_COLLISION] = info[I_TASK_SCALE] = info[I_NULL_SCALE] = 1.0
+    info[I_CRITICAL] = NO_CONSTRAINT
     product = 1.0
     for i in range(k):
         product *= sigma[i]
@@ -257,46 +340,172 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
         return _pack(qdot_task, qdot_task, np.zeros_like(q), info, twist, sigma, position, U,
                      Vt)
 
-    # 5. Null space: posture and limit avoidance, invisible to the task.
-    z = posture_velocity(q, table[_POSTURE], p[P_NULL_GAIN])
+    # 5. Secondary motion: posture (nearest equivalent angle) and limit avoidance.
+    z = posture_velocity(q, table[_POSTURE], p[P_NULL_GAIN], lower, upper, p[P_LIMIT_MARGIN])
     clearance = min((q - lower).min(), (upper - q).min())  # [rad] to the nearest limit
     if clearance < p[P_LIMIT_MARGIN]:
         z += limit_avoidance_velocity(q, lower, upper, p[P_LIMIT_MARGIN], p[P_LIMIT_GAIN])
-    qdot_null = project_null(Vt, rank(sigma, p[P_PINV_EPS]), z)
-    info[I_LEAK] = np.sqrt(np.sum(_mul(jacobian, qdot_null) ** 2))
-    qdot_demanded = qdot_task + qdot_null
+    eps = p[P_PINV_EPS]
+    qdot_demanded = qdot_task + project_null(Vt, rank(sigma, eps), z)
 
-    # 6a. Singularity guard: slow the thin directions, approaching ones to a stop.
-    qdot = qdot_demanded
+    # 6. Singularity guard: the joint speed along thin directions is capped, approaching
+    #    ones decelerating, unless the error along the direction can be removed before
+    #    the singularity: then the direction is also inverted exactly (damping would
+    #    slow the last millimetres to a near-singular goal by sigma^2/(sigma^2+lambda^2)).
+    limited = demanded
     if sigma[k - 1] < p[P_SIGMA_GUARD]:
-        if not have_rate:  # the caller computes dJ/dt along qdot_demanded and calls again
+        if not have_rate:  # the caller computes dJ/dt along the thin v_i and calls again
             info[I_NEEDS_RATE] = 1.0
-            return _pack(qdot_demanded, qdot_demanded, qdot_null, info, twist, sigma,
-                         position, U, Vt)
-        # d sigma_i / dt = u_i^T (dJ/dt) v_i: negative means approaching.
+            return _pack(qdot_demanded, qdot_demanded, qdot_demanded - qdot_task, info,
+                         twist, sigma, position, U, Vt)
+        # Along v_i itself (unit joint speed), sigma_i changes at u_i^T (dJ/dt) v_i; the
+        # command moves along v_i with the sign of c_i: a falling sigma means approaching.
+        # Moving along v_i, the task also curves by (dJ/dt) v_i: where that runs along the
+        # error faster than sigma_i^2 (a saddle: the error falls either way along v_i),
+        # passing the singularity helps the task, and the approach keeps a floor speed.
         sigma_rate = np.zeros(k)
+        sensitivity = np.zeros(k)
+        saddle = np.zeros(k, dtype=np.bool_)
+        errors = np.abs(coefficients) / p[P_GAIN]  # task error along each u_i
         for i in range(k):
-            sigma_rate[i] = np.sum(U_k[:, i] * _mul(jacobian_rate[:task_rows], Vt[i]))
+            if sigma[i] >= p[P_SIGMA_GUARD]:
+                continue
+            curve = _mul(jacobian_rate[i, :task_rows], Vt[i])
+            saddle[i] = np.sum(twist * curve) / p[P_GAIN] > sigma[i] * sigma[i]
+            change = np.sum(U_k[:, i] * curve)
+            sigma_rate[i] = change if coefficients[i] >= 0.0 else -change
+            sensitivity[i] = abs(change)
+            # Approaching, where the error along u_i can go before sigma_i reaches 0, invert
+            # exactly (in proportion as it can): the cap below bounds the joint speed instead.
+            if (sigma_rate[i] < 0.0 and sigma[i] >= eps and errors[i] > 0.0
+                    and sensitivity[i] > 0.0):
+                before = min(1.0, sigma[i] * sigma[i] / (2.0 * sensitivity[i] * errors[i]))
+                gains[i] += before * (1.0 / sigma[i] - gains[i])
+        transmission = sigma * gains
+        demanded = coefficients * twist_speed_scale(_mul(U_k, transmission * coefficients),
+                                                    n_linear, p[P_MAX_LINEAR],
+                                                    p[P_MAX_ANGULAR])
         speed = p[P_SINGULAR_SPEED] if p[P_SINGULAR_SPEED] > 0.0 else velocity.min()
-        caps = guards.singularity_caps(sigma, gains, sigma_rate, p[P_SIGMA_GUARD], speed)
-        limited, info[I_SINGULARITY] = guards.cap_coefficients(coefficients, caps, demanded)
+        caps = guards.singularity_caps(sigma, gains, sigma_rate, p[P_SIGMA_GUARD], speed,
+                                       errors, sensitivity, saddle)
+        capped, info[I_SINGULARITY] = guards.cap_coefficients(coefficients, caps, demanded)
         # The speed limits apply again to what the capped command produces.
-        limited = limited * twist_speed_scale(_mul(U_k, transmission * limited), n_linear,
-                                              p[P_MAX_LINEAR], p[P_MAX_ANGULAR])
-        qdot = _tmul(Vt, gains * limited) + qdot_null
+        limited = capped * twist_speed_scale(_mul(U_k, transmission * capped), n_linear,
+                                             p[P_MAX_LINEAR], p[P_MAX_ANGULAR])
+        # A cap below the raw speed but above the speed-limited demand still bends the
+        # twist once the speed limits rescale it: the scale is what each capped direction
+        # kept of its demand (e.g. a stretched arm, caps far above the demand).
+        for i in range(k):
+            if capped[i] != coefficients[i] and demanded[i] != 0.0:
+                info[I_SINGULARITY] = min(info[I_SINGULARITY], abs(limited[i] / demanded[i]))
 
-    # 6b. One direction-keeping scale for the velocity caps.
-    qdot, info[I_VELOCITY] = guards.velocity_cap(qdot, velocity)
-    # 6c. Position-limit braking, only where a limit is within braking distance.
-    if clearance < table[_BRAKE].max():
-        qdot, info[I_POSITION] = guards.position_limit_brake(qdot, q, lower, upper,
-                                                              acceleration)
-    # 6d. Acceleration: move from the previous command by at most a_max dt.
-    prev = np.minimum(np.maximum(qdot_prev, -velocity), velocity)
-    qdot, info[I_ACCELERATION] = guards.acceleration_limit(qdot, prev, acceleration, p[P_DT])
-    # Both ends of that segment lie inside the caps; clip the last rounding ulp.
-    qdot = np.minimum(np.maximum(qdot, -velocity), velocity)
-    return _pack(qdot, qdot_demanded, qdot_null, info, twist, sigma, position, U, Vt)
+    # 7. The limit box (velocity caps, position-limit braking) and the task re-solved in
+    #    it, saturating joints (SNS), the secondary motion riding along in the null space
+    #    left; when the two do not fit, the secondary motion yields. Then the step toward
+    #    that command, at most a_max dt per joint (the acceleration caps).
+    low, high, low_kind, high_kind = limit_box(q, qdot_prev, lower, upper, velocity,
+                                               acceleration, p[P_DT])
+    # What bounded motion could still do for the task: the error's gradient g = J^T x_dot,
+    # split between joints free to move along it and joints pinned at a limit against it
+    # (the end reasons of a reach, ``controllers/closed_loop.py``).
+    (info[I_DESCENT], info[I_BLOCKED_DESCENT],
+     info[I_BLOCKER]) = _descent(jacobian, twist, low, high, velocity)
+    # Near a singularity the null space turns fast and its motion moves the task at second
+    # order: the secondary motion's bound shrinks with sigma_min / sigma_guard there.
+    fraction = p[P_NULL_FRACTION] * min(1.0, sigma[k - 1] / p[P_SIGMA_GUARD])
+    null_low, null_high = secondary_bounds(q, lower, upper, p[P_LIMIT_MARGIN], velocity,
+                                           fraction, acceleration, p[P_DT])
+    guarded_twist = _mul(U_k, limited)
+    policy = int(p[P_POLICY])
+    solved = solve_in_box(jacobian, guarded_twist, low, high, low_kind, high_kind, rows,
+                          bounds, z, null_low, null_high, U, sigma, Vt, gains, policy, eps,
+                          p[P_DAMPING], p[P_DAMPING_MAX], p[P_SIGMA_DAMPING])
+    if solved[1] < 1.0 and np.abs(solved[6]).max() > 0.0:
+        alone = solve_in_box(jacobian, guarded_twist, low, high, low_kind, high_kind, rows,
+                             bounds, np.zeros_like(z), null_low, null_high, U, sigma, Vt,
+                             gains, policy, eps, p[P_DAMPING], p[P_DAMPING_MAX],
+                             p[P_SIGMA_DAMPING])
+        if np.sum(guarded_twist * _mul(jacobian, alone[0])) > \
+                np.sum(guarded_twist * _mul(jacobian, solved[0])):
+            solved = alone
+    qdot, info[I_ACCELERATION] = accelerate(solved[0], qdot_prev, low, high, velocity,
+                                            acceleration, p[P_DT])
+    box_low, box_high, box_low_kind, box_high_kind = window_box(
+        low, high, low_kind, high_kind, qdot_prev, velocity, acceleration, p[P_DT])
+    braking = rows.shape[0] > 0 and (_mul(rows, qdot) < bounds - FEASIBILITY_TOLERANCE).any()
+    if braking:
+        # The step toward the solution is too slow to keep a damper (a point already
+        # closing faster than it allows): re-solve within the whole box, acceleration
+        # walls included, so the dampers are met as far as a_max allows.
+        solved = solve_in_box(jacobian, guarded_twist, box_low, box_high, box_low_kind,
+                              box_high_kind, rows, bounds, z, null_low, null_high, U, sigma,
+                              Vt, gains, policy, eps, p[P_DAMPING], p[P_DAMPING_MAX],
+                              p[P_SIGMA_DAMPING])
+        qdot = solved[0]
+        low, high, low_kind, high_kind = box_low, box_high, box_low_kind, box_high_kind
+        if (_mul(rows, qdot) < bounds - FEASIBILITY_TOLERANCE).any():
+            qdot = brake_for_rows(qdot, rows, bounds, box_low, box_high)
+    target_qdot, task_scale, free, _, critical, first, qdot_null, info[I_NULL_SCALE] = solved
+    info[I_LEAK] = np.sqrt(np.sum(_mul(jacobian, qdot_null) ** 2))
+    info[I_COLLISION] = _damper_scale(rows, bounds, first, qdot)
+
+    # What the limits did: each bound kind's scale, the task scale and what limited it.
+    kinds = guards.box_scales(target_qdot, first, free, low, high, low_kind, high_kind)
+    info[I_TASK_SCALE], info[I_CRITICAL] = task_scale, critical
+    if 0 <= critical < q.shape[0] and task_scale < 1.0:
+        kind = high_kind[critical] if target_qdot[critical] >= high[critical] \
+            else low_kind[critical]
+        kinds[kind] = min(kinds[kind], task_scale)
+    info[I_POSITION], info[I_VELOCITY] = kinds[POSITION], kinds[VELOCITY]
+    if braking:  # no step along a segment then: the acceleration walls' own scale
+        info[I_ACCELERATION] = kinds[ACCELERATION]
+    saturated = 0.0
+    for j in range(q.shape[0]):
+        if not free[j]:
+            saturated += 2.0 ** j
+    info[I_SATURATED] = saturated
+    # The command lies in the joint box up to rounding; the clip removes that rounding.
+    clipped = np.minimum(np.maximum(qdot, box_low), box_high)
+    info[I_CLIPPED] = (np.abs(clipped - qdot) / velocity).max()
+    return _pack(clipped, qdot_demanded, qdot_null, info, twist, sigma, position, U, Vt)
+
+
+@kernel
+def _damper_scale(rows, bounds, first, qdot):
+    """The collision guard's scale: the smallest allowed / demanded approach speed.
+
+    For each damper row the unconstrained command would break (approaching along
+    its normal faster than allowed), the approach it is allowed over the one the
+    unconstrained command demanded, in [0, 1] (0 for a pair that must separate);
+    1 when no damper acted.
+    """
+    scale = 1.0
+    for k in range(rows.shape[0]):
+        demanded = -np.sum(rows[k] * first)  # approach speed [m/s]
+        allowed = max(-bounds[k], 0.0)
+        if demanded > allowed:
+            scale = min(scale, allowed / demanded)
+    return scale
+
+
+@kernel
+def _descent(jacobian, twist, low, high, velocity):
+    """``(free, blocked, blocker)``: first-order error-reduction rates, see ``Solution``."""
+    norm = np.sqrt(np.sum(twist ** 2))
+    free, blocked, blocker, largest = 0.0, 0.0, -1.0, 0.0
+    if norm == 0.0:
+        return free, blocked, blocker
+    gradient = _tmul(jacobian, twist)
+    for j in range(gradient.shape[0]):
+        rate = velocity[j] * abs(gradient[j]) / norm
+        room = high[j] if gradient[j] > 0.0 else -low[j]
+        if room < 0.01 * velocity[j]:
+            blocked += rate
+            if rate > largest:
+                blocker, largest = float(j), rate
+        else:
+            free += rate
+    return free, blocked, blocker
 
 
 @kernel
@@ -304,7 +513,7 @@ def _pack(qdot, qdot_demanded, qdot_null, info, twist, sigma, position, U, Vt):
     """The packed row; ``info[I_BINDING]`` set from the guard scales."""
     binding, smallest = NO_BINDING, 1.0
     for i, scale in enumerate((info[I_SINGULARITY], info[I_POSITION], info[I_VELOCITY],
-                               info[I_ACCELERATION])):
+                               info[I_ACCELERATION], info[I_COLLISION])):
         if scale < smallest:
             binding, smallest = i, scale
     info[I_BINDING] = binding

@@ -11,7 +11,9 @@ field sits for n joints and m task rows:
     | sigma (k) | tcp_position (3) | U (m * m) | Vt (k * n)
 
 ``info`` holds the scalars in ``I_*`` order; the binding guard is stored as
-its index in ``guards.GUARD_NAMES`` (``len(GUARD_NAMES)`` for none).
+its index in ``guards.GUARD_NAMES`` (``len(GUARD_NAMES)`` for none), the
+saturated joints as a bit mask (bit ``j`` for joint ``j``), the critical
+constraint as its code (joint ``j``, constraint row ``n + k``, -1 for none).
 """
 
 from __future__ import annotations
@@ -45,6 +47,21 @@ class Solution(NamedTuple):
         damping: Largest damping factor the inverse policy applied.
         scales: Scale factor of each guard, in ``guards.GUARD_NAMES`` order.
         binding: Name of the guard with the smallest scale below 1, or ``"none"``.
+        task_scale: Fraction of the (guarded) task twist the command realises: 1
+            unless no command in the joint box produces all of it
+            (``controllers/saturation.py``).
+        saturated: Joints the task solution holds at a bound of the box (0-based).
+        critical: The constraint that limited ``task_scale`` (joint ``j``, row
+            ``n + k``), or -1.
+        null_scale: Scale applied to the projected null-space motion, in [0, 1].
+        clipped: Largest change the final clip to the box made, over the caps
+            (``|change_i| / cap_i``): rounding only, ~1e-16.
+        descent: How fast the joints not pinned at a limit could reduce the task
+            error to first order, each at its cap: ``sum_j cap_j |g_j| / |x_dot|``
+            with ``g = J^T x_dot`` [m/s, rad/s] (0 at a closest point).
+        blocked_descent: The same for the joints pinned at a limit with ``g_j``
+            pointing into it (braking leaves them < 1 % of the cap that way).
+        blocker: The pinned joint with the largest share of ``blocked_descent``, or -1.
     """
 
     qdot: np.ndarray
@@ -61,14 +78,24 @@ class Solution(NamedTuple):
     manipulability: float
     condition: float
     damping: float
-    scales: tuple[float, float, float, float]
+    scales: tuple[float, float, float, float, float]
     binding: str
+    task_scale: float = 1.0
+    saturated: tuple[int, ...] = ()
+    critical: int = -1
+    null_scale: float = 1.0
+    clipped: float = 0.0
+    descent: float = 0.0
+    blocked_descent: float = 0.0
+    blocker: int = -1
 
 
 #: Layout of the ``info`` block of a packed row.
-(I_LEAK, I_DAMPING, I_SINGULARITY, I_POSITION, I_VELOCITY, I_ACCELERATION, I_MANIPULABILITY,
- I_CONDITION, I_POSITION_ERROR, I_ORIENTATION_ERROR, I_NEEDS_RATE, I_BINDING) = range(12)
-INFO_SIZE = 12
+(I_LEAK, I_DAMPING, I_SINGULARITY, I_POSITION, I_VELOCITY, I_ACCELERATION, I_COLLISION,
+ I_MANIPULABILITY, I_CONDITION, I_POSITION_ERROR, I_ORIENTATION_ERROR, I_NEEDS_RATE, I_BINDING,
+ I_TASK_SCALE, I_SATURATED, I_CRITICAL, I_NULL_SCALE, I_CLIPPED, I_DESCENT, I_BLOCKED_DESCENT,
+ I_BLOCKER) = range(21)
+INFO_SIZE = 21
 #: The binding guard by its code in ``info``: the guard names, then "none".
 BINDING_NAMES = (*GUARD_NAMES, "none")
 NO_BINDING = len(GUARD_NAMES)
@@ -120,12 +147,20 @@ def pack(solution: Solution) -> np.ndarray:
     info = np.zeros(INFO_SIZE)
     info[I_LEAK] = solution.leak
     info[I_DAMPING] = solution.damping
-    info[I_SINGULARITY:I_ACCELERATION + 1] = solution.scales
+    info[I_SINGULARITY:I_COLLISION + 1] = solution.scales
     info[I_MANIPULABILITY] = solution.manipulability
     info[I_CONDITION] = solution.condition
     info[I_POSITION_ERROR] = solution.position_error
     info[I_ORIENTATION_ERROR] = solution.orientation_error
     info[I_BINDING] = BINDING_NAMES.index(solution.binding)
+    info[I_TASK_SCALE] = solution.task_scale
+    info[I_SATURATED] = sum(1 << j for j in solution.saturated)
+    info[I_CRITICAL] = solution.critical
+    info[I_NULL_SCALE] = solution.null_scale
+    info[I_CLIPPED] = solution.clipped
+    info[I_DESCENT] = solution.descent
+    info[I_BLOCKED_DESCENT] = solution.blocked_descent
+    info[I_BLOCKER] = solution.blocker
     return np.concatenate([np.asarray(part, dtype=float).reshape(-1) for part in (
         solution.qdot, solution.qdot_demanded, solution.qdot_null, info, solution.twist,
         solution.sigma, solution.tcp_position, solution.U, solution.Vt[:len(solution.sigma)])])
@@ -134,10 +169,19 @@ def pack(solution: Solution) -> np.ndarray:
 def unpack(row: np.ndarray, layout: RowLayout) -> Solution:
     """The ``Solution`` a packed row holds (its arrays are views of ``row``)."""
     n, m, k = layout.n, layout.m, layout.k
-    (leak, damping, s_sing, s_pos, s_vel, s_acc, manip, condition, e_pos, e_rot, _,
-     binding) = row[layout.info:layout.twist].tolist()
+    (leak, damping, s_sing, s_pos, s_vel, s_acc, s_col, manip, condition, e_pos, e_rot, _,
+     binding, task_scale, saturated, critical, null_scale, clipped, descent, blocked_descent,
+     blocker) = row[layout.info:layout.twist].tolist()
     return Solution(row[:n], row[n:2 * n], row[2 * n:layout.info], leak,
                     row[layout.twist:layout.sigma], row[layout.tcp:layout.u], e_pos, e_rot,
                     row[layout.sigma:layout.tcp], row[layout.u:layout.vt].reshape(m, m),
                     row[layout.vt:layout.size].reshape(k, n), manip, condition, damping,
-                    (s_sing, s_pos, s_vel, s_acc), BINDING_NAMES[int(binding)])
+                    (s_sing, s_pos, s_vel, s_acc, s_col), BINDING_NAMES[int(binding)], task_scale,
+                    saturated_joints(saturated, n), int(critical), null_scale, clipped,
+                    descent, blocked_descent, int(blocker))
+
+
+def saturated_joints(mask: float, n: int) -> tuple[int, ...]:
+    """The joints (0-based) of a packed saturation bit mask."""
+    bits = int(mask)
+    return tuple(j for j in range(n) if bits >> j & 1)

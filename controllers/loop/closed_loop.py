@@ -22,8 +22,8 @@ from rrc.law.guards import GUARD_NAMES
 from rrc.law.names import TASK_ROWS
 from rrc.law.params import ControllerParams
 from rrc.law.solution import (
-    I_ACCELERATION,
     I_BINDING,
+    I_COLLISION,
     I_CONDITION,
     I_DAMPING,
     I_LEAK,
@@ -327,7 +327,7 @@ class _Steps(NamedTuple):
                        qdot_measured=np.zeros((count, layout.n)),
                        rows=np.zeros((count, layout.size)))
         steps.q[0] = start
-        steps.rows[0, layout.info + I_SINGULARITY:layout.info + I_ACCELERATION + 1] = 1.0
+        steps.rows[0, layout.info + I_SINGULARITY:layout.info + I_COLLISION + 1] = 1.0
         steps.rows[0, layout.info + I_BINDING] = NO_BINDING
         return steps
 
@@ -400,7 +400,7 @@ def _trace(steps: _Steps, layout: RowLayout, count: int) -> ReachTrace:
         sigma=column(layout.sigma, layout.tcp),
         manipulability=column(info + I_MANIPULABILITY), condition=column(info + I_CONDITION),
         damping=column(info + I_DAMPING),
-        scales=column(info + I_SINGULARITY, info + I_ACCELERATION + 1), binding=binding,
+        scales=column(info + I_SINGULARITY, info + I_COLLISION + 1), binding=binding,
         position_error=column(info + I_POSITION_ERROR),
         orientation_error=column(info + I_ORIENTATION_ERROR),
         tcp_position=column(layout.tcp, layout.u),

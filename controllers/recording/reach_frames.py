@@ -162,7 +162,8 @@ def compute_frames(run: ReachRun, kinematics: Kinematics, every: int = 10,
     unprojected = np.zeros((steps.shape[0], 3))
     if limits is not None and params is not None and params.guarded:
         # All frames at once: the numpy source of the (numba-compiled) law functions.
-        z = _numpy(posture_velocity)(q, limits.posture, params.null_gain)
+        z = np.array([posture_velocity(at, limits.posture, params.null_gain, limits.lower,
+                                       limits.upper, params.limit_margin) for at in q])
         z = z + _numpy(limit_avoidance_velocity)(q, limits.lower, limits.upper,
                                                  params.limit_margin, params.limit_gain)
         unprojected = np.einsum("fij,fj->fi", tcp_jacobian, z) * ARROW_HORIZON

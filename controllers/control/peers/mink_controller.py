@@ -188,7 +188,7 @@ class MinkController:
         self._damping = math.sqrt(mp.qp_damping + mp.posture_cost**2)
         self._quat = np.zeros(4)
         self._wxyz_xyz = np.zeros(7)
-        self._ones = (1.0, 1.0, 1.0, 1.0)
+        self._ones = (1.0, 1.0, 1.0, 1.0, 1.0)
 
     def solve(self, q: np.ndarray, target: Target, qdot_prev: np.ndarray) -> Solution:
         """One ``mink.solve_ik`` step from ``q`` [rad] toward ``target``.

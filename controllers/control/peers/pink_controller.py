@@ -143,7 +143,7 @@ class PinkController:
                             VelocityLimit(model, np.array(self.limits.velocity))]
         self._damping = math.sqrt(pp.qp_damping + pp.posture_cost**2)
         self._frame_id = model.getFrameId(robot.tcp_frame)
-        self._ones = (1.0, 1.0, 1.0, 1.0)
+        self._ones = (1.0, 1.0, 1.0, 1.0, 1.0)
 
     def solve(self, q: np.ndarray, target: Target, qdot_prev: np.ndarray) -> Solution:
         """One ``pink.solve_ik`` step from ``q`` [rad] toward ``target``.

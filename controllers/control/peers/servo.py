@@ -56,9 +56,9 @@ a comparison are not MoveIt's (the benchmark marks them n/a).
 
 Recorded: ``qdot_demanded`` is the pseudo-inverse command before any scale;
 scales are (singularity, position limit: 0 when a halt fired else 1, velocity
-cap, acceleration: the smoothing's ``s``, 0 when it decelerated); ``condition``
-is the ``k`` the servo acted on (6-row, at the group tip); ``sigma`` stays the
-masked Jacobian's, as for every controller; no null space, no damping.
+cap, acceleration: the smoothing's ``s``, 0 when it decelerated; collision: 1);
+``condition`` is the ``k`` the servo acted on (6-row, at the group tip); ``sigma``
+stays the masked Jacobian's, as for every controller; no null space, no damping.
 """
 
 from __future__ import annotations
@@ -352,7 +352,7 @@ class ServoController:
             qdot, s_acceleration = acceleration_limited(qdot, qdot_prev, limits.acceleration,
                                                         params.dt)
 
-        scales = (s_singular, s_position, s_velocity, s_acceleration)
+        scales = (s_singular, s_position, s_velocity, s_acceleration, 1.0)
         smallest = min(scales)
         binding = guards.GUARD_NAMES[scales.index(smallest)] if smallest < 1.0 else "none"
         position_error = error[:3]
