@@ -63,7 +63,9 @@ def _task(scene: str):
 @functools.cache
 def _straight(scene: str):
     robot, start, target, obstacles = _task(scene)
+    # Without the collision dampers, which would keep it off the obstacle.
     return run_planned_reach(robot, target, start, obstacles, None,
+                             overrides={"collision": False},
                              settings=ReachSettings(duration=3.0))
 
 
@@ -223,12 +225,27 @@ def test_cli_no_path_exits_1_with_the_reason(tmp_path, capsys):
 
 
 def test_cli_obstacles_without_plan_counts_the_contacts(tmp_path):
+    # dls has no collision dampers: straight into the post.
     out = tmp_path / "reach.json"
     code = main(["reach", "--robot", "planar2", "--target", "1.75", "0.5", "--start",
                  "-0.7058", "0.855", "--obstacles", str(OBSTACLES / "planar2_post.toml"),
-                 "--duration", "2", "--quiet", "--json", str(out)])
+                 "--controller", "dls", "--duration", "2", "--quiet", "--json", str(out)])
     result = json.loads(out.read_text())
     assert code == 1 and result["planner"] == "none" and result["arm_obstacle_contacts"] > 0
+
+
+@pytest.mark.parametrize("scene", ["planar2_post", "panda_table_wall", "ur5_wall"])
+def test_the_collision_dampers_keep_a_straight_reach_off_the_obstacles(scene):
+    # The same straight reaches that touch the obstacles without the dampers (above).
+    robot, start, target, obstacles = _task(scene)
+    assert _straight(scene).arm_obstacle_contacts > 0
+    guarded = run_planned_reach(robot, target, start, obstacles, None,
+                                settings=ReachSettings(duration=3.0))
+    assert guarded.arm_obstacle_contacts == 0 and guarded.arm_other_contacts == 0
+    summary = summarize(guarded.run)
+    assert summary["peak_commanded_speed_ratio"] <= 1.0
+    assert summary["peak_accel_ratio"] <= 1.0 + 1e-9
+    assert summary["guard_steps"]["collision"] > 0
 
 
 def test_plan_fields_are_json(tmp_path):

@@ -123,6 +123,8 @@ def test_straight_through_the_post_is_an_obstacle_contacts_violation(tmp_path, c
     text = text.replace('"../obstacles/planar2_post.toml"',
                         json.dumps(str(OBSTACLES / "planar2_post.toml")))
     text = "\n".join(line for line in text.splitlines() if not line.startswith("plan ="))
+    # dls: no collision dampers to keep it off the post (they would: test_plan_reach).
+    text = text.replace('controller = "guarded"', 'controller = "dls"')
     path = tmp_path / "straight.toml"
     path.write_text(text + "\n")
     report_path, junit = tmp_path / "r.json", tmp_path / "j.xml"

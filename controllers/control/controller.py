@@ -9,15 +9,17 @@ the ``Solution`` record it does not need per step.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Protocol
 
 import numpy as np
 
 from rrc.common.errors import InvalidInput
+from rrc.control.collision import CollisionModel
 from rrc.law.kernel_cache import announce_compile
 from rrc.law.params import ControllerParams
 from rrc.law.resolved_rate import (
+    Constraints,
     Limits,
     law_kernel_ready,
     resolved_rate_row,
@@ -26,6 +28,7 @@ from rrc.law.resolved_rate import (
 from rrc.law.solution import Solution, pack
 from rrc.law.task import Target
 from rrc.models import Kinematics, Robot
+from rrc.scenes.obstacles import SceneObstacle
 
 
 class Controller(Protocol):
@@ -75,9 +78,13 @@ class ResolvedRateController:
         robot: The robot.
         params: Law parameters; caps and posture default to the robot's.
         mask: Task mask name (``planar_xy``, ``position``, ``pose``).
+        table: The world's table, as ``rrc.scenes.scene.build_scene`` (None: the
+            robot's default), for the collision dampers.
+        obstacles: The world's declared obstacles, for the same.
     """
 
-    def __init__(self, name: str, robot: Robot, params: ControllerParams, mask: str):
+    def __init__(self, name: str, robot: Robot, params: ControllerParams, mask: str, *,
+                 table: bool | None = None, obstacles: Sequence[SceneObstacle] | None = None):
         self.name = name
         self.robot = robot
         self.params = params
@@ -85,6 +92,13 @@ class ResolvedRateController:
         self.kinematics = Kinematics(robot)
         self.limits = controller_limits(robot, params)
         n = robot.nq
+        # The collision dampers, on a MuJoCo model of the same world as the plant's.
+        self._shape = (n,)
+        self.collision = None
+        if params.guarded and params.collision:
+            self.collision = CollisionModel(robot, params.collision_influence,
+                                            params.collision_safety, params.collision_speed,
+                                            table=table, obstacles=obstacles)
         # One step now, so that compiling the law's kernels (first use on a machine,
         # then loaded from numba's cache) is not counted in a reach's loop time.
         # (Arrays of the same kinds as in the loop: q and qdot_prev writable.)
@@ -96,13 +110,25 @@ class ResolvedRateController:
 
     def solve(self, q: np.ndarray, target: Target, qdot_prev: np.ndarray) -> Solution:
         """One step of the law (see ``resolved_rate_step``); ``q`` [rad], ``qdot_prev`` [rad/s]."""
+        if type(q) is not np.ndarray or q.dtype != float:
+            q = np.asarray(q, dtype=float)
         return resolved_rate_step(self.kinematics, q, target, qdot_prev, self.mask,
-                                  self.limits, self.params)
+                                  self.limits, self.params, self._constraints(q))
 
     def solve_row(self, q: np.ndarray, target: Target, qdot_prev: np.ndarray) -> np.ndarray:
         """``solve`` as a packed row (``controllers/law/solution.py``): the closed loop's path."""
         return resolved_rate_row(self.kinematics, q, target, qdot_prev, self.mask,
-                                 self.limits, self.params)
+                                 self.limits, self.params, self._constraints(q))
+
+    def _constraints(self, q: np.ndarray) -> Constraints | None:
+        """The collision dampers' rows at ``q`` [rad] (None without the guard).
+
+        Bad ``q`` is the law's to report: a wrong shape gets no rows here, and a
+        non-finite one finds no pair close (its travel is NaN).
+        """
+        if self.collision is None or type(q) is not np.ndarray or q.shape != self._shape:
+            return None
+        return self.collision.constraints(q)
 
 
 #: A controller step that returns a packed row.

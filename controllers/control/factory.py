@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import fields
 
 import numpy as np
@@ -12,6 +13,7 @@ from rrc.control.names import CONTROLLER_NAMES, PEER_NAMES, PRESETS
 from rrc.law.names import TASK_ROWS
 from rrc.law.params import ControllerParams
 from rrc.models import Robot
+from rrc.scenes.obstacles import SceneObstacle
 
 #: The ``ControllerParams`` fields each peer reads; overriding any other one is an error.
 USED_PARAMS: dict[str, tuple[str, ...]] = {
@@ -24,8 +26,9 @@ USED_PARAMS: dict[str, tuple[str, ...]] = {
 }
 
 
-def make_controller(name: str, robot: Robot, mask: str | None = None, **overrides: object
-                    ) -> Controller:
+def make_controller(name: str, robot: Robot, mask: str | None = None, *,
+                    table: bool | None = None, obstacles: Sequence[SceneObstacle] | None = None,
+                    **overrides: object) -> Controller:
     """Build a named controller for ``robot``.
 
     Args:
@@ -34,6 +37,9 @@ def make_controller(name: str, robot: Robot, mask: str | None = None, **override
         mask: Task mask name, a key of ``TASK_ROWS``: ``planar_xy``, ``position`` or
             ``pose`` (the TCP's orientation too: targets need a rotation). Default:
             ``planar_xy`` for a planar arm, else ``position``.
+        table: The world's table, as ``rrc.scenes.scene.build_scene`` (None: the
+            robot's default), for the guarded law's collision dampers.
+        obstacles: The world's declared obstacles, for the same.
         **overrides: ``ControllerParams`` fields to change (e.g. ``velocity_caps``);
             for a peer also its own parameters (see ``make_peer``).
 
@@ -55,7 +61,7 @@ def make_controller(name: str, robot: Robot, mask: str | None = None, **override
                                f"(got {overrides[key]!r}); for another inverse policy with "
                                f"the guards use the 'guarded' controller")
     params = ControllerParams().with_overrides(**{**PRESETS[name], **overrides})
-    return ResolvedRateController(name, robot, params, mask)
+    return ResolvedRateController(name, robot, params, mask, table=table, obstacles=obstacles)
 
 
 def make_peer(name: str, robot: Robot, mask: str, **overrides: object) -> Controller:

@@ -37,7 +37,7 @@ from numba import njit
 from numba.core import caching
 
 #: Modules of ``rrc.law`` whose code or constants end up in a compiled kernel.
-KERNEL_MODULES = ("guards", "inverse_policies", "joint_box", "lapack", "names",
+KERNEL_MODULES = ("collision", "guards", "inverse_policies", "joint_box", "lapack", "names",
                   "null_space", "params", "resolved_rate", "saturation", "solution", "svd",
                   "task")
 

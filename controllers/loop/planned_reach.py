@@ -253,7 +253,8 @@ def run_plan(plan: ReachPlan, robot: Robot, start: ArrayLike | None = None,
     """Follow ``plan``'s waypoints with a controller, on one MuJoCo simulation.
 
     Each waypoint is a ``run_reach`` continuing from the previous state; the
-    intermediate ones are tracked with ``WAYPOINT_GAIN_FACTOR`` times the gains and
+    intermediate ones are tracked with ``WAYPOINT_GAIN_FACTOR`` times the gains (and,
+    for the law, the whole caps for the posture: it is the plan's joint path) and
     end within ``WAYPOINT_TOLERANCE`` (no settling), the final one by ``settings``.
     Every segment has ``settings.duration`` as its timeout. The run stops at the
     first waypoint not reached.
@@ -284,6 +285,8 @@ def run_plan(plan: ReachPlan, robot: Robot, start: ArrayLike | None = None,
     probe = make_controller(controller, robot, final_mask, **overrides)
     tracking = {name: getattr(probe.params, name) * WAYPOINT_GAIN_FACTOR
                 for name in ("gain", "null_gain") if controller in PRESETS or name in used}
+    if controller in PRESETS:  # the posture is the plan's joint path: let it be followed
+        tracking["null_fraction"] = 1.0
     dt = probe.params.dt
     simulation = Simulation(robot, control_dt=dt, table=table, obstacles=tuple(obstacles))
     watch = _ContactWatch(simulation)
@@ -300,7 +303,8 @@ def run_plan(plan: ReachPlan, robot: Robot, start: ArrayLike | None = None,
             segment_overrides["posture"] = waypoint.posture
         if not waypoint.final:
             segment_overrides.update(tracking)
-        segment = make_controller(controller, robot, segment_mask, **segment_overrides)
+        segment = make_controller(controller, robot, segment_mask, table=table,
+                                  obstacles=tuple(obstacles), **segment_overrides)
         run = run_reach(watch.wrap(segment), waypoint.target,
                         start_q if k == 0 else None,
                         settings if waypoint.final else intermediate, simulation,

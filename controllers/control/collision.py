@@ -1,0 +1,236 @@
+"""Collision avoidance as velocity dampers on MuJoCo's distances (Faverjon-Tournassoud).
+
+For each close pair of geoms, one of them on a moving arm link, at distance
+``d`` below the influence distance ``d_i`` (``ControllerParams.collision_influence``)
+with unit normal ``n`` (from the other geom's witness point toward the arm's),
+the approach speed along ``n`` is bounded::
+
+    n^T (J_1 - J_2) q_dot >= -xi (d - d_s) / (d_i - d_s)
+
+with ``J_1``, ``J_2`` the point Jacobians at the two witness points (``J_2 = 0``
+for the table, the floor and declared obstacles), ``d_s`` the safety distance
+and ``xi`` [m/s] the approach speed allowed at ``d_i``. Below ``d_s`` the bound
+turns positive: the pair must separate. These are the law's constraint rows
+(``rrc.law.resolved_rate.Constraints``, ``rows @ q_dot >= bounds``), met inside the
+task's re-solve (``controllers/law/saturation.py``), the joint box winning when both
+cannot hold. mink's ``CollisionAvoidanceLimit`` is the QP form of the same damper.
+
+What it needs from the scene: the MuJoCo model of the same world the plant
+simulates (``rrc.scenes.scene.compile_scene`` with the same table and obstacles),
+evaluated at the law's ``q`` in its own ``MjData`` (never the plant's). Pairs are
+the ones MuJoCo itself would collide: an arm geom with the floor, the table, an
+obstacle, or an arm geom of a link that is neither the same rigid body, nor its
+parent or child, nor excluded by the robot's collision matrix
+(``Robot.disabled_collisions``), with matching contype/conaffinity.
+
+Cost: a distance is only computed for a pair that could be within ``d_i``.
+Since a pair was last measured at ``q_k``, the two geoms have moved relative to
+each other by at most ``sum_j |q_j - q_k_j| R_j`` over the joints between them
+(``pair_joints``; all the joints up to the arm link for a static geom), with
+``R_j`` a bound on any arm point's distance from joint j's axis
+(``joint_reach``), so a pair whose last distance exceeds ``d_i`` by more than
+that is skipped. Far from everything a step costs one compiled pass over the
+pairs (``rrc.law.collision.due_pairs``); near something, ``mj_kinematics`` plus ``mj_geomDistance``
+(and ``mj_jac`` for a pair within ``d_i``) per pair that may be close.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+
+from rrc.law.collision import damper_rows, due_pairs
+from rrc.law.resolved_rate import Constraints, no_constraints
+from rrc.models.robot import Robot
+from rrc.scenes.obstacles import SceneObstacle
+from rrc.scenes.scene import PREFIX, compile_scene
+
+#: How far distances are measured [m]: beyond it a pair counts as this far (no arm's
+#: link moves that much between two measurements of a pair).
+HORIZON = 1.0
+
+
+class CollisionModel:
+    """Close pairs and their damper rows at a configuration (one robot, one world).
+
+    Args:
+        robot: The arm.
+        influence: ``d_i`` [m]: pairs closer than this get a row.
+        safety: ``d_s`` [m], below ``influence``: the distance the damper keeps.
+        speed: ``xi`` [m/s]: approach speed allowed at ``d_i``.
+        table: As ``scenes.scene.build_scene`` (None: the robot's default).
+        obstacles: Declared obstacles of the world.
+    """
+
+    def __init__(self, robot: Robot, influence: float, safety: float, speed: float, *,
+                 table: bool | None = None, obstacles: Sequence[SceneObstacle] | None = None):
+        self.robot = robot
+        self.influence, self.safety, self.speed = influence, safety, speed
+        model = compile_scene(robot, table=table, obstacles=obstacles)
+        self.model, self.data = model, mujoco.MjData(model)
+        joints = [model.joint(PREFIX + name).id for name in robot.joint_names]
+        self._qpos = model.jnt_qposadr[joints]
+        self._dofs = model.jnt_dofadr[joints]
+        self.pairs = candidate_pairs(model)
+        self.reach = joint_reach(model, joints)
+        self.moving = pair_joints(model, joints, self.pairs)
+        self._joints = np.array(joints, dtype=np.int64)
+        count, n = len(self.pairs), robot.nq
+        # Per pair: the joints that move it, those above its first and its second geom.
+        self._masks = np.concatenate((self.moving[:, None], pair_chains(model, joints,
+                                                                        self.pairs)), axis=1)
+        # Rows k < count: q at pair k's last measurement and its distance then (none yet:
+        # all due); the last row: where the last pass over every pair ran, and by how much
+        # the closest unmeasured pair then stayed beyond the influence distance.
+        self._state = np.zeros((count + 1, n + 1))
+        self._state[:, n] = -np.inf
+        self._constants = np.append(self.reach, [influence, safety, speed])
+        self._xaxis, self._xanchor = self.data.xaxis, self.data.xanchor  # fixed buffers
+        self._qpos_view = self.data.qpos
+        self._no_rows = no_constraints(n)
+        self.evaluated = 0  # pairs whose distance was computed, over the model's life
+
+    def constraints(self, q: np.ndarray) -> Constraints:
+        """The damper rows of the pairs within ``influence`` at ``q`` [rad]."""
+        due = due_pairs(q, self._state, self._masks, self._constants)
+        if due.shape[0] == 0:
+            return self._no_rows
+        model, data, pairs = self.model, self.data, self.pairs
+        self._qpos_view[self._qpos] = q
+        mujoco.mj_kinematics(model, data)
+        distances = np.empty(due.shape[0])
+        fromto = np.empty((due.shape[0], 6))
+        for i, k in enumerate(due):
+            g1, g2 = pairs[k]
+            distances[i] = mujoco.mj_geomDistance(model, data, g1, g2, HORIZON, fromto[i])
+        self.evaluated += due.shape[0]
+        rows, bounds = damper_rows(q, due, distances, fromto, self._state, self._masks,
+                                    self._constants, self._joints, self._xaxis, self._xanchor)
+        if rows.shape[0] == 0:
+            return self._no_rows
+        return Constraints(rows, bounds)
+
+
+def candidate_pairs(model: mujoco.MjModel) -> list[tuple[int, int]]:
+    """Geom pairs ``(arm geom, other)`` MuJoCo would collide, with the arm geom moving.
+
+    MuJoCo's own filters: contype/conaffinity, not on one rigid body (``body_weldid``),
+    not parent and child (unless the model disables that filter), not excluded
+    (``<exclude>``: the robot's collision matrix); and not both fixed to the world.
+    """
+    weld = model.body_weldid
+    parent = model.body_parentid
+    excluded = set(int(s) for s in model.exclude_signature)
+    filter_parent = not model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_FILTERPARENT
+    arm = [model.body(b).name.startswith(PREFIX) for b in model.geom_bodyid]
+    pairs = []
+    for g1 in range(model.ngeom):
+        if not arm[g1]:
+            continue
+        for g2 in range(model.ngeom):
+            if g2 == g1 or (arm[g2] and g2 < g1):
+                continue
+            if not (model.geom_contype[g1] & model.geom_conaffinity[g2]
+                    or model.geom_contype[g2] & model.geom_conaffinity[g1]):
+                continue
+            b1, b2 = model.geom_bodyid[g1], model.geom_bodyid[g2]
+            w1, w2 = weld[b1], weld[b2]
+            if w1 == w2 or (w1 == 0 and w2 == 0):
+                continue
+            if filter_parent and (weld[parent[w1]] == w2 or weld[parent[w2]] == w1):
+                continue
+            low, high = min(b1, b2), max(b1, b2)
+            if (low << 16) + high in excluded:
+                continue
+            pairs.append((g1, g2) if w1 != 0 else (g2, g1))
+    return pairs
+
+
+def joint_reach(model: mujoco.MjModel, joints: Sequence[int]) -> np.ndarray:
+    """``R_j`` [m]: bounds on any arm point's distance from joint j's axis, any ``q``.
+
+    The distance from joint j's anchor to any point of a later body is at most
+    the sum of the joint-to-joint offsets up the chain plus the body's geoms'
+    bounding radii around their own frame's anchor: a bound for every
+    configuration (each offset is a fixed length in its body's frame).
+    """
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    body_of = model.jnt_bodyid[list(joints)]
+    reach = np.zeros(len(joints))
+    for i, body in enumerate(body_of):
+        anchor = data.xanchor[joints[i]]
+        farthest = 0.0
+        for g in range(model.ngeom):
+            b = model.geom_bodyid[g]
+            if not _descends(model, b, body):
+                continue
+            # Chain length from the joint's anchor to the geom's body frame, then the geom.
+            length = _chain_length(model, data, b, body, anchor)
+            offset = np.linalg.norm(data.geom_xpos[g] - data.xpos[b])
+            farthest = max(farthest, length + offset + model.geom_rbound[g])
+        reach[i] = farthest
+    return reach
+
+
+def _descends(model: mujoco.MjModel, body: int, ancestor: int) -> bool:
+    while body > 0:
+        if body == ancestor:
+            return True
+        body = model.body_parentid[body]
+    return ancestor == 0
+
+
+def _chain_length(model: mujoco.MjModel, data: mujoco.MjData, body: int, ancestor: int,
+                  anchor: np.ndarray) -> float:
+    """Sum of frame-to-frame offsets from ``anchor`` (on ``ancestor``) down to ``body``."""
+    chain = []
+    while body != ancestor:
+        chain.append(body)
+        body = model.body_parentid[body]
+    length, previous = 0.0, anchor
+    for b in reversed(chain):
+        length += float(np.linalg.norm(data.xpos[b] - previous))
+        previous = data.xpos[b]
+    return length
+
+
+def pair_joints(model: mujoco.MjModel, joints: Sequence[int],
+                pairs: Sequence[tuple[int, int]]) -> np.ndarray:
+    """(pairs, n) bool: the arm joints whose motion moves each pair's geoms relative to each other.
+
+    For two arm links, the joints on the chain between them (below their common
+    ancestor); for an arm link and a static geom, every joint above the link.
+    """
+    joint_body = model.jnt_bodyid[list(joints)]
+    out = np.zeros((len(pairs), len(joints)), dtype=np.bool_)
+    for k, (g1, g2) in enumerate(pairs):
+        above1 = _ancestors(model, model.geom_bodyid[g1])
+        above2 = _ancestors(model, model.geom_bodyid[g2])
+        for j, body in enumerate(joint_body):
+            out[k, j] = (body in above1) != (body in above2)
+    return out
+
+
+def pair_chains(model: mujoco.MjModel, joints: Sequence[int],
+                pairs: Sequence[tuple[int, int]]) -> np.ndarray:
+    """(pairs, 2, n) bool: the arm joints above each pair's first and second geom."""
+    joint_body = model.jnt_bodyid[list(joints)]
+    out = np.zeros((len(pairs), 2, len(joints)), dtype=np.bool_)
+    for k, pair in enumerate(pairs):
+        for side, geom in enumerate(pair):
+            above = _ancestors(model, model.geom_bodyid[geom])
+            for j, body in enumerate(joint_body):
+                out[k, side, j] = body in above
+    return out
+
+
+def _ancestors(model: mujoco.MjModel, body: int) -> set[int]:
+    """The body and every body above it, up to (not including) the world."""
+    out = set()
+    while body > 0:
+        out.add(int(body))
+        body = model.body_parentid[body]
+    return out

@@ -1,0 +1,105 @@
+"""Collision dampers' math (Faverjon-Tournassoud): which pairs to measure, and their rows.
+
+For a close pair of geoms at distance ``d`` below the influence distance ``d_i``
+with unit normal ``n`` (from the other geom's witness point toward the arm's),
+the approach speed along ``n`` is bounded::
+
+    n^T (J_1 - J_2) q_dot >= -xi (d - d_s) / (d_i - d_s)
+
+with ``J_1``, ``J_2`` the point Jacobians at the two witness points, ``d_s`` the
+safety distance and ``xi`` [m/s] the approach speed allowed at ``d_i``. These are
+the law's constraint rows (``resolved_rate.Constraints``), met inside the task's
+re-solve (``controllers/law/saturation.py``). The distances themselves come from
+MuJoCo, measured by the controller that binds the law to a robot
+(``controllers/control/collision.py``); here only arrays: the travel bound that
+decides which pairs must be measured (``due_pairs``) and the rows from the witness
+points and the joints' axes and anchors (``damper_rows``). Compiled with numba.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rrc.law.kernel_cache import kernel
+
+
+@kernel
+def due_pairs(q, state, masks, constants):
+    """Indices of the pairs that may be within the influence distance at ``q`` (the module).
+
+    ``state``'s last row holds the last full pass (where, and its margin): while the
+    arm has moved less than that margin since (the travel over every joint), no
+    pair can be due and the pass is skipped; otherwise it runs and updates both
+    (``damper_rows`` then lowers the margin for the pairs it measures).
+    """
+    n = q.shape[0]
+    count = state.shape[0] - 1
+    reach, influence = constants[:n], constants[n]
+    moved = 0.0
+    for j in range(n):
+        moved += abs(q[j] - state[count, j]) * reach[j]
+    if moved < state[count, n]:
+        return np.empty(0, dtype=np.int64)
+    due = np.empty(count, dtype=np.int64)
+    found = 0
+    closest = np.inf
+    for k in range(count):
+        travel = 0.0
+        for j in range(n):
+            if masks[k, 0, j]:
+                travel += abs(q[j] - state[k, j]) * reach[j]
+        if state[k, n] - travel < influence:
+            due[found] = k
+            found += 1
+        else:
+            closest = min(closest, state[k, n] - travel - influence)
+    state[count, :n] = q
+    state[count, n] = closest
+    return due[:found]
+
+
+@kernel
+def damper_rows(q, due, distances, fromto, state, masks, constants, joints, xaxis, xanchor):
+    """The measured pairs' damper rows ``n^T (J_1 - J_2)`` and bounds; records the distances.
+
+    A revolute joint j moves a point p of a body below it at ``axis_j x (p - anchor_j)``
+    (``mj_kinematics``'s ``xaxis``, ``xanchor``), so the rows need no Jacobian call. A
+    pair whose witness points coincide (touching: no normal) or whose row is zero
+    (its distance cannot change) gets none.
+    """
+    n = q.shape[0]
+    last = state.shape[0] - 1
+    influence, safety, speed = constants[n], constants[n + 1], constants[n + 2]
+    rows = np.empty((due.shape[0], n))
+    bounds = np.empty(due.shape[0])
+    count = 0
+    for i in range(due.shape[0]):
+        k, distance = due[i], distances[i]
+        state[k, :n] = q
+        state[k, n] = distance
+        state[last, n] = min(state[last, n], distance - influence)
+        if distance >= influence:
+            continue
+        normal = fromto[i, :3] - fromto[i, 3:]
+        length = np.sqrt(np.sum(normal * normal))
+        if length < 1e-9:
+            continue
+        normal *= (1.0 if distance >= 0.0 else -1.0) / length
+        nonzero = False
+        for j in range(n):
+            axis, anchor = xaxis[joints[j]], xanchor[joints[j]]
+            rate = 0.0
+            for side in range(2):
+                if masks[k, 1 + side, j]:
+                    lever = fromto[i, 3 * side:3 * side + 3] - anchor
+                    # normal . (axis x lever), the second point's motion counted negative
+                    moved = (normal[0] * (axis[1] * lever[2] - axis[2] * lever[1])
+                             + normal[1] * (axis[2] * lever[0] - axis[0] * lever[2])
+                             + normal[2] * (axis[0] * lever[1] - axis[1] * lever[0]))
+                    rate += moved if side == 0 else -moved
+            rows[count, j] = rate
+            nonzero |= rate != 0.0
+        if nonzero:
+            bounds[count] = -speed * (distance - safety) / (influence - safety)
+            count += 1
+    return rows[:count].copy(), bounds[:count].copy()
