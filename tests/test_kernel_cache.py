@@ -173,6 +173,7 @@ def test_a_compile_is_announced_in_one_line_and_a_cached_kernel_is_not(caplog, m
     robot = load_robot("planar2")
     controller_module.ResolvedRateController("guarded", robot, _params(), "planar_xy")
     assert resolved_rate.law_kernel_ready()  # compiled or loaded by now
+    caplog.clear()  # a cold cache announced the first compile above
     with caplog.at_level("WARNING", logger="rrc"):
         controller_module.ResolvedRateController("guarded", robot, _params(), "planar_xy")
         assert not caplog.records
