@@ -703,16 +703,18 @@ def test_failure_while_logging_leaves_a_complete_recording(tmp_path, monkeypatch
     path = tmp_path / "pinv-stretched.rrd"
     RrdReader(path).store()
     steps, _ = _scalars(path, paths.QDOT)
-    assert steps.size == 258  # the columns sent before the failure are kept
+    # The columns sent before the failure are kept: the whole run's (pinv reaches the
+    # target through its spikes in 1678 steps).
+    assert steps.size == 1678
     last = _events(path)[-1]
-    assert last[:2] == (257, "ERROR") and error.__name__ in last[2]
+    assert last[:2] == (1677, "ERROR") and error.__name__ in last[2]
 
 
 def test_spawn_without_a_display_says_so_and_still_writes(tmp_path, monkeypatch, capsys):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     path = tmp_path / "spawned.rrd"
-    assert main([*SINGULAR_REACH, "--controller", "pinv", "--rerun", str(path), "--spawn"]) == 1
+    assert main([*SINGULAR_REACH, "--controller", "pinv", "--rerun", str(path), "--spawn"]) == 0
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no display" in err[0] and str(path) in err[0]
     RrdReader(path).store()

@@ -2,8 +2,23 @@
 
 Runs at the controller's fixed rate (``params.dt``, default 500 Hz). Per-step
 signals go into preallocated arrays (a ``ReachTrace``); the run ends when the
-target is reached and settled, when the arm has stalled short of it (an
-unreachable target converged to its closest point), or at the timeout.
+target is reached and settled, when the arm has stalled short of it, or at the
+timeout.
+
+Stalled means no bounded motion reduces the error, and is decided from the
+error, the joints and the law together, over the last ``stall_time``: the errors
+improved by less than ``stall_progress``, every commanded joint speed stayed
+below ``REST_FRACTION`` of its cap (at rest: slow progress while re-routing is
+motion, not a stall), and the law's last step saw no first-order descent left
+to the joints free to move: at rest speed along it they would not gain
+``stall_progress`` in ``stall_time`` (``Solution.descent``, at the caps, below
+``stall_progress / (REST_FRACTION stall_time)``; a controller that does not
+report it is judged on the first two). The run's ``stall_reason`` says which:
+``joint limit j (name)`` when the error's gradient points into joints pinned
+at their limits, ``closest point`` when no small motion along the Jacobian's
+thin directions reduces it either (an unreachable target's closest point),
+``singularity`` when one would (the arm rests on a singularity while the
+target lies off it: a law that should have escaped).
 """
 
 from __future__ import annotations
@@ -23,9 +38,12 @@ from rrc.law.names import TASK_ROWS
 from rrc.law.params import ControllerParams
 from rrc.law.solution import (
     I_BINDING,
+    I_BLOCKED_DESCENT,
+    I_BLOCKER,
     I_COLLISION,
     I_CONDITION,
     I_DAMPING,
+    I_DESCENT,
     I_LEAK,
     I_MANIPULABILITY,
     I_ORIENTATION_ERROR,
@@ -35,9 +53,15 @@ from rrc.law.solution import (
     RowLayout,
     row_layout,
 )
-from rrc.law.task import Target
+from rrc.law.task import Target, task_error
+from rrc.models import Kinematics
 from rrc.scenes.contacts import NO_CONTACTS, ArmContacts, ContactCounter
 from rrc.scenes.simulation import Simulation
+
+#: Joints count as at rest below this fraction of their caps (the stall rule) [-].
+REST_FRACTION = 0.01
+#: Step along a thin singular direction the stall reason probes with [rad].
+PROBE_STEP = 0.02
 
 #: Longest reach timeout [s]: 300,000 control steps at 500 Hz, a trace of ~300 MB for
 #: a 7-joint pose task (its buffers are allocated for the whole timeout up front).
@@ -54,8 +78,9 @@ class ReachSettings:
         orientation_tolerance: ... and the orientation error below it [rad].
         settle_time: ... continuously for this long [s].
         stall_time: The arm counts as stalled when, outside the tolerance, the
-            errors have improved by less than ``stall_progress`` over this long [s]
-            (an unreachable target has converged to its closest point).
+            errors have improved by less than ``stall_progress`` over this long [s],
+            the joints stayed at rest and the law saw no descent left (the module
+            docstring).
         stall_progress: Position progress below which the arm is stalled [m]; the
             orientation counterpart is ``10 * stall_progress`` [rad].
     """
@@ -159,6 +184,7 @@ class ReachRun:
             e.g. ``"mjWARN_BADCTRL"``); empty when the simulation stayed sound.
         arm_contacts: The arm's contacts with anything (table, floor, obstacles,
             itself) at the start and after each control step (``rrc.scenes.contacts``).
+        stall_reason: Why a ``"stalled"`` run stalled (the module docstring), else None.
     """
 
     controller: str
@@ -178,6 +204,7 @@ class ReachRun:
     params: ControllerParams
     mujoco_warnings: tuple[str, ...] = ()
     arm_contacts: ArmContacts = NO_CONTACTS
+    stall_reason: str | None = None
 
     @property
     def steps(self) -> int:
@@ -266,6 +293,9 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
             wall_time_s=wall_time_s, params=controller.params,
             mujoco_warnings=_new_warnings(warnings_before, simulation.warning_counts()),
             arm_contacts=_arm_contacts(simulation, steps.q, done[0], touched_before),
+            stall_reason=stall_reason(controller, steps.q[count - 1], target,
+                                      steps.rows[count - 1], layout)
+            if end_reason == "stalled" else None,
         )
 
     wall_start = time.perf_counter()
@@ -351,6 +381,10 @@ def _loop(controller: Controller, simulation: Simulation, target: Target, steps:
     orientation_errors = rows[:, layout.info + I_ORIENTATION_ERROR]
     position_tolerance = settings.position_tolerance
     orientation_tolerance = settings.orientation_tolerance
+    descents = rows[:, layout.info + I_DESCENT]
+    # Joints at rest speed along the descent would not gain stall_progress in stall_time.
+    least_descent = settings.stall_progress / (REST_FRACTION * settings.stall_time)  # [m/s]
+    rest = REST_FRACTION * controller.limits.velocity
     within = 0
     for i in range(max_steps):
         # Read the plant, solve, command, step, record.
@@ -363,24 +397,55 @@ def _loop(controller: Controller, simulation: Simulation, target: Target, steps:
         simulation.read_qvel(measured[i])
         done[0] = i + 1
 
-        # End conditions: settled inside tolerance, or stalled outside it.
+        # End conditions: settled inside tolerance, or stalled outside it (checked in
+        # the order of their cost: the errors, the law's descent, then the joints).
         inside = (position_errors[i] <= position_tolerance
                   and orientation_errors[i] <= orientation_tolerance)
         within = within + 1 if inside else 0
         if within >= settle_steps:
             return "reached"
-        if not inside and i >= stall_steps and _stalled(position_errors, orientation_errors, i,
-                                                        stall_steps, settings):
+        if (not inside and i >= stall_steps
+                and position_errors[i - stall_steps] - position_errors[i] < settings.stall_progress
+                and orientation_errors[i - stall_steps] - orientation_errors[i]
+                < 10 * settings.stall_progress
+                and descents[i] < least_descent
+                and (np.abs(rows[i - stall_steps:i + 1, :n]) < rest).all()):
             return "stalled"
     return "timeout"
 
 
-def _stalled(position_errors: np.ndarray, orientation_errors: np.ndarray, i: int, window: int,
-             settings: ReachSettings) -> bool:
-    """True when neither error has improved enough over the last ``window`` steps."""
-    progress = position_errors[i - window] - position_errors[i]
-    turned = orientation_errors[i - window] - orientation_errors[i]
-    return progress < settings.stall_progress and turned < 10 * settings.stall_progress
+def stall_reason(controller: Controller, q: np.ndarray, target: Target, row: np.ndarray,
+                 layout: RowLayout) -> str:
+    """Why the arm stalled at ``q`` [rad] (the module docstring), from the last packed row.
+
+    ``joint limit j (name)`` when the error's gradient into joints pinned at their
+    limits outweighs the rest; else the error is probed a small step
+    (``PROBE_STEP``) both ways along each right singular vector whose singular
+    value is below the guard threshold: ``singularity`` if one lowers it,
+    ``closest point`` if none does.
+    """
+    info = layout.info
+    robot = controller.robot
+    blocker = int(row[info + I_BLOCKER])
+    if blocker >= 0 and row[info + I_BLOCKED_DESCENT] > row[info + I_DESCENT]:
+        return f"joint limit {blocker + 1} ({robot.joint_names[blocker]})"
+    sigma = row[layout.sigma:layout.tcp]
+    thin = np.flatnonzero(sigma < controller.params.sigma_guard)
+    if thin.size:
+        kinematics = Kinematics(robot)
+        vt = row[layout.vt:layout.size].reshape(layout.k, layout.n)
+
+        def error(at: np.ndarray) -> float:
+            position, rotation = kinematics.tcp_pose(at)
+            return float(np.sum(task_error(position, rotation, target)[:layout.m] ** 2))
+
+        here = error(q)
+        for i in thin:
+            for sign in (1.0, -1.0):
+                probe = np.clip(q + sign * PROBE_STEP * vt[i], robot.lower, robot.upper)
+                if error(probe) < here * (1.0 - 1e-6):
+                    return "singularity"
+    return "closest point"
 
 
 def _trace(steps: _Steps, layout: RowLayout, count: int) -> ReachTrace:

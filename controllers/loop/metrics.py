@@ -6,6 +6,8 @@ The fields, documented in the README:
 ``robot``, ``controller``       names
 ``success``                     target reached and settled
 ``end_reason``                  ``reached``, ``stalled``, ``timeout`` or ``interrupted``
+``stall_reason``                why it stalled: ``joint limit j (name)``, ``singularity``,
+                                ``closest point``; null unless stalled
 ``steps``, ``sim_time_s``       control steps run and simulated time [s]
 ``wall_time_s``                 wall-clock time of the loop [s] (not deterministic)
 ``final_position_error_m``      TCP position error at the end [m]
@@ -77,6 +79,7 @@ def summarize(run: ReachRun) -> dict[str, Any]:
         "params": non_default_params(run.controller, run.params),
         "success": run.reached,
         "end_reason": run.end_reason,
+        "stall_reason": run.stall_reason,
         "steps": run.steps,
         "sim_time_s": run.steps * run.dt,
         "wall_time_s": run.wall_time_s,
