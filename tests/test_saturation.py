@@ -7,9 +7,11 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from rrc.law import guards
 from rrc.law.guards import GUARD_NAMES
-from rrc.law.joint_box import ACCELERATION, POSITION, braking_speed, joint_box
+from rrc.law.joint_box import ACCELERATION, POSITION, accelerate, braking_speed, joint_box
 from rrc.law.names import POLICY_NAMES
+from rrc.law.null_space import limit_avoidance_velocity, posture_velocity
 from rrc.law.params import ControllerParams
 from rrc.law.resolved_rate import Limits, resolved_rate_step
 from rrc.law.task import Target
@@ -147,3 +149,148 @@ def test_braking_speed_stops_exactly_at_the_limit_in_the_discrete_loop():
         speed = bound
         q += speed * dt
     assert q <= upper + 1e-12 and upper - q < 1e-6 and speed < 1e-3
+
+
+# -- each guard's own bound, where the final clip cannot mask it (issue 11 point 15) ----------
+# The law ends with a clip to the joint box (for rounding); a property "|q_dot| <= cap"
+# would test that clip. test_every_bound_holds_before_the_final_clip checks the box itself;
+# these check the promises the docs state for each guard, and the guards' edges exactly.
+
+TWO = PlanarKinematics((1.0, 1.0))
+SPEED = settings(max_examples=200, deadline=None, derandomize=True, database=None)
+
+
+def _box_limits(n: int, cap: float = 2.0, accel: float = 10.0) -> Limits:
+    return Limits.create(np.full(n, -3.0), np.full(n, 3.0), np.full(n, cap), np.full(n, accel),
+                         np.zeros(n))
+
+
+@SPEED
+@given(d=st.one_of(st.floats(0.0, 10.0), st.sampled_from([1e-12, 1e-6, 1e-4, 0.01, 0.1])),
+       accel=st.floats(0.1, 1000.0), dt=st.sampled_from([0.001, 0.002, 0.01]))
+def test_the_discrete_brake_never_exceeds_sqrt_2ad(d, accel, dt):
+    # The docs' bound on the speed toward a limit d away (control-law.md, step 7).
+    assert braking_speed(d, accel, dt) <= np.sqrt(2.0 * accel * d) * (1 + 1e-12)
+
+
+@SPEED
+@given(d=st.one_of(st.floats(1e-9, 0.19), st.sampled_from([1e-6, 1e-4, 0.01, 0.1])),
+       q2=st.floats(-2.0, 2.0), x=st.floats(-2.5, 2.5), y=st.floats(-2.5, 2.5),
+       fraction=st.floats(0.0, 1.0), prev2=st.floats(-2.0, 2.0),
+       side=st.sampled_from([1.0, -1.0]), policy=st.sampled_from(POLICY_NAMES))
+def test_the_law_brakes_toward_a_limit_within_sqrt_2ad(d, q2, x, y, fraction, prev2, side,
+                                                       policy):
+    # Joint 1 is d from a limit, inside the braking distance cap^2 / (2 a) = 0.2 rad: its
+    # command toward the limit stays within sqrt(2 a d) whenever the previous one did.
+    q = np.array([side * (3.0 - d), q2])
+    bound = float(np.sqrt(2.0 * 10.0 * d))
+    prev = np.array([side * fraction * bound, prev2])
+    solution = resolved_rate_step(TWO, q, Target([x, y, 0.0]), prev, "planar_xy",
+                                  _box_limits(2), ControllerParams(policy=policy))
+    assert side * solution.qdot[0] <= bound * (1 + 1e-12) + 1e-300
+
+
+@SPEED
+@given(q=st.tuples(*[st.floats(-2.5, 2.5)] * 3), x=st.floats(-2.5, 2.5),
+       y=st.floats(-2.5, 2.5), prev=st.tuples(speed, speed, speed),
+       policy=st.sampled_from(POLICY_NAMES), cap=st.floats(0.1, 5.0))
+def test_the_previous_command_counts_as_clipped_to_the_caps(q, x, y, prev, policy, cap):
+    # A previous command beyond the caps (another controller's, a restored state) gives
+    # the same command, to the bit, as that command clipped.
+    lim, prev = _box_limits(3, cap=cap), np.array(prev)
+    args = (THREE, np.array(q), Target([x, y, 0.0]))
+    params = ControllerParams(policy=policy)
+    raw = resolved_rate_step(*args, prev, "planar_xy", lim, params)
+    clipped = resolved_rate_step(*args, np.clip(prev, -cap, cap), "planar_xy", lim, params)
+    np.testing.assert_array_equal(raw.qdot, clipped.qdot)
+
+
+@SPEED
+@given(q=st.tuples(st.floats(-2.0, 2.0), st.one_of(st.floats(0.3, 2.5), st.floats(-2.5, -0.3))),
+       x=st.floats(-2.5, 2.5), y=st.floats(-2.5, 2.5), cap=st.floats(0.01, 0.5))
+def test_the_caps_keep_the_tcp_on_its_path(q, x, y, cap):
+    # Far from singularities and limits, with an acceleration that never binds, only the
+    # caps act: the task is re-solved or scaled, its direction kept (J q_dot parallel to
+    # the guarded twist), and the fastest joint runs at its cap.
+    solution = resolved_rate_step(TWO, np.array(q), Target([x, y, 0.0]), np.zeros(2),
+                                  "planar_xy", _box_limits(2, cap=cap, accel=1e9),
+                                  ControllerParams())
+    assume(solution.binding == "velocity_cap")  # within the caps: nothing to check here
+    tip = TWO.update(np.array(q))[2][:2] @ solution.qdot
+    twist = solution.twist
+    assert abs(tip[0] * twist[1] - tip[1] * twist[0]) <= 1e-9 * np.linalg.norm(tip) * \
+        np.linalg.norm(twist)
+    assert tip @ twist > 0.0
+    assert np.max(np.abs(solution.qdot)) == pytest.approx(cap, rel=1e-12)
+
+
+@SPEED
+@given(q1=st.floats(-2.5, 2.5), q2=st.one_of(st.floats(-0.05, 0.05),
+                                              st.sampled_from([0.0, 1e-6, -1e-4, 0.01])),
+       x=st.floats(-2.5, 2.5), y=st.floats(-2.5, 2.5), policy=st.sampled_from(POLICY_NAMES),
+       singular_speed=st.floats(0.05, 1.0))
+def test_the_singularity_guard_holds_the_speed_along_a_thin_direction(q1, q2, x, y, policy,
+                                                                     singular_speed):
+    # Near the stretched singularity (q2 ~ 0), caps and accelerations out of reach: along
+    # each right singular vector whose sigma is thin (and within the rank), the joint
+    # speed is at most singular_speed.
+    params = ControllerParams(policy=policy, singular_speed=singular_speed)
+    solution = resolved_rate_step(TWO, np.array([q1, q2]), Target([x, y, 0.0]), np.zeros(2),
+                                  "planar_xy", _box_limits(2, cap=100.0, accel=1e9), params)
+    thin = [i for i, sigma in enumerate(solution.sigma)
+            if params.pinv_eps <= sigma < params.sigma_guard]
+    assume(thin)
+    for i in thin:
+        assert abs(float(solution.Vt[i] @ solution.qdot)) <= singular_speed * (1 + 1e-9)
+
+
+def test_the_singularity_cap_starts_strictly_below_the_threshold():
+    gains, sigma = np.array([1.0, 4.0, 4.0, 4.0]), np.array([1.0, 0.05, 0.01, 0.01])
+    no = np.zeros(4, dtype=bool)
+    errors, sensitivity = np.full(4, 1.0), np.full(4, np.inf)  # sensitivity unknown: ramp
+    caps = guards.singularity_caps(sigma, gains, np.array([0.0, -1.0, 0.0, 0.5]), 0.05, 2.0,
+                                   errors, sensitivity, no)
+    assert caps[0] == np.inf and caps[1] == np.inf  # at the threshold: not thin
+    assert caps[2] == 2.0 / 4.0  # not approaching (rate 0): full singular speed
+    assert caps[3] == 2.0 / 4.0  # moving away: full singular speed
+    approaching = guards.singularity_caps(sigma, gains, np.full(4, -1e-9), 0.05, 2.0, errors,
+                                          sensitivity, no)
+    assert approaching[2] == pytest.approx(2.0 * 0.01 / 0.05 / 4.0, rel=1e-15)
+
+
+def test_cap_coefficients_scale_is_one_when_nothing_binds():
+    clipped, scale = guards.cap_coefficients(np.array([0.3, -0.2]), np.full(2, np.inf),
+                                             np.array([0.3, -0.2]))
+    assert scale == 1.0 and clipped.tolist() == [0.3, -0.2]
+
+
+@pytest.mark.parametrize("worst", [1.0 + 1e-12, 1.5, 2.0])
+def test_the_cap_and_the_acceleration_step_act_as_soon_as_the_bound_is_passed(worst):
+    scaled, scale = guards.velocity_cap(np.array([worst, 0.5]), np.array([1.0, 2.0]))
+    assert scale == pytest.approx(1.0 / worst, rel=1e-15) and scaled[0] == pytest.approx(1.0)
+    big = np.full(2, 10.0)
+    qdot, fraction = accelerate(np.array([worst * 0.02, 0.0]), np.zeros(2), -big, big, big,
+                                big, 0.002)
+    assert fraction == pytest.approx(1.0 / worst, rel=1e-12)
+    assert qdot[0] == pytest.approx(0.02, rel=1e-12)
+    _, whole = accelerate(np.array([0.02, 0.0]), np.zeros(2), -big, big, big, big, 0.002)
+    assert whole == 1.0
+
+
+def test_limit_avoidance_pushes_away_linearly_inside_the_margin_only():
+    q = np.array([-2.9, 0.0, 2.95, -2.99])
+    push = limit_avoidance_velocity(q, np.full(4, -3.0), np.full(4, 3.0), 0.2, 5.0)
+    np.testing.assert_allclose(push, [5.0 * (0.2 - 0.1), 0.0, -5.0 * (0.2 - 0.05),
+                                      5.0 * (0.2 - 0.01)], rtol=1e-12, atol=1e-15)
+
+
+def test_posture_pulls_toward_the_nearest_equivalent_angle_on_multi_turn_joints():
+    lower, upper = np.array([-3.0, -2 * np.pi, -2 * np.pi]), np.array([3.0, 2 * np.pi, 2 * np.pi])
+    # Joint 1 spans less than a turn: the reference as it is. Joint 2 sits near the
+    # reference plus a turn: the pull is toward that equivalent angle, not a whole turn
+    # back. Joint 3's nearest equivalent (0.1 + 2 pi) lies inside the upper margin: the
+    # one a turn down.
+    q = np.array([1.0, 2 * np.pi - 1.0, 2 * np.pi - 0.5])
+    z = posture_velocity(q, np.array([0.5, 4.0 - 2 * np.pi, 0.1]), 3.0, lower, upper, 0.15)
+    np.testing.assert_allclose(z, [3.0 * (0.5 - 1.0), 3.0 * (4.0 - q[1]), 3.0 * (0.1 - q[2])],
+                               rtol=1e-12)
