@@ -69,6 +69,8 @@ def test_unreachable_exits_1(tmp_path):
     (["reach", "--robot", "panda", "--rpy", "0", "0"], "--rpy: needs 3"),
     (["reach", "--robot", "planar2", "--start-name", "nowhere"], "allowed: home"),
     (["inspect", "--robot", "ur5", "--q", "0"], "--q: needs 6"),
+    (["inspect", "--robot", "planar2", "--q", "1e296", "0"],
+     "--q: every entry must be within +-1e+06 rad (got 1e+296)"),
     (["reach"], "--robot"),
     (["reach", "--robot", "planar2", "--target", "1e308", "0"],
      "target: every coordinate must be within +-100 m"),

@@ -8,10 +8,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rrc.common.errors import InvalidInput, NonFiniteInput, UnknownName
+from rrc.control.names import CONTROLLER_NAMES
 from rrc.law import guards
 from rrc.law.inverse_policies import POLICY_CODES, damped_gains, inverse_gains
 from rrc.law.names import POLICY_NAMES
-from rrc.law.params import PARAM_RANGE, ControllerParams
+from rrc.law.params import MAX_JOINT_POSITION, PARAM_RANGE, ControllerParams
 from rrc.law.resolved_rate import Limits, resolved_rate_step
 from rrc.law.task import Target
 from tests.planar_kinematics import PlanarKinematics
@@ -235,6 +236,34 @@ def test_non_finite_q_raises(bad):
     with pytest.raises(NonFiniteInput, match="q"):
         resolved_rate_step(TWO, np.array([0.0, bad]), Target([1.0, 1.0, 0.0]), np.zeros(2),
                            "planar_xy", limits(2), ControllerParams())
+
+
+@pytest.mark.parametrize("value", [1e296, -1e300, np.nextafter(1e6, np.inf)])
+def test_q_beyond_any_physical_range_is_bad_input(value):
+    # At 1e296 rad sin/cos are meaningless and the law's commands came out NaN.
+    for q in (np.array([value, 0.0]), np.array([0.0, value])):
+        with pytest.raises(InvalidInput) as caught:
+            resolved_rate_step(TWO, q, Target([1.0, 1.0, 0.0]), np.zeros(2), "planar_xy",
+                               limits(2), ControllerParams())
+        assert str(caught.value) == f"q: every entry must be within +-1e+06 rad (got {value:g})"
+    # The bound itself is accepted, and gives a finite command within the caps.
+    solution = resolved_rate_step(TWO, np.array([1e6, -1e6]), Target([1.0, 1.0, 0.0]),
+                                  np.zeros(2), "planar_xy", limits(2), ControllerParams())
+    assert np.all(np.isfinite(solution.qdot)) and MAX_JOINT_POSITION == 1e6
+
+
+@pytest.mark.parametrize("name", CONTROLLER_NAMES)
+@pytest.mark.parametrize("bad", [np.nan, np.inf, 1e296])
+def test_every_controller_refuses_a_q_beyond_range_or_not_finite(name, bad):
+    from rrc.control.factory import make_controller
+    from rrc.models import load_robot
+
+    robot = load_robot("planar2")
+    controller = make_controller(name, robot)
+    error = NonFiniteInput if not np.isfinite(bad) else InvalidInput
+    with pytest.raises(error) as caught:
+        controller.solve(np.array([bad, 0.0]), Target([1.0, 1.0, 0.0]), np.zeros(2))
+    assert str(caught.value).startswith("q: ")
 
 
 def test_non_finite_target_raises():

@@ -50,19 +50,24 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _svd(robot: Any, q: Any, mask: str, eps: float) -> int:
+    import numpy as np
+
     from rrc.law.names import TASK_ROWS
+    from rrc.law.params import MAX_JOINT_POSITION
     from rrc.law.svd import condition_number, jacobian_svd, manipulability, null_space_basis
     from rrc.models import Kinematics
 
     if q.shape != (robot.nq,):
         raise InvalidInput("--q", f"needs {robot.nq} joint positions [rad] for {robot.name} "
                                   f"(got {q.size})")
+    if np.abs(q).max() > MAX_JOINT_POSITION:
+        raise InvalidInput("--q", f"every entry must be within +-{MAX_JOINT_POSITION:g} rad "
+                                  f"(got {q[np.argmax(np.abs(q))]:g})")
     kinematics = Kinematics(robot)
     position, rotation, jacobian_full = kinematics.update(q)
     jacobian = jacobian_full[list(TASK_ROWS[mask])]
     svd = jacobian_svd(jacobian)
     null = null_space_basis(svd, eps)
-    import numpy as np
 
     with np.printoptions(precision=6, suppress=True, linewidth=120):
         print(f"robot {robot.name}, TCP frame {robot.tcp_frame}, task rows {mask} "

@@ -34,6 +34,10 @@ PARAM_RANGE = (1e-12, 1e12)
 _RANGE_TEXT = "[1e-12, 1e12]"
 #: A posture reference beyond this many radians from 0 is bad input.
 MAX_POSTURE = 1e3
+#: Joint positions beyond this many radians from 0 are bad input [rad] (about 160,000
+#: turns: room for a continuous joint's accumulated angle; float64 still resolves 1e-10
+#: rad there, where at 1e296 sin and cos, and the law's products, are meaningless or NaN).
+MAX_JOINT_POSITION = 1e6
 
 
 def _in_range(value: float) -> bool:

@@ -67,6 +67,7 @@ from rrc.law.null_space import (
     secondary_bounds,
 )
 from rrc.law.params import (
+    MAX_JOINT_POSITION,
     P_DAMPING,
     P_DAMPING_MAX,
     P_DT,
@@ -209,7 +210,8 @@ def resolved_rate_step(kinematics: KinematicsLike, q: np.ndarray, target: Target
 
     Raises:
         NonFiniteInput: ``q`` or ``qdot_prev`` holds NaN or inf.
-        InvalidInput: Unknown mask, or a pose task without a target orientation.
+        InvalidInput: Unknown mask, a pose task without a target orientation, or a
+            ``q`` entry beyond ``MAX_JOINT_POSITION`` (1e6 rad) from 0.
     """
     row = resolved_rate_row(kinematics, q, target, qdot_prev, mask, limits, params,
                             constraints)
@@ -244,7 +246,8 @@ def resolved_rate_row(kinematics: KinematicsLike, q: np.ndarray, target: Target,
                limits.table, _NO_RATES, False, constraints.rows, constraints.bounds)
     needs_rate = row[3 * n + I_NEEDS_RATE]
     if needs_rate:
-        if needs_rate < 0:  # q or qdot_prev not finite: the kernel checks before any math
+        if needs_rate < 0:  # q or qdot_prev not finite, or q beyond MAX_JOINT_POSITION:
+            # the kernel checks before any math
             _raise_bad_input(q, qdot_prev, n)
         # dJ/dt along each thin direction's right singular vector v_i (unit joint speed).
         layout = row_layout(n, rows.stop)
@@ -278,6 +281,9 @@ def _raise_bad_input(q: np.ndarray, qdot_prev: np.ndarray, n: int) -> None:
                                      f"{values.shape})")
         if not np.all(np.isfinite(values)):
             raise NonFiniteInput(name)
+    if np.abs(q).max() > MAX_JOINT_POSITION:
+        raise InvalidInput("q", f"every entry must be within +-{MAX_JOINT_POSITION:g} rad "
+                                f"(got {q[np.argmax(np.abs(q))]:g})")
 
 
 @kernel
@@ -289,11 +295,12 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
     ``params.vector``; ``rows @ q_dot >= bounds`` are the constraint rows (the
     collision dampers; (0, n) when there are none). Returns the packed row
     (``controllers/law/solution.py``); its ``info[I_NEEDS_RATE]`` is 1 when dJ/dt is
-    needed, -1 when ``q`` or ``qdot_prev`` is not finite (nothing else is
-    computed then).
+    needed, -1 when ``q`` or ``qdot_prev`` is not finite or ``q`` lies beyond
+    ``MAX_JOINT_POSITION`` (nothing else is computed then).
     """
     info = np.zeros(INFO_SIZE)
-    if not (np.isfinite(q).all() and np.isfinite(qdot_prev).all()):
+    if not (np.isfinite(q).all() and np.isfinite(qdot_prev).all()
+            and np.abs(q).max() <= MAX_JOINT_POSITION):
         info[I_NEEDS_RATE] = -1.0
         return np.concatenate((q, q, q, info))
     jacobian = jacobian_full[:task_rows]

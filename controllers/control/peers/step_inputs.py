@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from rrc.common.errors import InvalidInput, NonFiniteInput
+from rrc.law.params import MAX_JOINT_POSITION
 from rrc.law.task import Target
 
 
@@ -23,7 +24,8 @@ def check_step_inputs(q: np.ndarray, qdot_prev: np.ndarray, target: Target, mask
 
     Raises:
         NonFiniteInput: ``q`` or ``qdot_prev`` holds NaN or inf.
-        InvalidInput: A wrong shape, or a pose task without a target orientation.
+        InvalidInput: A wrong shape, a ``q`` entry beyond ``MAX_JOINT_POSITION`` (1e6
+            rad) from 0, or a pose task without a target orientation.
     """
     for name, values in (("q", q), ("qdot_prev", qdot_prev)):
         if values.shape != (n,):
@@ -31,5 +33,8 @@ def check_step_inputs(q: np.ndarray, qdot_prev: np.ndarray, target: Target, mask
         # A finite sum means finite entries (barring overflow, checked exactly then).
         if not math.isfinite(values.sum()) and not np.isfinite(values).all():
             raise NonFiniteInput(name)
+    if np.abs(q).max() > MAX_JOINT_POSITION:
+        raise InvalidInput("q", f"every entry must be within +-{MAX_JOINT_POSITION:g} rad "
+                                f"(got {q[np.argmax(np.abs(q))]:g})")
     if mask == "pose" and target.rotation is None:
         raise InvalidInput("target", "the 'pose' task needs an orientation (rpy)")
