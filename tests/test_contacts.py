@@ -12,7 +12,8 @@ from rrc.models import load_robot
 from rrc.scenes.contacts import NO_CONTACTS, ArmContacts, ContactCounter
 from rrc.scenes.simulation import Simulation
 
-#: Issue 13, case 7: from the Panda's home the hand hits its own link 2 on the way.
+#: Issue 13, case 7: from the Panda's home the hand hits its own link 2 on the way (without
+#: the guarded law's collision dampers, which keep it off: tests/test_plan_reach.py).
 SELF_HIT = np.array([-0.4908924466761853, 0.23516167097555618, 0.2498891613019288])
 
 
@@ -32,7 +33,7 @@ class _Live:
 def test_the_runs_contacts_are_the_simulations_own_at_every_step():
     robot = load_robot("panda")
     simulation = Simulation(robot)
-    live = _Live(make_controller("guarded", robot, "position"), simulation)
+    live = _Live(make_controller("guarded", robot, "position", collision=False), simulation)
     run = run_reach(live, Target(SELF_HIT), None, ReachSettings(duration=6.0), simulation)
     live.flags.append(bool(simulation.arm_contacts()))  # the state after the last step
     contacts = run.arm_contacts
@@ -88,8 +89,10 @@ def test_joined_contacts_shift_the_first_step_and_merge_the_pairs():
 def test_rrc_reach_says_when_the_arm_touched_something(capsys):
     from rrc.cli import main
 
-    main(["reach", "--robot", "panda", "--target", *map(str, SELF_HIT)])
+    main(["reach", "--robot", "panda", "--target", *map(str, SELF_HIT), "--controller", "dls"])
     out = capsys.readouterr().out
     assert "arm contact: " in out and "robot/panda_leftfinger / robot/panda_link2" in out
+    main(["reach", "--robot", "panda", "--target", *map(str, SELF_HIT)])  # the dampers
+    assert "arm contact" not in capsys.readouterr().out
     main(["reach", "--robot", "panda"])
     assert "arm contact" not in capsys.readouterr().out

@@ -88,7 +88,7 @@ def test_contacts_and_bounds_are_recorded():
                         mask="position", start=tuple(robot.home), target=SELF_HIT, rpy=None,
                         expect="reach", residual=None, duration=6.0, start_sigma=0.2,
                         goal_sigma=None, goal_q=None, seed=0)
-    record = run_one(reach, "guarded")
+    record = run_one(reach, "guarded", extra={"collision": False})  # dampers off: it hits
     assert record["arm_contact_steps"] > 100 and record["start_collision_free"]
     assert ["robot/panda_leftfinger", "robot/panda_link2"] in record["arm_contact_pairs"]
     assert record["peak_commanded_speed_ratio"] <= 1.0 and not record["over_cap"]
@@ -96,6 +96,8 @@ def test_contacts_and_bounds_are_recorded():
     assert record["measured_over"]  # the hit pushes the arm past its caps
     row = summary([record])["panda"]["guarded"]
     assert row["contact_reaches"] == 1 and row["measured_over_with_contact"] == 1
+    damped = run_one(reach, "guarded")  # the collision dampers keep the hand off link 2
+    assert damped["success"] and damped["arm_contact_steps"] == 0 and not damped["measured_over"]
 
 
 def test_classification_puts_the_confirmed_cause_first():
