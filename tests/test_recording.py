@@ -203,8 +203,9 @@ def test_an_idle_signal_costs_two_rows(singular_pinv):
 
 def test_raw_signals_are_logged_as_they_are(singular_guarded):
     """The joint rates are the trace's own arrays, bit for bit; so are q_dot_null and the leak
-    above the projector's rounding noise (planar2 here: its null space is not empty only at the
-    stretched start)."""
+    above the projector's rounding noise, zero below it (planar2 here: its null space is not
+    empty only at the stretched start, where the secondary motion's bound, null_fraction of
+    the caps times sigma_min / sigma_guard, is 0)."""
     path, run, _ = singular_guarded
     got = _scalars(path, paths.QDOT)[1]
     assert np.array_equal(got, np.hstack([run.trace.qdot, run.trace.qdot_demanded,
@@ -213,7 +214,7 @@ def test_raw_signals_are_logged_as_they_are(singular_guarded):
     raw = np.column_stack([run.trace.qdot_null, run.trace.leak])
     above = np.abs(raw) >= paths.NULL_NOISE
     assert np.array_equal(got[above], raw[above]) and np.all(got[~above] == 0.0)
-    assert above[0].any()  # the stretched start: J loses rank, the null space moves
+    assert np.all(run.trace.qdot_null[0] == 0.0)  # the stretched start: sigma_min = 0
     sigma = _scalars(path, paths.SIGMA)[1]  # the damping: drawn only while it acts
     assert np.all(np.isnan(sigma[run.trace.damping == 0, -1]))
     assert np.any(run.trace.damping > 0) and not np.any(np.isnan(sigma[:, :-1]))
