@@ -10,8 +10,9 @@ one.
 
 Guard bounds:
 
-- the position-limit brake holds each speed toward a limit to exactly sqrt(2 a_max d)
-  (README), on the guard and in the law, from a previous command within that bound;
+- the position-limit brake holds each speed toward a limit within sqrt(2 a_max d) (the
+  joint box's discrete braking speed, docs/control-law.md), on the box and in the law, from a
+  previous command within that bound;
 - the previous command is clipped to the caps before the acceleration guard: the law
   gives the same command for any previous command as for that command clipped;
 - the acceleration guard moves from the (clipped) previous command by at most a_max dt;
@@ -28,7 +29,10 @@ from hypothesis import strategies as st
 
 from rrc.common.errors import InvalidInput, NonFiniteInput
 from rrc.law import guards
+from rrc.law.guards import GUARD_NAMES
+from rrc.law.joint_box import accelerate, braking_speed, joint_box
 from rrc.law.names import POLICY_NAMES
+from rrc.law.null_space import limit_avoidance_velocity, posture_velocity
 from rrc.law.params import ControllerParams
 from rrc.law.resolved_rate import Limits, resolved_rate_step
 from rrc.law.task import Target
@@ -49,40 +53,25 @@ def _limits(n: int, cap: float = 2.0, accel: float = 10.0) -> Limits:
                          posture=np.zeros(n))
 
 
-def _brake_bound(q: np.ndarray, accel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """sqrt(2 a d) toward the upper and toward the lower limit."""
-    return (np.sqrt(2.0 * accel * np.maximum(UPPER - q, 0.0)),
-            np.sqrt(2.0 * accel * np.maximum(q - LOWER, 0.0)))
-
-
 # -- the position-limit brake -----------------------------------------------------------------
 
 
 @PROPERTY
-@given(q=st.lists(st.floats(LOWER, UPPER), min_size=3, max_size=3),
-       qdot=st.lists(speed, min_size=3, max_size=3), accel=st.floats(0.1, 100.0))
-def test_the_brake_holds_exactly_sqrt_2ad_toward_a_limit(q, qdot, accel):
-    q, qdot, a = np.array(q), np.array(qdot), np.full(3, accel)
-    braked, scale = guards.position_limit_brake(qdot, q, np.full(3, LOWER), np.full(3, UPPER),
-                                                a)
-    up, down = _brake_bound(q, a)
-    expected = np.minimum(np.maximum(qdot, -down), up)
-    np.testing.assert_allclose(braked, expected, rtol=1e-15, atol=0.0)
-    ratios = [b / v for b, v in zip(braked, qdot, strict=True) if b != v]
-    assert scale == pytest.approx(min(ratios, default=1.0), rel=1e-15)
+@given(d=st.one_of(st.floats(0.0, 10.0), st.sampled_from([1e-12, 1e-6, 1e-4, 0.01, 0.1])),
+       accel=st.floats(0.1, 1000.0), dt=st.sampled_from([0.001, 0.002, 0.01]))
+def test_the_discrete_brake_never_exceeds_sqrt_2ad(d, accel, dt):
+    """The joint box's speed toward a limit d away (``joint_box.braking_speed``, exact for
+    the discrete loop) stays within the docs' bound sqrt(2 a_max d)."""
+    assert braking_speed(d, accel, dt) <= np.sqrt(2.0 * accel * d) * (1 + 1e-12)
 
 
-def test_the_brake_at_the_limit_stops_and_a_millimetre_before_it_allows_sqrt_2ad():
-    a = np.full(2, 10.0)
-    braked, _ = guards.position_limit_brake(np.array([1.0, -1.0]), np.array([UPPER, LOWER]),
-                                            np.full(2, LOWER), np.full(2, UPPER), a)
-    assert braked.tolist() == [0.0, 0.0]
-    d = 1e-3
-    braked, scale = guards.position_limit_brake(np.array([1.0, -1.0]),
-                                                np.array([UPPER - d, LOWER + d]),
-                                                np.full(2, LOWER), np.full(2, UPPER), a)
-    assert braked == pytest.approx([np.sqrt(2 * 10 * d), -np.sqrt(2 * 10 * d)], rel=1e-12)
-    assert scale == pytest.approx(np.sqrt(2 * 10 * d), rel=1e-12)
+def test_the_brake_at_the_limit_stops_and_a_millimetre_before_it_allows_nearly_sqrt_2ad():
+    a, dt, d = 10.0, 0.002, 1e-3
+    assert braking_speed(0.0, a, dt) == 0.0
+    assert np.sqrt(2 * a * d) - a * dt <= braking_speed(d, a, dt) <= np.sqrt(2 * a * d)
+    low, high, _, _ = joint_box(np.array([UPPER, LOWER + d]), np.zeros(2), np.full(2, LOWER),
+                                np.full(2, UPPER), np.full(2, 2.0), np.full(2, a), dt)
+    assert high[0] == 0.0 and low[1] == -min(braking_speed(d, a, dt), a * dt)
 
 
 @PROPERTY
@@ -191,13 +180,16 @@ def test_the_singularity_guard_holds_the_speed_along_a_thin_direction(q1, q2, x,
 
 
 def test_the_singularity_cap_starts_strictly_below_the_threshold_and_ramps_only_on_approach():
-    gains = np.array([1.0, 4.0, 4.0, 4.0])
-    sigma = np.array([1.0, 0.05, 0.01, 0.01])
-    caps = guards.singularity_caps(sigma, gains, np.array([0.0, -1.0, 0.0, 0.5]), 0.05, 2.0)
+    gains, sigma = np.array([1.0, 4.0, 4.0, 4.0]), np.array([1.0, 0.05, 0.01, 0.01])
+    no = np.zeros(4, dtype=bool)
+    errors, sensitivity = np.full(4, 1.0), np.full(4, np.inf)  # sensitivity unknown: ramp
+    caps = guards.singularity_caps(sigma, gains, np.array([0.0, -1.0, 0.0, 0.5]), 0.05, 2.0,
+                                   errors, sensitivity, no)
     assert caps[0] == np.inf and caps[1] == np.inf  # at the threshold: not thin
     assert caps[2] == 2.0 / 4.0  # not approaching (rate 0): full singular speed
-    assert caps[3] == 2.0 / 4.0  # moving away slowly: full singular speed
-    approaching = guards.singularity_caps(sigma, gains, np.full(4, -1e-9), 0.05, 2.0)
+    assert caps[3] == 2.0 / 4.0  # moving away: full singular speed
+    approaching = guards.singularity_caps(sigma, gains, np.full(4, -1e-9), 0.05, 2.0, errors,
+                                          sensitivity, no)
     assert approaching[2] == pytest.approx(2.0 * 0.01 / 0.05 / 4.0, rel=1e-15)
 
 
@@ -208,25 +200,35 @@ def test_cap_coefficients_scale_is_one_when_nothing_binds():
 
 
 @pytest.mark.parametrize("worst", [1.0 + 1e-12, 1.5, 2.0])
-def test_velocity_and_acceleration_guards_act_as_soon_as_the_bound_is_passed(worst):
-    caps = np.array([1.0, 2.0])
-    scaled, scale = guards.velocity_cap(np.array([worst, 0.5]), caps)
+def test_the_cap_and_the_acceleration_step_act_as_soon_as_the_bound_is_passed(worst):
+    scaled, scale = guards.velocity_cap(np.array([worst, 0.5]), np.array([1.0, 2.0]))
     assert scale == pytest.approx(1.0 / worst, rel=1e-15) and scaled[0] == pytest.approx(1.0)
-    limited, fraction = guards.acceleration_limit(np.array([worst * 0.02, 0.0]), np.zeros(2),
-                                                  np.full(2, 10.0), 0.002)
+    big = np.full(2, 10.0)
+    qdot, fraction = accelerate(np.array([worst * 0.02, 0.0]), np.zeros(2), -big, big, big,
+                                big, 0.002)
     assert fraction == pytest.approx(1.0 / worst, rel=1e-12)
-    assert limited[0] == pytest.approx(0.02, rel=1e-12)
+    assert qdot[0] == pytest.approx(0.02, rel=1e-12)
+    _, whole = accelerate(np.array([0.02, 0.0]), np.zeros(2), -big, big, big, big, 0.002)
+    assert whole == 1.0
 
 
 def test_limit_avoidance_pushes_away_linearly_inside_the_margin_only():
-    from rrc.law.null_space import limit_avoidance_velocity, posture_velocity
-
     q = np.array([-2.9, 0.0, 2.95, -2.99])
     push = limit_avoidance_velocity(q, np.full(4, -3.0), np.full(4, 3.0), 0.2, 5.0)
     np.testing.assert_allclose(push, [5.0 * (0.2 - 0.1), 0.0, -5.0 * (0.2 - 0.05),
                                       5.0 * (0.2 - 0.01)], rtol=1e-12, atol=1e-15)
-    np.testing.assert_allclose(posture_velocity(np.array([1.0, -2.0]), np.array([0.5, 0.0]),
-                                                3.0), [-1.5, 6.0])
+
+
+def test_posture_pulls_toward_the_nearest_equivalent_angle_on_multi_turn_joints():
+    lower, upper = np.array([-3.0, -2 * np.pi, -2 * np.pi]), np.array([3.0, 2 * np.pi, 2 * np.pi])
+    # Joint 1 spans less than a turn: the reference as it is. Joint 2 sits near the
+    # reference plus a turn: the pull is toward that equivalent angle, not a whole turn
+    # back. Joint 3's nearest equivalent (0.1 + 2 pi) lies inside the upper margin: the
+    # one a turn down.
+    q = np.array([1.0, 2 * np.pi - 1.0, 2 * np.pi - 0.5])
+    z = posture_velocity(q, np.array([0.5, 4.0 - 2 * np.pi, 0.1]), 3.0, lower, upper, 0.15)
+    np.testing.assert_allclose(z, [3.0 * (0.5 - 1.0), 3.0 * (4.0 - q[1]), 3.0 * (0.1 - q[2])],
+                               rtol=1e-12)
 
 
 def test_damped_gains_truncate_exactly_below_eps_without_damping():
@@ -280,7 +282,7 @@ def test_the_command_is_the_pseudo_inverse_of_gain_times_the_error(params, q, of
     np.testing.assert_allclose(solution.twist, twist, rtol=1e-12)
     assert solution.position_error == pytest.approx(np.linalg.norm(offset), rel=1e-12)
     assert solution.orientation_error == 0.0
-    assert solution.scales == (1.0, 1.0, 1.0, 1.0) and solution.binding == "none"
+    assert solution.scales == (1.0,) * len(GUARD_NAMES) and solution.binding == "none"
 
 
 def test_the_pose_command_serves_position_and_yaw():
@@ -435,17 +437,20 @@ def test_a_position_task_reports_no_orientation_error():
     assert solution.orientation_error == 0.0
 
 
-def test_the_singularity_guard_keeps_the_null_space_motion():
+def test_near_a_singularity_the_secondary_motion_stays_in_the_null_space_and_shrinks():
     """Near the stretched singularity of the 3-link arm (q2 = q3 = 0.02), with a posture to
-    move to: the guard caps the task part; the null-space part goes through unchanged."""
+    move to: the guard caps the task part; the secondary motion stays in the null space
+    of the whole command and within null_fraction of the caps times sigma_min / sigma_guard
+    (the null space turns fast there)."""
     q = np.array([0.3, 0.02, 0.02])
     params = ControllerParams(null_gain=2.0, singular_speed=0.5)
     posture = np.array([0.3, 1.0, -1.0])
     position = THREE.update(q)[0]
     solution = resolved_rate_step(THREE, q, Target(1.5 * position), np.zeros(3), "planar_xy",
                                   _loose_limits(3, posture=posture), params)
-    assert solution.scales[0] < 1.0 and solution.scales[2:] == (1.0, 1.0)
-    assert np.linalg.norm(solution.qdot_null) > 0.1
+    assert solution.scales[0] < 1.0 and solution.scales[2:] == (1.0,) * (len(GUARD_NAMES) - 2)
+    bound = params.null_fraction * 100.0 * solution.sigma[-1] / params.sigma_guard
+    assert 0.0 < np.abs(solution.qdot_null).max() <= bound * (1 + 1e-12)
     rows = solution.Vt[:2]
     null_part = solution.qdot - rows.T @ (rows @ solution.qdot)
     np.testing.assert_allclose(null_part, solution.qdot_null, rtol=1e-9, atol=1e-12)
@@ -476,15 +481,13 @@ def _sigma_min(kinematics: PlanarKinematics, q: np.ndarray) -> float:
 @settings(max_examples=300, deadline=None, derandomize=True, database=None)
 @given(q1=st.floats(-3.0, 3.0), q2=st.floats(-0.04, 0.04).filter(lambda v: abs(v) > 2e-3),
        x=st.floats(-2.0, 2.0), y=st.floats(-2.0, 2.0))
-# Found by a seeded search: the row-wise quotient's sign differs from the sum's (approaching
-# read as moving away, and the other way round).
 @example(q1=0.09494532, q2=-0.02898145, x=1.86472167358242, y=1.7903491528196485)
 @example(q1=0.00938409, q2=-0.01804025, x=-1.1863973157771732, y=1.6279979525529669)
 def test_the_singularity_guard_reads_the_sign_of_d_sigma_dt(q1, q2, x, y):
-    """The thin direction's cap follows the sign of d sigma_min / dt along the demand, as
-    finite differences give it: approaching, at most speed sigma / sigma_guard; moving
-    away, the demand up to speed (``_law__mutmut_233``: u_i / (dJ v_i) has the sign of
-    u_i (dJ v_i) row by row, not summed; ``_72``: the first call with J for dJ/dt)."""
+    """The thin direction's cap follows the sign of d sigma_min / dt along the direction the
+    command moves on it (sign(u_min^T x_dot) v_min), as finite differences give it: moving
+    away, the demand up to singular_speed, untouched; approaching, at most singular_speed
+    (decelerated, or inverted exactly when the error can go before sigma reaches 0)."""
     q = np.array([q1, q2])
     speed = 0.5
     # No task-speed limit: it would rescale the capped command as a whole.
@@ -496,14 +499,14 @@ def test_the_singularity_guard_reads_the_sign_of_d_sigma_dt(q1, q2, x, y):
                                   limits, params)
     sigma = solution.sigma[-1]
     assume(params.pinv_eps < sigma < params.sigma_guard)
-    demand = solution.qdot_demanded
-    h = 1e-7 / max(np.linalg.norm(demand), 1e-12)
-    rate = (_sigma_min(TWO, q + h * demand) - _sigma_min(TWO, q - h * demand)) / (2 * h)
+    v = solution.Vt[-1] * np.sign(solution.U[:, -1] @ solution.twist)
+    h = 1e-7
+    rate = (_sigma_min(TWO, q + h * v) - _sigma_min(TWO, q - h * v)) / (2 * h)
+    assume(abs(rate) > 1e-6)
     thin = abs(solution.Vt[-1] @ solution.qdot)
-    demanded_thin = abs(solution.Vt[-1] @ demand)
-    assume(abs(rate) > 1e-6 * max(np.linalg.norm(demand), 1.0))
+    demanded_thin = abs(solution.Vt[-1] @ solution.qdot_demanded)
     if rate < 0:  # approaching
-        assert thin <= speed * sigma / params.sigma_guard * (1 + 1e-6) + 1e-12
+        assert thin <= speed * (1 + 1e-6) + 1e-12
     else:
         assert thin == pytest.approx(min(demanded_thin, speed), rel=1e-6, abs=1e-12)
 
