@@ -44,7 +44,7 @@ from pink.tasks import FrameTask, PostureTask
 
 from rrc.common.errors import InvalidInput, UnknownName
 from rrc.control.controller import ResolvedRateController, controller_limits
-from rrc.control.peers.step_inputs import check_step_inputs
+from rrc.control.peers.step_inputs import step_inputs
 from rrc.law.params import ControllerParams
 from rrc.law.solution import Solution
 from rrc.law.task import Target, speed_limit_scale
@@ -161,9 +161,7 @@ class PinkController:
             NonFiniteInput: ``q`` or ``qdot_prev`` is not finite.
             InvalidInput: A ``pose`` task without a target orientation.
         """
-        q = np.asarray(q, dtype=float)
-        qdot_prev = np.asarray(qdot_prev, dtype=float)
-        check_step_inputs(q, qdot_prev, target, self.mask, self.robot.nq)
+        q, qdot_prev = step_inputs(q, qdot_prev, target, self.mask, self.robot.nq)
         reference = self._reference.solve(q, target, qdot_prev)
         params = self.params
         scale = speed_limit_scale(reference.twist, self.mask, params.max_linear_speed,

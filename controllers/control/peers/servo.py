@@ -72,7 +72,7 @@ from scipy.linalg import lapack
 
 from rrc.common.errors import InvalidInput
 from rrc.control.controller import controller_limits
-from rrc.control.peers.step_inputs import check_step_inputs
+from rrc.control.peers.step_inputs import step_inputs
 from rrc.law import guards
 from rrc.law.names import TASK_ROWS
 from rrc.law.params import ControllerParams
@@ -295,9 +295,7 @@ class ServoController:
             NonFiniteInput: ``q`` or ``qdot_prev`` is not finite.
             InvalidInput: A ``pose`` task without a target orientation.
         """
-        q = np.asarray(q, dtype=float)
-        qdot_prev = np.asarray(qdot_prev, dtype=float)
-        check_step_inputs(q, qdot_prev, target, self.mask, self.robot.nq)
+        q, qdot_prev = step_inputs(q, qdot_prev, target, self.mask, self.robot.nq)
         params, sp, limits = self.params, self.servo_params, self.limits
 
         # 1. The command: desired twist, speed-limited.

@@ -11,9 +11,9 @@ from rrc.law.params import MAX_JOINT_POSITION
 from rrc.law.task import Target
 
 
-def check_step_inputs(q: np.ndarray, qdot_prev: np.ndarray, target: Target, mask: str,
-                      n: int) -> None:
-    """Validate one ``solve`` call's inputs.
+def step_inputs(q: np.ndarray, qdot_prev: np.ndarray, target: Target, mask: str, n: int
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """One ``solve`` call's ``q`` and ``qdot_prev`` as float arrays, validated.
 
     Args:
         q: Joint positions [rad], shape (n,).
@@ -27,6 +27,8 @@ def check_step_inputs(q: np.ndarray, qdot_prev: np.ndarray, target: Target, mask
         InvalidInput: A wrong shape, a ``q`` entry beyond ``MAX_JOINT_POSITION`` (1e6
             rad) from 0, or a pose task without a target orientation.
     """
+    q = np.asarray(q, dtype=float)
+    qdot_prev = np.asarray(qdot_prev, dtype=float)
     for name, values in (("q", q), ("qdot_prev", qdot_prev)):
         if values.shape != (n,):
             raise InvalidInput(name, f"needs {n} numbers (got shape {values.shape})")
@@ -38,3 +40,4 @@ def check_step_inputs(q: np.ndarray, qdot_prev: np.ndarray, target: Target, mask
                                 f"(got {q[np.argmax(np.abs(q))]:g})")
     if mask == "pose" and target.rotation is None:
         raise InvalidInput("target", "the 'pose' task needs an orientation (rpy)")
+    return q, qdot_prev
