@@ -385,7 +385,7 @@ def test_a_job_carries_its_own_reach_only():
     """The work sent to a worker grows with the suite, not with its square."""
     import pickle
 
-    from rrc.suite import runner
+    from rrc.suite import runner, workers
 
     suite = load_suites([ROOT / "scenes" / "suites" / "planar2.toml"])[0]
     sent = []
@@ -401,13 +401,13 @@ def test_a_job_carries_its_own_reach_only():
         def stop(self):
             pass
 
-    original = runner.StoppablePool
-    runner.StoppablePool = Recorder
+    original = workers.StoppablePool
+    workers.StoppablePool = Recorder
     try:
         with pytest.raises(KeyboardInterrupt):
             runner.run_suites([suite], jobs=2)
     finally:
-        runner.StoppablePool = original
+        workers.StoppablePool = original
     assert len(sent) == len(suite.reaches)
     for job, reach in zip(sent, suite.reaches, strict=True):
         assert job.suite.reaches == (reach,) and job.reach == reach

@@ -247,7 +247,7 @@ def _in_pool(function: Callable[[Any], Any], work: list[Any], jobs: int,
     Raises:
         RunInterrupted: Ctrl-C (no queued item starts, the running reaches end at once).
     """
-    from rrc.suite.workers import StoppablePool
+    from rrc.suite.workers import run_each
 
     results: list[Any] = [None] * len(work)
     done = 0
@@ -262,18 +262,7 @@ def _in_pool(function: Callable[[Any], Any], work: list[Any], jobs: int,
             progress(done, len(work))
 
     try:
-        if jobs <= 1 or len(work) <= 1:
-            for i, item in enumerate(work):
-                finished(i, function(item))
-        else:
-            pool = StoppablePool(min(jobs, len(work)))
-            try:
-                for i, result in pool.run(function, work):
-                    finished(i, result)
-            except BaseException:
-                pool.stop()
-                raise
-            pool.close()
+        run_each(function, work, jobs, finished)
     except RunInterrupted:
         raise
     except KeyboardInterrupt:

@@ -19,7 +19,7 @@ import numpy as np
 from rrc.common.errors import RunInterrupted
 from rrc.suite.gate import Bounds, Violation
 from rrc.suite.task_file import ReachSpec, SuiteFile, params_arrays
-from rrc.suite.workers import StoppablePool
+from rrc.suite.workers import run_each
 
 
 class Job(NamedTuple):
@@ -254,18 +254,7 @@ def run_suites(suites: Sequence[SuiteFile], *, jobs: int = 1, bounds: Bounds | N
             progress(done, len(work), work[i].key)
 
     try:
-        if jobs <= 1 or len(work) <= 1:
-            for i, job in enumerate(work):
-                finished(i, run_job(job))
-        else:
-            pool = StoppablePool(min(jobs, len(work)))
-            try:
-                for i, outcome in pool.run(run_job, work):
-                    finished(i, outcome)
-            except BaseException:
-                pool.stop()  # no queued reach starts; the running ones end now
-                raise
-            pool.close()
+        run_each(run_job, work, jobs, finished)
     except RunInterrupted:
         raise
     except KeyboardInterrupt:

@@ -134,3 +134,26 @@ class StoppablePool:
     def close(self) -> None:
         """Wait for the workers to exit (after every call finished)."""
         self._executor.shutdown(wait=True)
+
+
+def run_each(function: Callable[[Any], Any], work: list[Any], jobs: int,
+             finished: Callable[[int, Any], None]) -> None:
+    """``finished(i, function(work[i]))`` for every item: here, or in ``jobs`` workers.
+
+    With ``jobs <= 1`` (or a single item) the items run in this process, in order;
+    otherwise in a ``StoppablePool``, results as they come. Whatever ``finished`` or
+    the pool raises (``KeyboardInterrupt`` included) stops the pool first: no queued
+    item starts and the running ones end, then it propagates.
+    """
+    if jobs <= 1 or len(work) <= 1:
+        for i, item in enumerate(work):
+            finished(i, function(item))
+        return
+    pool = StoppablePool(min(jobs, len(work)))
+    try:
+        for i, result in pool.run(function, work):
+            finished(i, result)
+    except BaseException:
+        pool.stop()  # no queued item starts; the running ones end now
+        raise
+    pool.close()
