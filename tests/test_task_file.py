@@ -161,6 +161,8 @@ MALFORMED = [
                  "must be a finite number in [1e-12, 1e12] (got 1e+300)", id="param-absurd"),
     pytest.param(_replace("sigma_guard = 0.04", "guarded = false"), None, "params.guarded",
                  "is chosen by the controller", id="param-chosen-by-controller"),
+    pytest.param(_replace("sigma_guard = 0.04", "collision = 0"), None, "params.collision",
+                 "must be true or false (got a number 0)", id="switch-not-a-boolean"),
     pytest.param(_replace('controller = "guarded"', 'controller = "magic"'), None, "controller",
                  "unknown 'magic'; allowed: guarded, pinv, dls", id="unknown-controller"),
     pytest.param(_replace('start = "home"\n', 'start = "home"\nsettings = 3\n').replace(
@@ -244,3 +246,16 @@ def test_cli_bad_options_exit_2(capsys, argv, fragment):
     assert main(["suite", str(SUITES / "planar2.toml"), *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and fragment in err[0]
+
+
+def test_a_switch_of_the_controller_params_is_true_or_false(tmp_path):
+    path = _write(tmp_path, _replace("sigma_guard = 0.04", "collision = false"))
+    suite = load_suite(path)
+    assert suite.params["collision"] is False
+    from rrc.control.factory import make_controller
+    from rrc.models import load_robot
+    from rrc.suite.task_file import params_arrays
+
+    controller = make_controller(suite.controller, load_robot(suite.robot), "position",
+                                 **params_arrays(suite.params))
+    assert controller.params.collision is False

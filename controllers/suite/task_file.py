@@ -65,7 +65,7 @@ from typing import Any
 import numpy as np
 
 from rrc.common.errors import InvalidInput, RobotFileError, TaskFileError
-from rrc.common.toml_file import Fields, read_toml, shown
+from rrc.common.toml_file import Fields, kind, read_toml, shown
 from rrc.law.params import ControllerParams
 from rrc.law.task import Target
 from rrc.loop.closed_loop import ReachSettings
@@ -85,6 +85,9 @@ SETTINGS_KEYS = tuple(f.name for f in fields(ReachSettings))
 #: ControllerParams fields a file may not set: they are what the controller name chooses.
 CONTROLLER_CHOSEN = ("policy", "guarded")
 VECTOR_PARAMS = ("velocity_caps", "acceleration_caps", "posture")
+#: ControllerParams switches (true or false), the rest are numbers.
+BOOLEAN_PARAMS = tuple(f.name for f in fields(ControllerParams)
+                       if f.type in (bool, "bool") and f.name not in CONTROLLER_CHOSEN)
 PARAM_KEYS = tuple(f.name for f in fields(ControllerParams) if f.name not in CONTROLLER_CHOSEN)
 
 DEFAULT_RESIDUAL_TOLERANCE = 1e-3  # [m]
@@ -320,6 +323,11 @@ def _params(where: Fields, robot: Robot, raw: object) -> dict[str, Any]:
         if key in VECTOR_PARAMS:
             params[key] = where.numbers(field, value, (robot.nq,),
                                    f"(one per joint of {robot.name})")
+        elif key in BOOLEAN_PARAMS:
+            if not isinstance(value, bool):
+                raise where.error(field, f"must be true or false (got {kind(value)} "
+                                         f"{shown(value)})")
+            params[key] = value
         else:
             params[key] = where.number(field, value)
     if "dt" in params:  # the simulation steps whole timesteps per control period
