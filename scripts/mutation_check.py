@@ -53,9 +53,10 @@ DEFAULT_MODULES = ("controllers/law/guards.py", "controllers/law/resolved_rate.p
 #: Mutated too when they exist (the joint box, saturation and collision guards).
 OPTIONAL_MODULES = ("controllers/law/joint_box.py", "controllers/law/saturation.py",
                     "controllers/law/collision.py")
-#: The default selection: the law's, the guard bounds' and the gate rules' tests ...
+#: The default selection: the law's (with the joint box's and the re-solve's, and the
+#: collision dampers' math), the guard bounds' and the gate rules' tests ...
 DEFAULT_TEST_GLOBS = ("test_*law*.py", "test_guard*.py", "test_gate*.py",
-                      "test_mutation_kills.py")
+                      "test_saturation.py", "test_mutation_kills.py")
 #: ... and the gate's two regression-tolerance tests of the suite tests.
 DEFAULT_TEST_IDS = ("tests/test_suite.py::test_tolerance_rules",
                     "tests/test_suite.py::test_compare_flags_only_growth_beyond_tolerance")

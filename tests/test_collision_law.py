@@ -1,0 +1,330 @@
+"""The collision dampers' math (``rrc.law.collision``) against an independent computation.
+
+A hand-built spatial chain of revolute joints carries spheres: the distance between
+two spheres, their witness points and the normal are closed-form, so each damper row
+is checked against finite differences of that distance along each joint, its bound
+against ``-xi (d - d_s) / (d_i - d_s)``, and ``due_pairs`` against the travel bound
+it claims (a pair is measured when its travel since its last measurement could bring
+it within the influence distance, never otherwise).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rrc.law.collision import damper_rows, due_pairs
+
+N = 4
+#: Each joint's axis and offset from the previous joint in the previous link's frame.
+AXES = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.6, 0.8]])
+OFFSETS = np.array([[0.0, 0.0, 0.3], [0.1, 0.0, 0.4], [0.0, 0.2, 0.35], [0.3, 0.0, 0.1]])
+#: The joints' ids in the (MuJoCo) arrays ``xaxis``/``xanchor``: not in chain order.
+JOINT_IDS = np.array([3, 0, 4, 1], dtype=np.int64)
+INFLUENCE, SAFETY, SPEED = 0.4, 0.05, 0.3
+REACH = np.array([1.2, 0.9, 0.5, 0.3])
+CONSTANTS = np.append(REACH, [INFLUENCE, SAFETY, SPEED])
+
+
+def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    x, y, z = axis / np.linalg.norm(axis)
+    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * k @ k
+
+
+def _frames(q: np.ndarray):
+    """Each link's rotation and origin, and the joints' world axes and anchors (by id)."""
+    rotation, origin = np.eye(3), np.zeros(3)
+    rotations, origins = [], []
+    xaxis, xanchor = np.full((6, 3), np.nan), np.full((6, 3), np.nan)
+    for j in range(N):
+        origin = origin + rotation @ OFFSETS[j]
+        xaxis[JOINT_IDS[j]] = rotation @ (AXES[j] / np.linalg.norm(AXES[j]))
+        xanchor[JOINT_IDS[j]] = origin
+        rotation = rotation @ _rotation(AXES[j], q[j])
+        rotations.append(rotation)
+        origins.append(origin)
+    return rotations, origins, xaxis, xanchor
+
+
+def _center(q: np.ndarray, link: int, local: np.ndarray) -> np.ndarray:
+    """A sphere's centre: on link ``link`` (after joint ``link``), or fixed (-1)."""
+    if link < 0:
+        return local
+    rotations, origins, _, _ = _frames(q)
+    return origins[link] + rotations[link] @ local
+
+
+def _spheres(q, pair):
+    """Distance, fromto (witness point on the first sphere, then the second)."""
+    (link1, local1, r1), (link2, local2, r2) = pair
+    c1, c2 = _center(q, link1, local1), _center(q, link2, local2)
+    gap = np.linalg.norm(c1 - c2)
+    n = (c1 - c2) / gap
+    return gap - r1 - r2, np.concatenate((c1 - r1 * n, c2 + r2 * n))
+
+
+def _masks(pairs) -> np.ndarray:
+    out = np.zeros((len(pairs), 3, N), dtype=np.bool_)
+    for k, ((link1, _, _), (link2, _, _)) in enumerate(pairs):
+        for j in range(N):
+            out[k, 1, j] = j <= link1
+            out[k, 2, j] = j <= link2
+            out[k, 0, j] = out[k, 1, j] != out[k, 2, j]
+    return out
+
+
+def _state(count: int) -> np.ndarray:
+    state = np.zeros((count + 1, N + 1))
+    state[:, N] = -np.inf
+    return state
+
+
+def _rows(q, pairs, due=None):
+    due = np.arange(len(pairs), dtype=np.int64) if due is None else due
+    measured = [_spheres(q, pairs[k]) for k in due]
+    distances = np.array([d for d, _ in measured])
+    fromto = np.array([f for _, f in measured]).reshape(len(due), 6)
+    state = _state(len(pairs))
+    state[-1, N] = np.inf  # as due_pairs leaves it when every pair was due
+    _, _, xaxis, xanchor = _frames(q)
+    rows, bounds = damper_rows(q, due, distances, fromto, state, _masks(pairs), CONSTANTS,
+                               JOINT_IDS, xaxis, xanchor)
+    return rows, bounds, distances, state
+
+
+def _gradient(q, pair, step=1e-6):
+    out = np.zeros(N)
+    for j in range(N):
+        dq = np.zeros(N)
+        dq[j] = step
+        out[j] = (_spheres(q + dq, pair)[0] - _spheres(q - dq, pair)[0]) / (2 * step)
+    return out
+
+
+def _pair(rng, link1, link2, distance):
+    """A configuration, spheres on links ``link1`` > ``link2`` (fixed: -1) ``distance`` apart."""
+    while True:
+        q = rng.uniform(-2.0, 2.0, N)
+        local1 = rng.uniform(-0.1, 0.1, 3)
+        local2 = rng.uniform(-0.6, 0.6, 3)
+        r1 = 0.05
+        gap = np.linalg.norm(_center(q, link1, local1) - _center(q, link2, local2))
+        r2 = gap - r1 - distance
+        if r2 > 0.05:
+            return q, ((link1, local1, r1), (link2, local2, r2))
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize(("link1", "link2"), [(3, -1), (3, 0), (2, 0), (3, 1)])
+@pytest.mark.parametrize("distance", [0.3, 0.05, 0.01, -0.02])
+def test_a_damper_row_is_the_distance_gradient_and_its_bound_the_damper(seed, link1, link2,
+                                                                        distance):
+    q, pair = _pair(np.random.default_rng(seed), link1, link2, distance)
+    rows, bounds, distances, _ = _rows(q, [pair])
+    assert distances[0] == pytest.approx(distance, abs=1e-12)
+    gradient = _gradient(q, pair)
+    assert np.abs(gradient).max() > 1e-3  # the pair's distance does change with q
+    assert rows.shape == (1, N)
+    np.testing.assert_allclose(rows[0], gradient, atol=1e-7)
+    # Joints above both spheres do not change their distance: their rates cancel.
+    common = np.arange(N) <= link2
+    np.testing.assert_allclose(rows[0][common], 0.0, atol=1e-12)
+    expected = -SPEED * (distance - SAFETY) / (INFLUENCE - SAFETY)
+    assert bounds[0] == pytest.approx(expected, rel=1e-12)
+
+
+def test_the_bound_is_the_full_speed_at_the_influence_zero_at_safety_and_separates_below():
+    rng = np.random.default_rng(7)
+    pairs, qs = [], []
+    for distance in (INFLUENCE - 1e-7, SAFETY, 0.001, -0.01):
+        q, pair = _pair(rng, 3, -1, distance)
+        pairs.append(pair)
+        qs.append(q)
+    bounds = [_rows(q, [pair])[1][0] for q, pair in zip(qs, pairs, strict=True)]
+    assert bounds[0] == pytest.approx(-SPEED, rel=1e-6)  # approach at xi at d_i
+    assert bounds[1] == pytest.approx(0.0, abs=1e-12)  # no approach at d_s
+    assert bounds[2] == pytest.approx(SPEED * (SAFETY - 0.001) / (INFLUENCE - SAFETY), rel=1e-9)
+    assert bounds[3] > bounds[2] > 0.0  # must separate, faster the deeper
+
+
+def test_rows_follow_the_due_order_and_skip_far_touching_and_fixed_pairs():
+    q, near0 = _pair(np.random.default_rng(11), 3, -1, 0.1)
+    near1 = ((1, np.array([0.1, 0.0, 0.0]), 0.02), (-1, np.array([0.0, 0.3, 0.2]), 0.05))
+    d1 = _spheres(q, near1)[0]
+    near1 = (near1[0], (-1, near1[1][1], near1[1][2] + d1 - 0.2))  # 0.2 apart
+    far = ((3, np.zeros(3), 0.05), (-1, np.array([5.0, 0.0, 0.0]), 0.05))
+    pairs = [near0, far, near1]
+    due = np.array([2, 1, 0], dtype=np.int64)
+    rows, bounds, distances, state = _rows(q, pairs, due)
+    assert rows.shape == (2, N) and bounds.shape == (2,)
+    for i, k in enumerate((2, 0)):
+        np.testing.assert_allclose(rows[i], _gradient(q, pairs[k]), atol=1e-7)
+    np.testing.assert_allclose(bounds, -SPEED * (np.array([0.2, 0.1]) - SAFETY)
+                               / (INFLUENCE - SAFETY), rtol=1e-9)
+    # Every measured pair records where and how far; the pass's margin is the closest one's.
+    for i, k in enumerate(due):
+        np.testing.assert_array_equal(state[k, :N], q)
+        assert state[k, N] == distances[i]
+    assert state[len(pairs), N] == pytest.approx(0.1 - INFLUENCE)
+    _, _, xaxis, xanchor = _frames(q)
+    one = np.zeros(1, dtype=np.int64)
+    # Exactly at the influence distance: recorded, no row (the damper acts below it).
+    gap = np.linalg.norm(_center(q, 3, np.zeros(3)) - far[1][1])
+    exactly = (far[0], (-1, far[1][1], gap - 0.05 - INFLUENCE))
+    d, fromto = _spheres(q, exactly)
+    state = _state(1)
+    state[1, N] = 1.0
+    rows, bounds = damper_rows(q, one, np.array([INFLUENCE]), fromto[None], state,
+                               _masks([exactly]), CONSTANTS, JOINT_IDS, xaxis, xanchor)
+    assert rows.shape == (0, N) and bounds.shape == (0,)
+    assert state[1, N] == 0.0 and state[0, N] == INFLUENCE
+    # Touching (coincident witness points, no normal): no row.
+    point = np.tile(_center(q, 3, np.zeros(3)), 2)
+    rows, _ = damper_rows(q, one, np.array([0.0]), point[None], _state(1), _masks([near0]),
+                          CONSTANTS, JOINT_IDS, xaxis, xanchor)
+    assert rows.shape == (0, N)
+    # No joint moves either geom: a zero row, none returned.
+    d, fromto = _spheres(q, near0)
+    none = np.zeros((1, 3, N), dtype=np.bool_)
+    rows, _ = damper_rows(q, one, np.array([d]), fromto[None], _state(1), none, CONSTANTS,
+                          JOINT_IDS, xaxis, xanchor)
+    assert rows.shape == (0, N)
+    # A touching pair before a close one: the close one still gets its row.
+    fromtos = np.stack((point, _spheres(q, near0)[1]))
+    rows, _ = damper_rows(q, np.array([0, 1], dtype=np.int64), np.array([0.0, d]), fromtos,
+                          _state(2), _masks([near0, near0]), CONSTANTS, JOINT_IDS, xaxis,
+                          xanchor)
+    assert rows.shape == (1, N)
+    np.testing.assert_allclose(rows[0], _gradient(q, near0), atol=1e-7)
+    # One joint alone moving it: a row.
+    some = none.copy()
+    some[0, 1, 0] = True
+    rows, _ = damper_rows(q, one, np.array([d]), fromto[None], _state(1), some, CONSTANTS,
+                          JOINT_IDS, xaxis, xanchor)
+    assert rows.shape == (1, N) and rows[0, 0] != 0.0 and (rows[0, 1:] == 0.0).all()
+
+
+def test_a_joint_outside_a_sides_chain_adds_nothing_to_that_side():
+    rng = np.random.default_rng(5)
+    q, pair = _pair(rng, 3, -1, 0.1)
+    d, fromto = _spheres(q, pair)
+    _, _, xaxis, xanchor = _frames(q)
+    masks = _masks([pair])
+    full, _ = damper_rows(q, np.zeros(1, dtype=np.int64), np.array([d]), fromto[None],
+                          _state(1), masks, CONSTANTS, JOINT_IDS, xaxis, xanchor)
+    masks[0, 1, 1] = False  # joint 1 no longer above the first sphere
+    cut, _ = damper_rows(q, np.zeros(1, dtype=np.int64), np.array([d]), fromto[None],
+                         _state(1), masks, CONSTANTS, JOINT_IDS, xaxis, xanchor)
+    assert full[0, 1] != 0.0 and cut[0, 1] == 0.0
+    np.testing.assert_array_equal(np.delete(cut[0], 1), np.delete(full[0], 1))
+    # The second side's motion counts against the first's: the same joint on both sides
+    # cancels, on the second side alone it is the first side's rate negated.
+    masks = _masks([pair])
+    masks[0, 1, 1], masks[0, 2, 1] = False, True
+    second, _ = damper_rows(q, np.zeros(1, dtype=np.int64), np.array([d]), fromto[None],
+                            _state(1), masks, CONSTANTS, JOINT_IDS, xaxis, xanchor)
+    assert second[0, 1] != 0.0
+    # Only the witness point differs between the sides: the first's lever from fromto[:3],
+    # the second's from fromto[3:], so the rates differ by normal . (axis x (p1 - p2)) = 0.
+    assert second[0, 1] == pytest.approx(-full[0, 1], rel=1e-9)
+
+
+def _measured(q_at: np.ndarray, distances: list[float]) -> np.ndarray:
+    state = _state(len(distances))
+    for k, d in enumerate(distances):
+        state[k, :N] = q_at
+        state[k, N] = d
+    return state
+
+
+def _chain_masks(count: int, moving: list[list[int]]) -> np.ndarray:
+    masks = np.zeros((count, 3, N), dtype=np.bool_)
+    for k, joints in enumerate(moving):
+        masks[k, 0, joints] = True
+    return masks
+
+
+def test_every_pair_is_due_before_any_measurement_and_the_pass_is_recorded():
+    q = np.array([0.1, -0.2, 0.3, 0.4])
+    state = _state(3)
+    due = due_pairs(q, state, _chain_masks(3, [[0], [1], [2]]), CONSTANTS)
+    np.testing.assert_array_equal(due, [0, 1, 2])
+    assert due.dtype == np.int64
+    np.testing.assert_array_equal(state[3, :N], q)
+    assert state[3, N] == np.inf  # every pair due: no unmeasured margin yet
+
+
+def test_a_pair_is_due_exactly_when_its_travel_bound_could_bring_it_within_influence():
+    # reach = (1.2, 0.9, 0.5, 0.3); pair 0 moved by joints 0 and 2, pair 1 by joint 1 only.
+    start = np.array([0.3, -0.2, 0.1, 0.5])  # where each pair was last measured
+    masks = _chain_masks(3, [[0, 2], [1], [3]])
+    q = start + np.array([0.25, 0.5, -0.5, 0.0])
+    travel0 = 0.25 * 1.2 + 0.5 * 0.5  # joint 1's motion does not move pair 0
+    travel1 = 0.5 * 0.9
+    # Pair 0 can just not reach d_i; pair 1 can by a hair; pair 2 (joint 3 still) cannot.
+    distances = [INFLUENCE + travel0 + 1e-9, INFLUENCE + travel1 - 1e-9, INFLUENCE + 0.02]
+    state = _measured(start, distances)
+    state[3, N] = -1.0  # the last full pass: any motion runs a new one
+    due = due_pairs(q, state, masks, CONSTANTS)
+    np.testing.assert_array_equal(due, [1])
+    np.testing.assert_array_equal(state[3, :N], q)
+    # The margin recorded: the closest unmeasured pair's distance beyond d_i after its travel.
+    assert state[3, N] == pytest.approx(1e-9, abs=1e-13)
+    # The measured rows are left for damper_rows to update.
+    np.testing.assert_array_equal(state[:3, :N], np.tile(start, (3, 1)))
+
+
+def test_a_pair_landing_exactly_on_the_influence_distance_is_not_due():
+    masks = _chain_masks(1, [[0]])
+    state = _measured(np.zeros(N), [0.5])
+    state[1, N] = -1.0
+    constants = np.append(np.ones(N), [0.25, 0.05, 0.3])
+    due = due_pairs(np.array([0.25, 0.0, 0.0, 0.0]), state, masks, constants)
+    assert due.shape == (0,) and state[1, N] == 0.0
+    state = _measured(np.zeros(N), [0.5])
+    state[1, N] = -1.0
+    due = due_pairs(np.array([-0.25 - 2**-20, 0.0, 0.0, 0.0]), state, masks, constants)
+    np.testing.assert_array_equal(due, [0])
+
+
+def test_the_pass_is_skipped_while_the_arm_moved_less_than_its_margin():
+    masks = _chain_masks(2, [[0], [1]])
+    state = _measured(np.zeros(N), [0.1, 0.1])  # both would be due
+    state[2, :N] = np.array([0.0, 0.0, 0.0, 1.0])
+    state[2, N] = 0.5
+    before = state.copy()
+    # Moved 0.1 * 1.2 + 0.1 * 0.9 + 0.2 * 0.5 + |0.9 - 1.0| * 0.3 = 0.34 over every joint.
+    q = np.array([0.1, -0.1, 0.2, 0.9])
+    skipped = due_pairs(q, state, masks, CONSTANTS)
+    assert skipped.shape == (0,) and skipped.dtype == np.int64
+    np.testing.assert_array_equal(state, before)
+    # At exactly the margin the pass runs (every joint counted, also those of no pair).
+    state[2, N] = sum(abs(q[j] - state[2, j]) * REACH[j] for j in range(N))
+    np.testing.assert_array_equal(due_pairs(q, state, masks, CONSTANTS), [0, 1])
+    # Beyond the margin only through the joint no pair uses: still a pass.
+    state = _measured(np.zeros(N), [0.1, 0.1])
+    state[2, N] = 0.29
+    np.testing.assert_array_equal(due_pairs(np.array([0.0, 0.0, 0.0, 1.0]), state, masks,
+                                            CONSTANTS), [0, 1])
+
+
+def test_measuring_lowers_the_margin_so_the_next_step_checks_again():
+    # The loop the controller runs: due_pairs, then damper_rows on what was due.
+    rng = np.random.default_rng(2)
+    q, pair = _pair(rng, 3, -1, 0.6)  # beyond the influence distance
+    masks = _masks([pair])
+    state = _state(1)
+    due = due_pairs(q, state, masks, CONSTANTS)
+    np.testing.assert_array_equal(due, [0])
+    d, fromto = _spheres(q, pair)
+    _, _, xaxis, xanchor = _frames(q)
+    rows, _ = damper_rows(q, due, np.array([d]), fromto[None], state, masks, CONSTANTS,
+                          JOINT_IDS, xaxis, xanchor)
+    assert rows.shape == (0, N)
+    assert state[1, N] == pytest.approx(0.6 - INFLUENCE)
+    # Still within that margin: skipped; a move of more than it: measured again.
+    small = q + np.array([0.0, 0.0, 0.0, 0.5 * (0.6 - INFLUENCE) / REACH[3]])
+    assert due_pairs(small, state, masks, CONSTANTS).shape == (0,)
+    large = q + np.array([1.01 * (0.6 - INFLUENCE) / REACH[0], 0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(due_pairs(large, state, masks, CONSTANTS), [0])
