@@ -8,10 +8,13 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from rrc.law.guards import GUARD_NAMES
-from rrc.law.joint_box import ACCELERATION, POSITION, braking_speed, joint_box
+from rrc.law.inverse_policies import POLICY_CODES, inverse_gains
+from rrc.law.joint_box import ACCELERATION, POSITION, VELOCITY, braking_speed, joint_box
 from rrc.law.names import POLICY_NAMES
 from rrc.law.params import ControllerParams
 from rrc.law.resolved_rate import Limits, resolved_rate_step
+from rrc.law.saturation import NO_CONSTRAINT, brake_for_rows, solve_in_box
+from rrc.law.svd import decompose
 from rrc.law.task import Target
 from tests.planar_kinematics import PlanarKinematics
 
@@ -148,3 +151,152 @@ def test_braking_speed_stops_exactly_at_the_limit_in_the_discrete_loop():
         q += speed * dt
     assert q <= upper + 1e-12 and upper - q < 1e-6 and speed < 1e-3
 
+
+
+# The re-solve itself (``saturation.solve_in_box``), against independent computations.
+
+def _solve(jacobian, twist, low, high, rows=None, bounds=None, kind=VELOCITY, z=None,
+           null=0.0):
+    m, n = jacobian.shape
+    rows = np.zeros((0, n)) if rows is None else np.atleast_2d(rows).astype(float)
+    bounds = np.zeros(0) if bounds is None else np.atleast_1d(bounds).astype(float)
+    U, sigma, Vt = decompose(jacobian)
+    gains, _ = inverse_gains(sigma, POLICY_CODES["pinv"], 1e-6, 0.0, 0.0, 0.0)
+    kinds = np.full(n, kind, dtype=np.int64)
+    z = np.zeros(n) if z is None else z
+    return solve_in_box(jacobian, twist, low, high, kinds, kinds, rows, bounds, z,
+                        np.full(n, -null), np.full(n, null), U, sigma, Vt, gains,
+                        POLICY_CODES["pinv"], 1e-6, 0.0, 0.0, 0.0)
+
+
+def _random_task(seed, m=2, n=4):
+    rng = np.random.default_rng(seed)
+    return rng.standard_normal((m, n)), rng.standard_normal(m)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_a_joint_past_its_cap_is_fixed_there_and_the_others_do_the_task_exactly(seed):
+    jacobian, twist = _random_task(seed)
+    free_solution = np.linalg.pinv(jacobian) @ twist
+    j = int(np.argmax(np.abs(free_solution)))
+    cap = 0.5 * abs(free_solution[j])
+    low, high = np.full(4, -1e3), np.full(4, 1e3)
+    low[j], high[j] = -cap, cap
+    # Independently: joint j at its bound, the rest by the pseudo-inverse of their columns.
+    fixed = np.sign(free_solution[j]) * cap
+    others = np.delete(np.arange(4), j)
+    expected = np.zeros(4)
+    expected[j] = fixed
+    expected[others] = np.linalg.pinv(jacobian[:, others]) @ (twist - jacobian[:, j] * fixed)
+    qdot, scale, free, active, critical, first, null, _ = _solve(jacobian, twist, low, high)
+    np.testing.assert_allclose(first, free_solution, atol=1e-12)
+    np.testing.assert_allclose(qdot, expected, atol=1e-12)
+    np.testing.assert_allclose(jacobian @ qdot, twist, atol=1e-12)
+    assert scale == 1.0 and critical == NO_CONSTRAINT and active.shape == (0,)
+    assert list(free) == [k != j for k in range(4)]
+    np.testing.assert_array_equal(null, 0.0)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_without_an_in_box_solution_the_task_is_scaled_keeping_its_direction(seed):
+    jacobian, twist = _random_task(seed, m=2, n=3)
+    caps = np.full(3, 0.05 * np.abs(np.linalg.pinv(jacobian) @ twist).max())
+    qdot, scale, free, _, critical, _, _, _ = _solve(jacobian, 10 * twist, -caps, caps)
+    assert 0.0 < scale < 1.0
+    np.testing.assert_allclose(jacobian @ qdot, scale * 10 * twist, atol=1e-12)
+    assert np.all(np.abs(qdot) <= caps * (1 + 1e-12))
+    assert not free.all() and 0 <= critical < 3
+    # The largest such scale: a linear program over (q_dot, s), solved independently.
+    from scipy.optimize import linprog
+
+    cost = np.zeros(4)
+    cost[3] = -1.0
+    equal = np.hstack((jacobian, -(10 * twist)[:, None]))
+    best = linprog(cost, A_eq=equal, b_eq=np.zeros(2),
+                   bounds=[(-c, c) for c in caps] + [(0.0, 1.0)], method="highs")
+    assert best.status == 0
+    assert scale == pytest.approx(best.x[3], rel=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_a_broken_row_is_met_exactly_with_the_task_min_norm(seed):
+    jacobian, twist = _random_task(seed)
+    free_solution = np.linalg.pinv(jacobian) @ twist
+    row = np.random.default_rng(100 + seed).standard_normal(4)
+    bound = row @ free_solution + 0.5  # the unconstrained command breaks it
+    big = np.full(4, 1e3)
+    qdot, scale, free, active, critical, _, _, _ = _solve(jacobian, twist, -big, big, row,
+                                                          bound)
+    # Task and row as equalities: the minimum-norm solution of the stacked system.
+    expected = np.linalg.pinv(np.vstack((jacobian, row))) @ np.append(twist, bound)
+    np.testing.assert_allclose(qdot, expected, atol=1e-10)
+    assert row @ qdot == pytest.approx(bound, abs=1e-10)
+    assert scale == 1.0 and free.all() and list(active) == [True]
+    # A row the command already meets stays inactive and changes nothing.
+    qdot, _, _, active, _, _, _, _ = _solve(jacobian, twist, -big, big, row, bound - 1.0)
+    np.testing.assert_allclose(qdot, free_solution, atol=1e-12)
+    assert list(active) == [False]
+
+
+def test_a_row_and_a_cap_together_are_both_met():
+    jacobian, twist = _random_task(3, m=2, n=4)
+    free_solution = np.linalg.pinv(jacobian) @ twist
+    row = np.array([1.0, -0.5, 0.25, 0.3])
+    bound = row @ free_solution + 0.2
+    caps = np.full(4, 1e3)
+    caps[0] = 0.5 * abs(free_solution[0])
+    qdot, scale, free, active, _, _, _, _ = _solve(jacobian, twist, -caps, caps, row, bound)
+    assert row @ qdot >= bound - 1e-10
+    assert np.all(np.abs(qdot) <= caps * (1 + 1e-12))
+    np.testing.assert_allclose(jacobian @ qdot, scale * twist, atol=1e-10)
+    assert scale > 0.0
+
+
+def test_secondary_motion_rides_in_the_null_space_within_its_bounds():
+    jacobian, twist = _random_task(5, m=2, n=4)
+    z = np.array([1.0, -2.0, 0.5, 3.0])
+    big = np.full(4, 1e3)
+    qdot, scale, _, _, _, _, null, null_scale = _solve(jacobian, twist, -big, big, z=z,
+                                                       null=0.1)
+    np.testing.assert_allclose(jacobian @ null, 0.0, atol=1e-12)
+    assert np.abs(null).max() == pytest.approx(0.1, rel=1e-12)  # scaled onto its bound
+    projected = (np.eye(4) - np.linalg.pinv(jacobian) @ jacobian) @ z
+    np.testing.assert_allclose(null, null_scale * projected, atol=1e-12)
+    np.testing.assert_allclose(qdot, np.linalg.pinv(jacobian) @ twist + null, atol=1e-12)
+    assert scale == 1.0 and 0.0 < null_scale < 1.0
+
+
+def test_a_position_limit_keeps_the_task_moving_in_the_remaining_joints():
+    # A joint at a position limit (a lasting bound) blocking the task's direction:
+    # instead of scaling the task to ~0, the remaining joints do its least-squares part.
+    jacobian = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 1.0]])
+    twist = np.array([1.0, 1.0])
+    low, high = np.array([-1.0, -1.0, -1.0]), np.array([0.0, 1.0, 1.0])
+    qdot, scale, free, _, _, first, _, _ = _solve(jacobian, twist, low, high, kind=POSITION)
+    np.testing.assert_allclose(qdot, [0.0, 0.5, 0.5], atol=1e-12)
+    full = twist @ jacobian @ first
+    assert scale == pytest.approx(twist @ jacobian @ qdot / full)
+    assert scale == pytest.approx(0.5)
+    assert not free[0]
+    # The same bound as a velocity cap (transient): the task is scaled, direction kept.
+    qdot, scale, _, _, _, _, _, _ = _solve(jacobian, twist, low, high, kind=VELOCITY)
+    np.testing.assert_allclose(qdot, 0.0, atol=1e-12)
+    assert scale == 0.0
+
+
+def test_brake_for_rows_sends_each_joint_along_the_broken_rows():
+    rows = np.array([[1.0, -2.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0],
+                     [0.0, 0.0, 0.0, 1.0]])
+    qdot = np.array([0.5, 0.2, 0.3, 0.9])
+    bounds = np.array([5.0, -10.0, 0.3 + 1e-13, 0.0])  # broken; held; met within rounding
+    low, high = np.full(4, -1.0), np.array([1.0, 1.0, 0.25, 0.5])
+    out = brake_for_rows(qdot, rows, bounds, low, high)
+    np.testing.assert_array_equal(out, [1.0, -1.0, 0.25, 0.5])  # along row 0; the rest clipped
+    bounds[3] = 2.0  # row 3 broken too
+    bounds[0] = 0.0  # row 0 held now
+    out = brake_for_rows(qdot, rows, bounds, low, high)
+    np.testing.assert_array_equal(out, [0.5, 0.2, 0.25, 0.5])
+    low[3], high[3] = 0.6, 0.8  # joint 3 below the box, on no broken row: clipped up
+    out = brake_for_rows(np.array([0.5, 0.2, 0.3, -0.9]), rows[2:3], np.array([1.0]), low,
+                         high)
+    np.testing.assert_array_equal(out, [0.5, 0.2, 0.25, 0.6])
