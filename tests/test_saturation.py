@@ -13,7 +13,7 @@ from rrc.law.joint_box import ACCELERATION, POSITION, VELOCITY, braking_speed, j
 from rrc.law.names import POLICY_NAMES
 from rrc.law.params import ControllerParams
 from rrc.law.resolved_rate import Limits, resolved_rate_step
-from rrc.law.saturation import NO_CONSTRAINT, brake_for_rows, solve_in_box
+from rrc.law.saturation import NO_CONSTRAINT, _task_scale, brake_for_rows, solve_in_box
 from rrc.law.svd import decompose
 from rrc.law.task import Target
 from tests.planar_kinematics import PlanarKinematics
@@ -300,3 +300,61 @@ def test_brake_for_rows_sends_each_joint_along_the_broken_rows():
     out = brake_for_rows(np.array([0.5, 0.2, 0.3, -0.9]), rows[2:3], np.array([1.0]), low,
                          high)
     np.testing.assert_array_equal(out, [0.5, 0.2, 0.25, 0.6])
+
+
+def _scale(p, t, low, high, free=None, rows=None, bounds=None, active=None):
+    n = len(p)
+    rows = np.zeros((0, n)) if rows is None else np.atleast_2d(rows).astype(float)
+    bounds = np.zeros(0) if bounds is None else np.atleast_1d(bounds).astype(float)
+    free = np.ones(n, dtype=np.bool_) if free is None else np.array(free)
+    active = np.zeros(rows.shape[0], dtype=np.bool_) if active is None else np.array(active)
+    return _task_scale(np.array(p, float), np.array(t, float), np.array(low, float),
+                       np.array(high, float), free, rows, bounds, active)
+
+
+def test_task_scale_is_the_first_bound_met_along_the_task_and_names_it():
+    low, high = [-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]
+    assert _scale([0.0, 0.0, 0.0], [2.0, -1.0, 0.5], low, high) == (0.5, 0, 1)
+    assert _scale([0.0, 0.0, 0.0], [2.0, -4.0, 0.5], low, high) == (0.25, 1, -1)
+    assert _scale([0.5, 0.0, 0.0], [1.0, 0.0, 0.0], low, high) == (0.5, 0, 1)
+    assert _scale([0.0, 0.5, 0.0], [0.0, -3.0, 0.0], low, high) == (0.5, 1, -1)
+    # Nothing reached within s <= 1: scale 1, the joint that would be met first named.
+    assert _scale([0.0, 0.0, 0.0], [0.5, -0.25, 0.0], low, high) == (1.0, 0, 1)
+    # A fixed joint is not looked at; a still joint inside the box neither.
+    assert _scale([0.0, 0.0, 0.0], [2.0, -1.0, 0.0], low, high,
+                  free=[False, True, True]) == (1.0, 1, -1)
+    assert _scale([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], low, high) == (1.0, NO_CONSTRAINT, 0)
+    # Rows: one the task runs into caps the scale; one it moves away from does not.
+    rows = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    assert _scale([0.0, 0.0, 0.0], [-0.5, 0.5, 0.0], low, high, rows=rows,
+                  bounds=[-0.3, -0.1]) == (pytest.approx(0.6), 3, 0)
+    # An active row is not a limit any more.
+    assert _scale([0.0, 0.0, 0.0], [-0.5, 0.5, 0.0], low, high, rows=rows,
+                  bounds=[-0.3, -0.1], active=[True, False]) == (1.0, 0, -1)
+    # A broken row the task repairs from s = 0.4 on: feasible from there, scale 1.
+    assert _scale([0.0, 0.0, 0.0], [0.5, 0.0, 0.0], low, high, rows=rows[:1],
+                  bounds=[0.2]) == (1.0, 0, 1)
+
+
+def test_task_scale_when_no_scale_is_feasible_names_what_lies_furthest_out():
+    low, high = [-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]
+    # A still joint outside the box: out whatever s; the furthest out at s = 1 is named.
+    assert _scale([1.5, 0.0, 0.0], [0.0, 0.0, 0.0], low, high) == (-1.0, 0, 1)
+    assert _scale([-1.2, 0.0, 1.1], [0.0, 0.0, 0.5], low, high) == (-1.0, 2, 1)
+    assert _scale([-1.5, 0.0, 1.1], [0.0, 0.0, 0.0], low, high) == (-1.0, 0, -1)
+    # Out of the box at s = 0 and moving further out.
+    assert _scale([0.0, -1.1, 0.0], [0.0, -0.5, 0.0], low, high) == (-1.0, 1, -1)
+    # A row a still task cannot repair, then one repaired only beyond s = 1.
+    rows = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    assert _scale([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], low, high, rows=rows,
+                  bounds=[-1.0, 0.5]) == (-1.0, 4, 0)
+    assert _scale([0.0, 0.0, 0.0], [0.0, 0.2, 0.0], low, high, rows=rows,
+                  bounds=[-1.0, 0.5]) == (-1.0, 4, 0)
+    # Both a joint out and a row broken: the joint comes first.
+    assert _scale([0.0, 1.3, 0.0], [0.0, 0.0, 0.0], low, high, rows=rows,
+                  bounds=[0.5, -1.0]) == (-1.0, 1, 1)
+    # The most violated of two broken rows.
+    assert _scale([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], low, high, rows=rows,
+                  bounds=[0.2, 0.5]) == (-1.0, 4, 0)
+    assert _scale([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], low, high, rows=rows,
+                  bounds=[0.7, 0.5]) == (-1.0, 3, 0)
