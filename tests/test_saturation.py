@@ -13,7 +13,13 @@ from rrc.law.joint_box import ACCELERATION, POSITION, VELOCITY, braking_speed, j
 from rrc.law.names import POLICY_NAMES
 from rrc.law.params import ControllerParams
 from rrc.law.resolved_rate import Limits, resolved_rate_step
-from rrc.law.saturation import NO_CONSTRAINT, _task_scale, brake_for_rows, solve_in_box
+from rrc.law.saturation import (
+    NO_CONSTRAINT,
+    _ratio,
+    _task_scale,
+    brake_for_rows,
+    solve_in_box,
+)
 from rrc.law.svd import decompose
 from rrc.law.task import Target
 from tests.planar_kinematics import PlanarKinematics
@@ -287,11 +293,16 @@ def test_a_position_limit_keeps_the_task_moving_in_the_remaining_joints():
 def test_brake_for_rows_sends_each_joint_along_the_broken_rows():
     rows = np.array([[1.0, -2.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0],
                      [0.0, 0.0, 0.0, 1.0]])
-    qdot = np.array([0.5, 0.2, 0.3, 0.9])
-    bounds = np.array([5.0, -10.0, 0.3 + 1e-13, 0.0])  # broken; held; met within rounding
+    qdot = np.array([0.5, 0.2, 0.0, 0.9])
+    bounds = np.array([5.0, -10.0, 1e-12, 0.0])  # broken; held; met to the tolerance
     low, high = np.full(4, -1.0), np.array([1.0, 1.0, 0.25, 0.5])
     out = brake_for_rows(qdot, rows, bounds, low, high)
-    np.testing.assert_array_equal(out, [1.0, -1.0, 0.25, 0.5])  # along row 0; the rest clipped
+    np.testing.assert_array_equal(out, [1.0, -1.0, 0.0, 0.5])  # along row 0; the rest clipped
+    # Two broken rows pulling one joint both ways: their sum decides.
+    pull = np.array([[3.0, 0.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0]])
+    out = brake_for_rows(np.zeros(4), pull, np.array([1.0, 1.0]), low, high)
+    np.testing.assert_array_equal(out, [1.0, 0.0, 0.0, 0.0])
+    qdot[2] = 0.3
     bounds[3] = 2.0  # row 3 broken too
     bounds[0] = 0.0  # row 0 held now
     out = brake_for_rows(qdot, rows, bounds, low, high)
@@ -358,3 +369,23 @@ def test_task_scale_when_no_scale_is_feasible_names_what_lies_furthest_out():
                   bounds=[0.2, 0.5]) == (-1.0, 4, 0)
     assert _scale([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], low, high, rows=rows,
                   bounds=[0.7, 0.5]) == (-1.0, 3, 0)
+
+
+@pytest.mark.parametrize("seed", range(9))
+def test_two_broken_rows_are_both_met_with_the_task(seed):
+    jacobian, twist = _random_task(seed)
+    free_solution = np.linalg.pinv(jacobian) @ twist
+    rows = np.random.default_rng(200 + seed).standard_normal((2, 4))
+    bounds = rows @ free_solution + 0.5
+    big = np.full(4, 1e3)
+    qdot, scale, free, active, _, _, _, _ = _solve(jacobian, twist, -big, big, rows, bounds)
+    # Four equations in four unknowns: the stacked system's solution.
+    expected = np.linalg.solve(np.vstack((jacobian, rows)), np.concatenate((twist, bounds)))
+    np.testing.assert_allclose(qdot, expected, atol=1e-10)
+    assert scale == 1.0 and free.all() and active.all()
+
+
+def test_the_task_scale_ratio():
+    assert _ratio(0.25, 0.5) == 0.5
+    assert _ratio(0.7, 0.5) == 1.0 and _ratio(-0.1, 0.5) == 0.0
+    assert _ratio(0.0, 0.0) == 1.0 and _ratio(0.3, -1.0) == 1.0  # the task asked nothing
