@@ -389,3 +389,14 @@ def test_the_task_scale_ratio():
     assert _ratio(0.25, 0.5) == 0.5
     assert _ratio(0.7, 0.5) == 1.0 and _ratio(-0.1, 0.5) == 0.0
     assert _ratio(0.0, 0.0) == 1.0 and _ratio(0.3, -1.0) == 1.0  # the task asked nothing
+
+
+def test_an_active_row_is_a_lasting_bound_the_task_goes_on_beside():
+    # A damper row blocking half the task (q_dot_0 <= 0): the other half still moves at
+    # full speed, rather than the whole task scaled to 0 for as long as the row holds.
+    jacobian, twist = np.eye(2), np.array([1.0, 1.0])
+    big = np.full(2, 1e3)
+    qdot, scale, _, active, _, _, _, _ = _solve(jacobian, twist, -big, big,
+                                                np.array([[-1.0, 0.0]]), np.array([0.0]))
+    np.testing.assert_allclose(qdot, [0.0, 1.0], atol=1e-12)
+    assert list(active) == [True] and scale == pytest.approx(0.5)
