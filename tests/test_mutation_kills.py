@@ -543,3 +543,45 @@ def test_the_law_brakes_toward_a_lower_limit_of_either_sign(lower):
         assert -solution.qdot[0] <= bound * (1 + 1e-12), (goal, solution.qdot)
         beyond += bool(-solution.qdot_demanded[0] > 1.1 * bound)
     assert beyond >= 2
+
+
+def test_the_collision_guard_scale_is_the_smallest_allowed_over_demanded_approach():
+    from rrc.law.resolved_rate import _damper_scale
+
+    rows = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+    first = np.array([-0.4, -0.1])  # approaches along all three rows: 0.4, 0.1, 0.5
+    # Allowed approaches 0.2, 0.3 (not broken), 0.1: scales 0.5 and 0.2, the smaller kept.
+    bounds = np.array([-0.2, -0.3, -0.1])
+    assert _damper_scale(rows, bounds, first, first) == pytest.approx(0.2)
+    bounds = np.array([-0.2, -0.3, -0.4])
+    assert _damper_scale(rows, bounds, first, first) == pytest.approx(0.5)
+    # A pair that must separate allows no approach: 0; none broken: 1.
+    assert _damper_scale(rows, np.array([0.1, -1.0, -1.0]), first, first) == 0.0
+    assert _damper_scale(rows, np.full(3, -1.0), first, first) == 1.0
+    assert _damper_scale(rows[:0], np.zeros(0), first, first) == 1.0
+    # Exactly at the allowed speed: not broken.
+    assert _damper_scale(rows[:1], np.array([-0.4]), first, first) == 1.0
+
+
+def test_descent_splits_the_error_gradient_between_free_and_blocked_joints():
+    from rrc.law.resolved_rate import _descent
+
+    jacobian = np.array([[1.0, 0.0, 2.0], [0.0, -1.0, 0.0]])
+    twist = np.array([3.0, 4.0])  # gradient J^T x = (3, -4, 6), |x| = 5
+    velocity = np.array([1.0, 2.0, 0.5])
+    rates = velocity * np.array([3.0, 4.0, 6.0]) / 5.0  # 0.6, 1.6, 0.6
+    low, high = np.full(3, -1.0), np.full(3, 1.0)
+    assert _descent(jacobian, twist, low, high, velocity) == pytest.approx(
+        (rates.sum(), 0.0, -1.0))
+    # Joint 1 (gradient < 0) pinned at its low side, joint 2 (> 0) with under 1 % of its
+    # speed left on its high side: both blocked, joint 1 the larger.
+    low[1], high[2] = 0.0, 0.004
+    free, blocked, blocker = _descent(jacobian, twist, low, high, velocity)
+    assert free == pytest.approx(0.6) and blocked == pytest.approx(2.2) and blocker == 1.0
+    # Room exactly 1 % of the speed: free again; on the other side of the box: free.
+    high[2], low[1] = 0.005, -0.02
+    free, blocked, blocker = _descent(jacobian, twist, low, high, velocity)
+    assert free == pytest.approx(rates.sum()) and blocked == 0.0 and blocker == -1.0
+    high[1] = -5.0  # joint 1 cannot go up, but the gradient wants it down
+    assert _descent(jacobian, twist, low, high, velocity)[1] == 0.0
+    assert _descent(jacobian, np.zeros(2), low, high, velocity) == (0.0, 0.0, -1.0)

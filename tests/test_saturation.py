@@ -400,3 +400,63 @@ def test_an_active_row_is_a_lasting_bound_the_task_goes_on_beside():
                                                 np.array([[-1.0, 0.0]]), np.array([0.0]))
     np.testing.assert_allclose(qdot, [0.0, 1.0], atol=1e-12)
     assert list(active) == [True] and scale == pytest.approx(0.5)
+
+
+def _intervals(p, t, low, high, free, rows, bounds, active):
+    """Independently: each constraint's interval of s, as (start, end, critical, side)."""
+    out = []
+    for j in range(len(p)):
+        if not free[j]:
+            continue
+        if t[j] != 0.0:
+            ends = sorted(((low[j] - p[j]) / t[j], (high[j] - p[j]) / t[j]))
+            out.append((ends[0], ends[1], j, 1 if t[j] > 0.0 else -1))
+        elif not low[j] <= p[j] <= high[j]:
+            out.append((np.inf, -np.inf, j, 1 if p[j] > high[j] else -1))
+    for k in range(len(bounds)):
+        if active[k]:
+            continue
+        a, c = rows[k] @ t, rows[k] @ p - bounds[k]
+        if a < 0.0:
+            out.append((-np.inf, -c / a, len(p) + k, 0))
+        elif a > 0.0:
+            out.append((-c / a, np.inf, len(p) + k, 0))
+        elif c < 0.0:
+            out.append((np.inf, -np.inf, len(p) + k, 0))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(60))
+def test_task_scale_against_the_intervals_of_each_constraint(seed):
+    rng = np.random.default_rng(seed)
+    n, r = 4, 3
+    p, t = rng.uniform(-1.0, 1.0, n), rng.uniform(-2.0, 2.0, n)
+    low, high = -rng.uniform(0.2, 1.5, n), rng.uniform(0.2, 1.5, n)
+    t[rng.integers(n)] = 0.0  # a still joint, in or out of the box
+    free = rng.random(n) < 0.8
+    rows, bounds = rng.standard_normal((r, n)), rng.uniform(-1.5, 0.5, r)
+    active = rng.random(r) < 0.3
+    if seed % 2:  # p inside the box and the rows mostly held: a feasible scale, mostly
+        p, bounds = 0.5 * rng.uniform(low, high), bounds - 1.0
+    scale, critical, side = _scale(p, t, low, high, free, rows, bounds, active)
+    intervals = _intervals(p, t, low, high, free, rows, bounds, active)
+    start = max([0.0] + [i[0] for i in intervals])
+    end = min([np.inf] + [i[1] for i in intervals])
+    if start <= min(end, 1.0) and end >= 0.0:
+        assert scale == pytest.approx(min(end, 1.0), rel=1e-12)
+        limiting = min(intervals, key=lambda i: i[1], default=None)
+        if limiting is None or limiting[1] == np.inf:
+            assert critical == NO_CONSTRAINT
+        else:
+            assert (critical, side) == limiting[2:]
+        return
+    assert scale == -1.0
+    # The joint furthest out of the box at s = 1, else the most violated row.
+    value = p + t
+    outside = np.where(free, np.maximum(value - high, low - value), 0.0)
+    if outside.max() > 0.0:
+        j = int(np.argmax(outside))
+        assert (critical, side) == (j, 1 if value[j] > high[j] else -1)
+    else:
+        short = np.where(active, 0.0, bounds - rows @ value)
+        assert short.max() > 0.0 and (critical, side) == (n + int(np.argmax(short)), 0)
