@@ -585,3 +585,64 @@ def test_descent_splits_the_error_gradient_between_free_and_blocked_joints():
     high[1] = -5.0  # joint 1 cannot go up, but the gradient wants it down
     assert _descent(jacobian, twist, low, high, velocity)[1] == 0.0
     assert _descent(jacobian, np.zeros(2), low, high, velocity) == (0.0, 0.0, -1.0)
+
+
+def test_box_scales_take_each_kinds_smallest_ratio_over_the_saturated_joints():
+    from rrc.law.guards import box_scales
+    from rrc.law.joint_box import ACCELERATION, POSITION, VELOCITY
+
+    # j0 free (ignored); j1 at high (POSITION) cut 2 -> 0.5: 0.25; j2 at low
+    # (ACCELERATION) cut -0.6 -> -0.3: 0.5; j3 reversed by braking: 0; j4 with no demand: 0.
+    qdot = np.array([0.1, 0.5, -0.3, -0.2, 0.2])
+    first = np.array([1.0, 2.0, -0.6, 1.0, 0.0])
+    free = np.array([True, False, False, False, False])
+    low = np.array([-1.0, -1.0, -0.3, -0.2, 0.2])
+    high = np.array([0.1, 0.5, 1.0, 1.0, 1.0])
+    low_kind = np.array([VELOCITY, VELOCITY, ACCELERATION, POSITION, VELOCITY])
+    high_kind = np.array([VELOCITY, POSITION, VELOCITY, VELOCITY, POSITION])
+    scales = box_scales(qdot, first, free, low, high, low_kind, high_kind)
+    assert scales.shape == (3,)
+    assert scales[VELOCITY] == 0.0 and scales[POSITION] == 0.0
+    assert scales[ACCELERATION] == 0.5
+    # Without the no-demand and the reversed joint: 1 for velocity, 0.25 for position.
+    free[3:] = True
+    scales = box_scales(qdot, first, free, low, high, low_kind, high_kind)
+    np.testing.assert_array_equal(scales[[VELOCITY, POSITION, ACCELERATION]], [1.0, 0.25, 0.5])
+
+
+def test_posture_is_the_equivalent_angle_inside_the_limits_at_each_edge():
+    from rrc.law.null_space import TWO_PI, posture_velocity
+
+    def reference(q, posture, lower, upper, margin):
+        out = posture_velocity(np.array([q]), np.array([posture]), 2.0, np.array([lower]),
+                               np.array([upper]), margin)
+        return out[0] / 2.0 + q
+
+    pi = np.pi
+    # A range of exactly 2 pi is not multi-turn: the posture itself, even at the far end.
+    assert reference(3.0, -pi, -pi, pi, 0.0) == pytest.approx(-pi)
+    # Exactly the margin inside: kept, at either edge.
+    assert reference(4.0, 4.5, -5.0, 5.0, 0.5) == pytest.approx(4.5)
+    assert reference(-4.0, -4.5, -5.0, 5.0, 0.5) == pytest.approx(-4.5)
+    # Inside the margin: the turn below (or above) when it is within the limits ...
+    assert reference(-4.5, -4.8, -5.0, 5.0, 0.5) == pytest.approx(-4.8 + TWO_PI)
+    assert reference(4.5, 4.8, -5.0, 5.0, 0.5) == pytest.approx(4.8 - TWO_PI)
+    # ... also when that turn lands exactly on the limit ...
+    assert reference(5.5, 5.9, 5.9 - TWO_PI, 6.3, 0.5) == pytest.approx(5.9 - TWO_PI)
+    assert reference(-5.5, -5.9, -6.3, -5.9 + TWO_PI, 0.5) == pytest.approx(-5.9 + TWO_PI)
+    # ... else the posture stays, never beyond a limit.
+    assert reference(5.5, 5.9, -0.3, 6.3, 0.5) == pytest.approx(5.9)
+    assert reference(-5.5, -5.9, -6.3, 0.3, 0.5) == pytest.approx(-5.9)
+
+
+def test_secondary_bounds_brake_at_the_margins_edge_from_either_side():
+    from rrc.law.null_space import secondary_bounds
+
+    lower, upper, margin = np.full(3, -2.0), np.full(3, 2.0), 0.2
+    caps, acceleration, dt = np.ones(3), np.full(3, 10.0), 0.002
+    q = np.array([1.79, -1.79, 1.9])  # near the upper edge, the lower one, inside the upper
+    low, high = secondary_bounds(q, lower, upper, margin, caps, 0.5, acceleration, dt)
+    edge = braking_speed(2.0 - 0.2 - 1.79, 10.0, dt)
+    assert edge < 0.5
+    np.testing.assert_allclose(high, [edge, 0.5, 0.0])
+    np.testing.assert_allclose(low, [-0.5, -edge, -0.5])
