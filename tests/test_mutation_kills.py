@@ -646,3 +646,23 @@ def test_secondary_bounds_brake_at_the_margins_edge_from_either_side():
     assert edge < 0.5
     np.testing.assert_allclose(high, [edge, 0.5, 0.0])
     np.testing.assert_allclose(low, [-0.5, -edge, -0.5])
+
+
+def test_velocity_cap_divides_by_each_cap_and_leaves_a_command_within_them():
+    scaled, scale = guards.velocity_cap(np.array([3.0, -1.0]), np.array([2.0, 0.5]))
+    assert scale == 0.5 and scaled.tolist() == [1.5, -0.5]  # joint 1 at twice its cap
+    qdot = np.array([0.5, -0.25])
+    scaled, scale = guards.velocity_cap(qdot, np.array([2.0, 0.5]))
+    assert scale == 1.0 and scaled.tolist() == qdot.tolist()
+
+
+def test_singularity_caps_with_small_gains_and_no_error_left():
+    # Direction 1: thin, damped to a gain below 1, leaving: capped at speed / gain.
+    # Direction 2: thin, approaching, no error along it: the plain sigma / sigma_guard.
+    sigma = np.array([1.0, 0.01, 0.02])
+    caps = guards.singularity_caps(sigma, np.array([1.0, 0.5, 50.0]),
+                                   np.array([0.0, 0.1, -1.0]), 0.05, 0.2,
+                                   np.zeros(3), np.ones(3), np.zeros(3, dtype=np.bool_))
+    assert caps[0] == np.inf
+    assert caps[1] == pytest.approx(0.2 / 0.5)
+    assert caps[2] == pytest.approx(0.2 * (0.02 / 0.05) / 50.0)
