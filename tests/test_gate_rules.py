@@ -566,3 +566,13 @@ def test_a_file_that_is_not_a_baseline_is_named_with_what_it_needs(tmp_path):
         read_baseline(path)
     assert str(caught.value) == (f"--baseline {path}: schema: not a schema-1 baseline (needs "
                                  "'schema' and 'reaches')")
+
+
+@pytest.mark.parametrize(("mask", "oriented"), [("planar_xy", False), ("position", False),
+                                                ("pose", True)])
+def test_a_failed_reach_names_its_orientation_error_only_for_an_oriented_task(mask, oriented):
+    run = dataclasses.replace(REACH, mask=mask, reached=False, end_reason="timeout",
+                              time_to_reach_s=None)
+    violations = check_bounds(run, _spec(mask=mask), ROBOT, Bounds())
+    assert _bounds(violations) == ["expectation"]
+    assert ("orientation error" in violations[0].message) == oriented
