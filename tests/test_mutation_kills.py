@@ -666,3 +666,16 @@ def test_singularity_caps_with_small_gains_and_no_error_left():
     assert caps[0] == np.inf
     assert caps[1] == pytest.approx(0.2 / 0.5)
     assert caps[2] == pytest.approx(0.2 * (0.02 / 0.05) / 50.0)
+
+
+def test_descent_names_the_first_largest_blocked_joint_at_any_speed():
+    from rrc.law.resolved_rate import _descent
+
+    jacobian = np.array([[0.5, 0.0, 0.3], [0.0, 0.3, 0.0]])
+    twist = np.array([1.0, 0.0])  # gradient (0.5, 0, 0.3): all within (0, 1]
+    velocity = np.array([0.2, 0.2, 0.2])
+    low, high = np.full(3, -1.0), np.array([0.0, 1.0, 0.0])  # joints 0 and 2 pinned up
+    free, blocked, blocker = _descent(jacobian, twist, low, high, velocity)
+    assert blocked == pytest.approx(0.2 * 0.8) and free == 0.0 and blocker == 0.0
+    jacobian[0, 2] = 0.5  # equal rates: the first one named
+    assert _descent(jacobian, twist, low, high, velocity)[2] == 0.0

@@ -460,3 +460,61 @@ def test_task_scale_against_the_intervals_of_each_constraint(seed):
     else:
         short = np.where(active, 0.0, bounds - rows @ value)
         assert short.max() > 0.0 and (critical, side) == (n + int(np.argmax(short)), 0)
+
+
+def test_task_scale_at_the_tolerance_edges():
+    low, high = [-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]
+    # A still joint exactly on a side of the box is in it.
+    assert _scale([-1.0, 0.0, 0.0], [0.0, 0.5, 0.0], low, high) == (1.0, 1, 1)
+    assert _scale([1.0, 0.0, 0.0], [0.0, 0.5, 0.0], low, high) == (1.0, 1, 1)
+    # A row the task does not move, met exactly or to within the tolerance, holds.
+    row = np.array([[0.0, 0.0, 1.0]])
+    assert _scale([0.0, 0.0, 0.0], [0.5, 0.0, 0.0], low, high, rows=row,
+                  bounds=[0.0]) == (1.0, 0, 1)
+    assert _scale([0.0, 0.0, 0.0], [0.5, 0.0, 0.0], low, high, rows=row,
+                  bounds=[5e-13]) == (1.0, 0, 1)
+
+
+def test_the_re_solve_inverts_the_remaining_joints_with_the_policys_damping():
+    jacobian, twist = _random_task(4, m=2, n=3)
+    free_solution = np.linalg.pinv(jacobian) @ twist
+    j = int(np.argmax(np.abs(free_solution)))
+    caps = np.full(3, 1e3)
+    caps[j] = 0.5 * abs(free_solution[j])
+    U, sigma, Vt = decompose(jacobian)
+    damping = 0.3
+    gains, _ = inverse_gains(sigma, POLICY_CODES["dls"], 1e-6, damping, 0.0, 0.0)
+    kinds = np.full(3, VELOCITY, dtype=np.int64)
+    qdot = solve_in_box(jacobian, twist, -caps, caps, kinds, kinds, np.zeros((0, 3)),
+                        np.zeros(0), np.zeros(3), np.zeros(3), np.zeros(3), U, sigma, Vt,
+                        gains, POLICY_CODES["dls"], 1e-6, damping, 0.0, 0.0)[0]
+    # Damped first: whether joint j saturates is read from the damped command.
+    first = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + damping**2 * np.eye(2), twist)
+    assert abs(first[j]) > caps[j]
+    fixed = np.sign(first[j]) * caps[j]
+    others = np.delete(np.arange(3), j)
+    rest = jacobian[:, others]
+    expected = np.zeros(3)
+    expected[j] = fixed
+    expected[others] = rest.T @ np.linalg.solve(rest @ rest.T + damping**2 * np.eye(2),
+                                                twist - jacobian[:, j] * fixed)
+    np.testing.assert_allclose(qdot, expected, atol=1e-12)
+
+
+@pytest.mark.parametrize("distance", [1e-7, 3e-5, 0.01, 0.3, 2.0])
+def test_braking_speed_inverts_the_discrete_stopping_distance(distance):
+    a, dt = 10.0, 0.002
+    u = a * dt
+    v = braking_speed(distance, a, dt)
+    k = np.floor(v / u)
+    assert dt * ((k + 1) * v - u * k * (k + 1) / 2) == pytest.approx(distance, rel=1e-9)
+
+
+def test_limit_box_brakes_as_hard_as_allowed_toward_either_limit():
+    from rrc.law.joint_box import limit_box
+
+    args = (np.array([-1.0]), np.array([1.0]), np.array([2.0]), np.array([10.0]), 0.002)
+    low, high, low_kind, _ = limit_box(np.array([-0.999]), np.array([-1.0]), *args)
+    assert low[0] == pytest.approx(-1.0 + 10.0 * 0.002) and low_kind[0] == POSITION
+    _, high, _, high_kind = limit_box(np.array([0.999]), np.array([1.0]), *args)
+    assert high[0] == pytest.approx(1.0 - 10.0 * 0.002) and high_kind[0] == POSITION
