@@ -294,3 +294,14 @@ def test_ctrl_c_inside_the_loop_still_writes_the_json_of_what_ran(tmp_path):
     assert 0 < result["steps"] <= 300
     assert FIELDS <= set(result)
     assert list(tmp_path.iterdir()) == [out]
+
+
+def test_rrc_help_opens_with_what_rrc_is_for_a_user(capsys):
+    with pytest.raises(SystemExit) as exited:
+        main(["--help"])
+    assert exited.value.code == 0
+    text = capsys.readouterr().out
+    assert "A resolved-rate arm controller" in text
+    assert "argparse" not in text and "``" not in text  # no developer docstring on show
+    for command in ("reach", "inspect", "suite", "gauntlet", "bench"):
+        assert command in text

@@ -18,13 +18,18 @@ from collections.abc import Sequence
 from rrc.cli.arguments import EXIT_BAD_INPUT, EXIT_INTERRUPTED, Parser
 from rrc.common.errors import RrcError
 
+#: What ``rrc --help`` opens with.
+DESCRIPTION = ("A resolved-rate arm controller in MuJoCo that keeps every joint rate under its "
+               "cap near singularities: run reaches, inspect a robot's Jacobian, gate reach "
+               "suites in CI, generate suites for an arm, benchmark against the peers.")
+
 
 def build_parser() -> Parser:
     """The ``rrc`` argument parser."""
     from rrc.cli import bench, gauntlet, inspect, reach, suite
     from rrc.common.version import __version__
 
-    parser = Parser(prog="rrc", description=__doc__.splitlines()[0])
+    parser = Parser(prog="rrc", description=DESCRIPTION)
     parser.add_argument("--version", action="version", version=f"rrc {__version__}")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     for command in (reach, inspect, suite, gauntlet, bench):
