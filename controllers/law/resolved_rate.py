@@ -86,9 +86,10 @@ from rrc.law.params import (
     P_SINGULAR_SPEED,
     ControllerParams,
 )
-from rrc.law.saturation import (
+from rrc.law.saturation import (  # _mul: the law's one small A @ x kernel
     FEASIBILITY_TOLERANCE,
     NO_CONSTRAINT,
+    _mul,
     brake_for_rows,
     solve_in_box,
 )
@@ -526,16 +527,6 @@ def _pack(qdot, qdot_demanded, qdot_null, info, twist, sigma, position, U, Vt):
     info[I_BINDING] = binding
     return np.concatenate((qdot, qdot_demanded, qdot_null, info, twist, sigma, position,
                            U.ravel(), Vt.ravel()))
-
-
-@kernel
-def _mul(A, x):
-    """``A @ x`` for small matrices of any memory layout."""
-    out = np.zeros(A.shape[0])
-    for i in range(A.shape[0]):
-        for j in range(A.shape[1]):
-            out[i] += A[i, j] * x[j]
-    return out
 
 
 @kernel

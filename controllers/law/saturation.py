@@ -48,7 +48,7 @@ from rrc.law.inverse_policies import inverse_gains
 from rrc.law.joint_box import POSITION
 from rrc.law.kernel_cache import kernel
 from rrc.law.null_space import secondary_motion
-from rrc.law.svd import decompose, rank
+from rrc.law.svd import _dot, decompose, rank
 
 #: Slack [rad/s] under which a bound counts as met (rounding of the products).
 FEASIBILITY_TOLERANCE = 1e-12
@@ -384,16 +384,9 @@ def _inverse(U, gains, Vt, y, k):
 
 @kernel
 def _mul(A, x):
+    """``A @ x`` for small matrices of any memory layout (resolved_rate uses it too)."""
     out = np.zeros(A.shape[0])
     for i in range(A.shape[0]):
         for j in range(A.shape[1]):
             out[i] += A[i, j] * x[j]
     return out
-
-
-@kernel
-def _dot(a, b):
-    total = 0.0
-    for i in range(a.shape[0]):
-        total += a[i] * b[i]
-    return total
