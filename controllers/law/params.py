@@ -124,9 +124,9 @@ class ControllerParams:
     null_gain: float = 1.0
     limit_margin: float = 0.15
     limit_gain: float = 2.0
-    null_fraction: float = 0.2
+    null_fraction: float = 0.7
     collision: bool = True
-    collision_influence: float = 0.06
+    collision_influence: float = 0.1
     collision_safety: float = 0.01
     collision_speed: float = 0.3
     velocity_caps: np.ndarray | None = field(default=None, compare=False)

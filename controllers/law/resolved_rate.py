@@ -420,7 +420,8 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
      info[I_BLOCKER]) = _descent(jacobian, twist, low, high, velocity)
     # Near a singularity the null space turns fast and its motion moves the task at second
     # order: the secondary motion's bound shrinks with sigma_min / sigma_guard there.
-    fraction = p[P_NULL_FRACTION] * min(1.0, sigma[k - 1] / p[P_SIGMA_GUARD])
+    thin = sigma[k - 1] / p[P_SIGMA_GUARD]
+    fraction = p[P_NULL_FRACTION] * min(1.0, thin) * min(1.0, 4.0 * thin)
     null_low, null_high = secondary_bounds(q, lower, upper, p[P_LIMIT_MARGIN], velocity,
                                            fraction, acceleration, p[P_DT])
     guarded_twist = _mul(U_k, limited)
