@@ -98,6 +98,13 @@ def test_contacts_and_bounds_are_recorded():
     assert row["contact_reaches"] == 1 and row["measured_over_with_contact"] == 1
     damped = run_one(reach, "guarded")  # the collision dampers keep the hand off link 2
     assert damped["success"] and damped["arm_contact_steps"] == 0 and not damped["measured_over"]
+    # A success through contact counts as a success, not as one without arm contact.
+    pressed = {**damped, "controller": "pressed", "arm_contact_steps": 7}
+    rows = summary([damped, pressed])["panda"]
+    assert (rows["guarded"]["success"], rows["guarded"]["clean_success"]) == (1, 1)
+    assert (rows["pressed"]["success"], rows["pressed"]["clean_success"]) == (1, 0)
+    assert "| panda | pressed | 100.0 % (1/1) | 0.0 % |" in markdown([damped, pressed],
+                                                                  ["guarded", "pressed"])
 
 
 def test_classification_puts_the_confirmed_cause_first():

@@ -427,7 +427,9 @@ def summary(records: Sequence[dict[str, Any]]) -> dict[str, dict[str, dict[str, 
 
     Times to reach are compared on the reaches both configurations reached:
     ``time_ratio_to_guarded`` is guarded's median time over this one's there (the
-    issue's target: at most 1.05 against the best peer).
+    issue's target: at most 1.05 against the best peer). ``clean_success`` counts
+    the successes with no arm contact on the way (a QP peer can "reach" by pressing a
+    link through the table or the arm's own links).
     """
     robots = list(dict.fromkeys(r["robot"] for r in records))
     labels = list(dict.fromkeys(r["controller"] for r in records))
@@ -459,6 +461,8 @@ def summary(records: Sequence[dict[str, Any]]) -> dict[str, dict[str, dict[str, 
                 "reaches": len(mine), "counted": len(counted),
                 "refused": len(mine) - len(counted),
                 "success": sum(r["success"] for r in counted),
+                "clean_success": sum(r["success"] and r["arm_contact_steps"] == 0
+                                     for r in counted),
                 "reach_success": sum(r["success"] for r in reach_rows),
                 "reach_count": len(reach_rows),
                 "closest_success": sum(r["success"] for r in closest_rows),
@@ -503,10 +507,11 @@ def markdown(records: Sequence[dict[str, Any]], labels: Sequence[str] | None = N
     not_applicable = [(robot, label) for robot in table for label in labels
                       if label not in table[robot] and not applicable(label, robot)]
     success = [
-        "| robot | controller | success | reachable | unreachable (closest) | pose | "
-        "near-singular | refused by design | end reasons | median / p90 time to reach [s] | "
+        "| robot | controller | success | without arm contact | reachable | "
+        "unreachable (closest) | pose | near-singular | refused by design | end reasons | "
+        "median / p90 time to reach [s] | "
         "guarded's median time / this one's (reaches both made) |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---|---:|---:|"]
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|"]
     bounds = [
         "| robot | controller | reaches with arm contact (steps) | peak cap excess [rad/s] | "
         "over the cap | peak \\|q̈\\|/a_max (reaches over 1) | peak measured \\|q̇\\|/cap | "
@@ -516,7 +521,7 @@ def markdown(records: Sequence[dict[str, Any]], labels: Sequence[str] | None = N
         for label in labels:
             if (robot, label) in not_applicable:
                 success.append(f"| {robot} | {label} | n/a: fewer than 6 joints, MoveIt's "
-                               f"6-row test is undefined | | | | | | | | |")
+                               f"6-row test is undefined | | | | | | | | | |")
                 continue
             if label not in rows:
                 continue
@@ -525,7 +530,8 @@ def markdown(records: Sequence[dict[str, Any]], labels: Sequence[str] | None = N
             ratio = "1" if label == "guarded" else _num(r["time_ratio_to_guarded"], 3)
             success.append(
                 f"| {robot} | {label} | {_pct(r['success'], r['counted'])} "
-                f"({r['success']}/{r['counted']}) | {_pct(r['reach_success'], r['reach_count'])}"
+                f"({r['success']}/{r['counted']}) | {_pct(r['clean_success'], r['counted'])} | "
+                f"{_pct(r['reach_success'], r['reach_count'])}"
                 f" | {_pct(r['closest_success'], r['closest_count'])} | "
                 f"{_pct(r['pose_success'], r['pose_count'])} | "
                 f"{_pct(r['singular_success'], r['singular_count'])} | {r['refused']} | "
