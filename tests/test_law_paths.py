@@ -233,44 +233,49 @@ def test_with_rows_met_the_command_steps_along_the_segment_toward_the_solution(l
     assert solution.binding == "acceleration"
 
 
-def _closing(prev3, policy):
+def _closing(prev3, policy, sign=1.0):
     """Joint 3 (outside the task) closing at ``prev3`` on a row ``qdot_3 >= -0.5``, the
-    task asking joint 1 for far more than a_max dt = 0.1."""
+    task asking joint 1 for far more than a_max dt = 0.1. ``sign = -1`` mirrors it all
+    (joint 3 closing upward on ``-qdot_3 >= -0.5``, the task asking joint 1 downward)."""
     arm = HandBuilt([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
-    rows = Constraints(np.array([[0.0, 0.0, 1.0]]), np.array([-0.5]))
+    rows = Constraints(np.array([[0.0, 0.0, sign]]), np.array([-0.5]))
     params = _params(policy=policy, damping=0.05)
-    prev = np.array([0.0, 0.0, prev3])
-    return arm, rows, prev, _step(arm, [1.2, 0.05], _limits(3, accel=50.0), params, prev=prev,
-                                  constraints=rows)
+    prev = np.array([0.0, 0.0, sign * prev3])
+    return arm, rows, prev, _step(arm, sign * np.array([1.2, 0.05]), _limits(3, accel=50.0),
+                                  params, prev=prev, constraints=rows)
 
 
+@pytest.mark.parametrize("sign", [1.0, -1.0])
 @pytest.mark.parametrize("policy", ["adaptive", "dls"])
-def test_a_row_the_segment_would_break_is_re_solved_within_the_acceleration_window(policy):
+def test_a_row_the_segment_would_break_is_re_solved_within_the_acceleration_window(policy,
+                                                                                   sign):
     """From -0.55 the segment toward the solution (joint 1 needs 12 steps of a_max dt)
     moves joint 3 by 0.046 only: -0.504 breaks the row. Re-solved within the whole box
     (the window of +-0.1 around the previous command), joint 1 is held at its wall 0.1,
     joint 3 goes as near its demand (0: the task does not use it) as the window allows,
     -0.45, which meets the row, and joint 2 does its task part through the policy's inverse
     of the joints left, ``[[0, 0], [0, 1]]``: damping lambda at sigma = (1, 0) (dls's
-    constant, or adaptive's damping_max, sigma_min being 0)."""
-    arm, rows, prev, solution = _closing(-0.55, policy)
+    constant, or adaptive's damping_max, sigma_min being 0). Mirrored, the same negated."""
+    arm, rows, prev, solution = _closing(-0.55, policy, sign)
     params = _params(policy=policy, damping=0.05)
     lam = params.damping if policy == "dls" else params.damping_max
-    np.testing.assert_allclose(solution.qdot, [0.1, 0.05 / (1.0 + lam * lam), -0.45],
-                               **TIGHT)
+    np.testing.assert_allclose(solution.qdot, sign * np.array([0.1, 0.05 / (1.0 + lam * lam),
+                                                               -0.45]), **TIGHT)
     assert rows.rows[0] @ solution.qdot >= rows.bounds[0]
     assert np.all(np.abs(solution.qdot - prev) <= 0.1 * (1 + 1e-12))
     # Joint 3 held at a wall against its (zero) demand: the acceleration scale is 0.
     assert solution.scales[ACCELERATION_GUARD] == 0.0 and solution.saturated == (0, 2)
 
 
+@pytest.mark.parametrize("sign", [1.0, -1.0])
 @pytest.mark.parametrize("policy", ["adaptive", "dls"])
-def test_a_row_no_command_in_the_window_can_meet_is_closed_as_fast_as_a_max_allows(policy):
+def test_a_row_no_command_in_the_window_can_meet_is_closed_as_fast_as_a_max_allows(policy,
+                                                                                   sign):
     """From -1.0 no command within a_max dt = 0.1 reaches the row's -0.5: joint 3 (the
     row's gradient) goes to the top of its window, -0.9; the others keep the re-solve."""
-    arm, rows, prev, solution = _closing(-1.0, policy)
-    assert solution.qdot[2] == pytest.approx(-1.0 + 0.1, rel=1e-12)
-    assert solution.qdot[0] == pytest.approx(0.1, rel=1e-12)
+    arm, rows, prev, solution = _closing(-1.0, policy, sign)
+    assert solution.qdot[2] == pytest.approx(sign * (-1.0 + 0.1), rel=1e-12)
+    assert solution.qdot[0] == pytest.approx(sign * 0.1, rel=1e-12)
     assert np.all(np.abs(solution.qdot - prev) <= 0.1 * (1 + 1e-12))
 
 
@@ -288,18 +293,23 @@ YIELDING = [
 ]
 
 
+@pytest.mark.parametrize("size", [1.0, 4.0])
 @pytest.mark.parametrize("policy,jacobian,twist,caps,z", YIELDING)
 def test_when_the_task_and_the_secondary_motion_do_not_fit_the_secondary_motion_yields(
-        policy, jacobian, twist, caps, z):
+        policy, jacobian, twist, caps, z, size):
     """With the posture pull the re-solve scales the task more than without it: the law
     drops the secondary motion, giving the command it gives with null_gain = 0 (a loose
-    damper row rides along)."""
-    arm, twist, caps = HandBuilt(jacobian), np.array(twist), np.array(caps)
+    damper row rides along). ``size`` scales the twist, the caps and the pull together
+    (the same geometry at four times the speeds)."""
+    arm, twist, caps = HandBuilt(jacobian), size * np.array(twist), size * np.array(caps)
+    z = size * np.array(z)
     loose = Constraints(np.array([[1.0, 0.0, 0.0, 0.0]]), np.array([-10.0]))
     params = _params(policy=policy, null_gain=1.0, null_fraction=1.0, damping=0.1)
-    pulled = _step(arm, twist, _limits(4, cap=caps, posture=z), params, constraints=loose)
-    plain = _step(arm, twist, _limits(4, cap=caps), params.with_overrides(null_gain=0.0),
-                  constraints=loose)
+    # Limits 3 rad away (less than a turn: the posture is z itself).
+    pulled = _step(arm, twist, _limits(4, cap=caps, lower=-3.0, upper=3.0, posture=z), params,
+                   constraints=loose)
+    plain = _step(arm, twist, _limits(4, cap=caps, lower=-3.0, upper=3.0),
+                  params.with_overrides(null_gain=0.0), constraints=loose)
     np.testing.assert_allclose(pulled.qdot, plain.qdot, **TIGHT)
     np.testing.assert_array_equal(pulled.qdot_null, 0.0)
     assert pulled.task_scale == plain.task_scale < 1.0
@@ -342,6 +352,23 @@ def test_the_cap_that_scales_the_task_is_named_by_the_side_it_limits(side):
     solution = _step(arm, [side * 2.0, 0.0], limits, _params(limit_gain=0.0), q=q)
     assert solution.task_scale == 0.25 and solution.critical == 0
     assert solution.scales[VELOCITY_CAP] == 0.25 and solution.scales[POSITION_LIMIT] == 1.0
+
+
+def test_a_damper_row_that_scales_the_task_is_named_as_the_critical_constraint():
+    """``[[1, -2], [2, 0]]`` asked for x = (-0.75, 0): the unconstrained (0, 0.375) breaks
+    the row ``q_1 - 2 q_2 >= -0.375`` at twice its bound. Scaled by 0.375 / 0.75 the task
+    meets it (direction kept); the row (code n + 0 = 2) is what limited the scale, and the
+    joints' caps (0.25, 0.375) are not reached."""
+    arm = HandBuilt([[1.0, -2.0], [2.0, 0.0]])
+    row = Constraints(np.array([[1.0, -2.0]]), np.array([-0.375]))
+    limits = _limits(2, cap=[0.25, 0.375])
+    solution = _step(arm, [-0.75, 0.0], limits, _params(), constraints=row)
+    first = np.linalg.solve(arm.jacobian[:2], [-0.75, 0.0])
+    scale = row.bounds[0] / (row.rows[0] @ first)
+    assert scale == 0.5 and solution.critical == 2
+    assert solution.task_scale == pytest.approx(scale, rel=1e-12)
+    np.testing.assert_allclose(solution.qdot, scale * first, **TIGHT)
+    assert solution.scales[VELOCITY_CAP] == 1.0 and solution.scales[POSITION_LIMIT] == 1.0
 
 
 def test_a_joint_stopped_at_a_limit_reports_the_position_limit_not_the_caps():
@@ -388,7 +415,7 @@ def test_the_final_clip_moves_the_command_by_rounding_only_relative_to_the_caps(
 
 
 def _solve(jacobian, twist, low, high, low_kind=VELOCITY, high_kind=None, rows=None,
-           bounds=None, z=None, null=0.0, gains=None, policy="pinv"):
+           bounds=None, z=None, null=0.0, gains=None, policy="pinv", damping=0.1):
     jacobian = np.atleast_2d(np.asarray(jacobian, dtype=float))
     m, n = jacobian.shape
     rows = np.zeros((0, n)) if rows is None else np.atleast_2d(rows).astype(float)
@@ -396,7 +423,7 @@ def _solve(jacobian, twist, low, high, low_kind=VELOCITY, high_kind=None, rows=N
     U, sigma, Vt = decompose(jacobian)
     code = POLICY_CODES[policy]
     if gains is None:
-        gains, _ = inverse_gains(sigma, code, 1e-6, 0.1, 0.1, 0.03)
+        gains, _ = inverse_gains(sigma, code, 1e-6, damping, 0.1, 0.03)
     low_kind = np.broadcast_to(np.asarray(low_kind, dtype=np.int64), (n,)).copy()
     high_kind = low_kind if high_kind is None else np.broadcast_to(
         np.asarray(high_kind, dtype=np.int64), (n,)).copy()
@@ -404,7 +431,7 @@ def _solve(jacobian, twist, low, high, low_kind=VELOCITY, high_kind=None, rows=N
                         np.asarray(high, float), low_kind, high_kind, rows, bounds,
                         np.zeros(n) if z is None else np.asarray(z, float), np.full(n, -null),
                         np.full(n, null), U, sigma, Vt, np.asarray(gains, float), code, 1e-6,
-                        0.1, 0.1, 0.03)
+                        damping, 0.1, 0.03)
 
 
 def _random_task(seed, m, n):
@@ -498,6 +525,43 @@ def test_without_any_feasible_scaled_command_saturation_ends_at_the_best_corner(
     clip_of_first = np.clip(np.linalg.solve(jacobian, twist), low, high)
     assert np.abs(clip_of_first - qdot).max() > 0.1
     assert scale == 0.0  # it moves the task backward: no progress kept
+
+
+def test_a_scaled_re_solve_reports_its_sns_scale_with_damping_too():
+    """dls (lambda 0.3) on a 2 x 3 task: joint j past its cap is fixed, the other two
+    re-solve ``p + s t`` (p the fixed joint's motion corrected through the damped inverse
+    M# of the free columns, t = M# x); joint a, capped at |p_a + c t_a|, stops them at
+    s = c < 1, and fixing it leaves one column, which cannot do the task: the answer is
+    that scaled command, and its task scale is c (the SNS scale), not its progress ratio
+    (damping makes the two differ)."""
+    _, jacobian, twist = _random_task(5, 2, 3)
+    lam = 0.3
+
+    def damped(columns, y):
+        return columns.T @ np.linalg.solve(columns @ columns.T + lam * lam * np.eye(2), y)
+
+    first = damped(jacobian, twist)
+    j = int(np.argmax(np.abs(first)))
+    others = np.delete(np.arange(3), j)
+    cap = np.full(3, 1e3)
+    cap[j] = 0.5 * abs(first[j])
+    fixed = np.sign(first[j]) * cap[j]
+    p = -damped(jacobian[:, others], jacobian[:, j] * fixed)
+    t = damped(jacobian[:, others], twist)
+    reach = 2.0 * np.abs(p) / np.abs(t)  # beyond this s, |p + s t| exceeds |p|
+    a = int(np.argmin(reach))
+    c = (1.0 + reach[a]) / 2.0
+    cap[others[a]] = abs(p[a] + c * t[a])
+    assert reach[a] < 0.5
+    qdot, scale, free, _, critical, _, _, _ = _solve(jacobian, twist, -cap, cap, policy="dls",
+                                                     damping=lam)
+    assert critical == others[a] and list(free) == [k != j for k in range(3)]
+    assert scale == pytest.approx(c, rel=1e-12)
+    expected = np.zeros(3)
+    expected[j], expected[others] = fixed, p + c * t
+    np.testing.assert_allclose(qdot, expected, atol=1e-12)
+    progress = twist @ jacobian
+    assert abs(progress @ qdot / (progress @ first) - scale) > 0.1
 
 
 def test_with_a_lasting_bound_the_task_scale_is_the_progress_kept():
