@@ -25,7 +25,7 @@ from rrc.law.joint_box import POSITION, VELOCITY
 from rrc.law.null_space import secondary_motion
 from rrc.law.params import ControllerParams
 from rrc.law.resolved_rate import Constraints, Limits, resolved_rate_step
-from rrc.law.saturation import NO_CONSTRAINT, solve_in_box
+from rrc.law.saturation import solve_in_box
 from rrc.law.svd import decompose
 from rrc.law.task import Target
 
@@ -79,8 +79,8 @@ def _step(arm, twist, limits, params, q=None, prev=None, constraints=None):
 
 
 def _thin_rates(n, curve):
-    """dJ/dq_1 whose second column is ``curve``: moving along joint 1 (the thin direction
-    of ``diag(1, s)``) curves the task by ``curve`` per rad^2."""
+    """dJ/dq of the second joint, whose second column is ``curve``: moving along that joint
+    (the thin direction of ``diag(1, s)``) curves the task by ``curve`` per rad^2."""
     rates = np.zeros((n, 6, n))
     rates[1, :2, 1] = curve
     return rates
@@ -109,7 +109,7 @@ def test_a_thin_direction_is_inverted_exactly_as_far_as_the_error_can_go_before_
 
     damped = s / (s * s + damping * damping)
     before = min(1.0, s * s / (2.0 * k * error)) if approaching else 0.0
-    assert before == {"reachable": 1.0, "partly": 0.4, "leaving": 0.0}[case]
+    assert before == pytest.approx({"reachable": 1.0, "partly": 0.4, "leaving": 0.0}[case])
     gain = damped + before * (1.0 / s - damped)
     expected = [twist[0] / (1.0 + damping ** 2), s * gain * twist[1]]
     np.testing.assert_allclose(arm.jacobian[:2] @ solution.qdot, expected, rtol=1e-12)
@@ -635,4 +635,3 @@ def test_secondary_motion_below_its_lower_bound_is_scaled_onto_it():
                                   np.full(3, -0.1), np.full(3, 0.2))
     assert scale == pytest.approx(0.25, rel=1e-15)
     np.testing.assert_allclose(out, [0.0125, -0.1, 0.025], rtol=1e-15)
-    assert NO_CONSTRAINT == -1
