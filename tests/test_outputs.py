@@ -76,6 +76,20 @@ def test_update_baseline_keeps_the_file_mode(tmp_path):
     assert main(["suite", str(suite), "--baseline", str(baseline), "--update-baseline"]) == 0
     assert baseline.stat().st_mode & 0o777 == 0o644
     assert list(json.loads(baseline.read_text())["reaches"]) == ["s/a"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b.json", "s.toml"]  # no stray lock
+
+
+def test_the_baseline_lock_excludes_a_second_holder(tmp_path):
+    """While one process holds the lock on a baseline, another cannot take it."""
+    baseline = tmp_path / "b.json"
+    probe = ("import fcntl, os, sys; fd = os.open(sys.argv[1], os.O_RDONLY)\n"
+             "try:\n    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)\n"
+             "except BlockingIOError:\n    sys.exit(3)\n")
+    with files.locked(baseline, "--baseline"):
+        held = subprocess.run([sys.executable, "-c", probe, str(tmp_path)], check=False)
+    free = subprocess.run([sys.executable, "-c", probe, str(tmp_path)], check=False)
+    assert (held.returncode, free.returncode) == (3, 0)
+    assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.parametrize("when", ["before the outputs", "after the outputs"])

@@ -159,21 +159,21 @@ def _cannot(output: Output, error: OSError) -> InvalidInput:
 
 @contextlib.contextmanager
 def locked(path: Path, option: str = "output") -> Iterator[None]:
-    """Hold an exclusive lock on ``path`` (a ``.<name>.lock`` file beside it) for the block.
+    """Hold an exclusive lock on ``path``'s folder for the block.
 
     Runs that read, merge and rewrite the same file take turns instead of losing each
-    other's changes. The lock is the operating system's (``flock``): it goes with the
-    process, also when it is killed.
+    other's changes. The lock is the operating system's (``flock`` on the folder itself,
+    so no lock file is left beside ``path``): it goes with the process, also when it is
+    killed. (The file itself cannot carry it: it is replaced by a rename.)
     """
     path = Path(path)
-    lock = path.parent / f".{path.name}.lock"
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        handle = open(lock, "a")  # noqa: SIM115 -- closed below, after the block
+        handle = os.open(path.parent, os.O_RDONLY)
     except OSError as error:
         raise InvalidInput(option, f"cannot lock {path} ({error.strerror or error})") from None
     try:
         fcntl.flock(handle, fcntl.LOCK_EX)
         yield
     finally:
-        handle.close()  # releases the lock
+        os.close(handle)  # releases the lock
