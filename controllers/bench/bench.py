@@ -84,6 +84,11 @@ def cases_of(robot: Robot) -> tuple[tuple[Robot, str], ...]:
     return tuple((robot, mask) for mask in masks)
 
 
+#: Reach configurations a step batch takes by default: more than a demo reach's steps, so
+#: every step, in order.
+CONFIGURATIONS = 5000
+
+
 def _target(robot: str | Robot, mask: str) -> Target:
     robot = _robot(robot)
     if mask == "pose":
@@ -106,17 +111,23 @@ def _median_us(calls: dict[str, Callable[[], None]], repeats: int, batch: int
     return {name: statistics.median(values) for name, values in samples.items()}
 
 
-def step_times(robot_name: str | Robot, mask: str, repeats: int = 15, configurations: int = 200
-               ) -> dict[str, float]:
+def step_times(robot_name: str | Robot, mask: str, repeats: int = 15,
+               configurations: int = CONFIGURATIONS) -> dict[str, float]:
     """Median us of one loop step per controller, ``guarded.solve``, ``mink.solve_ik`` alone.
 
     The configurations come from a guarded reach to the demo target, so every
-    controller is timed on the same, realistic states.
+    controller is timed on the same, realistic states, in the order the loop met
+    them: every step of the reach when ``configurations`` is at least its length
+    (the default), else that many evenly spaced. The order matters to a controller
+    with state across steps: the guarded law's collision dampers re-measure a pair
+    only once the joints have moved enough to bring it within reach
+    (``controllers/control/collision.py``); states far apart make them measure more
+    than the loop does.
     """
     robot = _robot(robot_name)
     target = _target(robot, mask)
     run = run_reach(make_controller("guarded", robot, mask), target)
-    picks = np.linspace(0, run.steps - 1, configurations).astype(int)
+    picks = np.linspace(0, run.steps - 1, min(configurations, run.steps)).astype(int)
     states = [(run.trace.q[i].copy(), run.trace.qdot[i - 1].copy() if i else
                np.zeros(robot.nq)) for i in picks]
     calls: dict[str, Callable[[], None]] = {}
@@ -300,14 +311,14 @@ def _dt(suite: Any) -> float:
     return float(suite.params.get("dt", ControllerParams().dt))
 
 
-def run_bench(repeats: int = 15, configurations: int = 200, jobs: int = 2,
+def run_bench(repeats: int = 15, configurations: int = CONFIGURATIONS, jobs: int = 2,
               gauntlet: bool = True, random_reaches: bool = False, seed: int | None = None,
               progress: Any = None, robot: Robot | None = None) -> dict[str, Any]:
     """Every section; the JSON-ready result (the random-reach benchmark on request).
 
     Args:
         repeats: Timed batches per controller (step times; the loop rate takes at least 3).
-        configurations: Reach configurations per batch.
+        configurations: Reach configurations per batch (`step_times`).
         jobs: Worker processes for the suites and the random reaches.
         gauntlet: Also the committed suites' wall time and the gauntlet behaviour table.
         random_reaches: Also the random-reach benchmark.

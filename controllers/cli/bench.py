@@ -13,8 +13,9 @@ def add_parser(commands: Any) -> None:
     """Register ``rrc bench`` on the ``rrc`` sub-command parser."""
     bench = commands.add_parser("bench", help="controller and closed-loop speed, side by side")
     bench.add_argument("--repeats", type=int, default=15, help="timed batches per controller")
-    bench.add_argument("--configurations", type=int, default=200,
-                       help="reach configurations per batch")
+    bench.add_argument("--configurations", type=int, default=None,
+                       help="reach configurations per batch (default: every step of the "
+                            "timed reach, in the loop's order; fewer: evenly spaced)")
     bench.add_argument("--jobs", type=int, default=2, help="worker processes for the suites")
     bench.add_argument("--no-gauntlet", action="store_true",
                        help="skip the suite wall time and the behaviour table")
@@ -35,11 +36,11 @@ def add_parser(commands: Any) -> None:
 
 def run(args: Any) -> int:
     """Run ``rrc bench``; returns the exit code."""
-    from rrc.bench.bench import markdown, run_bench
+    from rrc.bench.bench import CONFIGURATIONS, markdown, run_bench
     from rrc.cli.progress import Progress
 
     for name in ("repeats", "configurations", "jobs"):
-        if getattr(args, name) < 1:
+        if getattr(args, name) is not None and getattr(args, name) < 1:
             raise InvalidInput(f"--{name}", f"must be >= 1 (got {getattr(args, name)})")
     if args.seed is not None:
         if not args.random_reaches:
@@ -65,8 +66,9 @@ def run(args: Any) -> int:
                                           f"or a URDF/MJCF, rrc gauntlet writes a suite")
     progress = Progress("rrc bench")
     try:
-        result = run_bench(args.repeats, args.configurations, args.jobs, not args.no_gauntlet,
-                           args.random_reaches, args.seed, progress, robot)
+        result = run_bench(args.repeats, args.configurations or CONFIGURATIONS, args.jobs,
+                           not args.no_gauntlet, args.random_reaches, args.seed, progress,
+                           robot)
     finally:
         progress.close()
     text = markdown(result)
