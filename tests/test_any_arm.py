@@ -387,3 +387,43 @@ def test_a_task_file_names_an_example_robot_data_urdf_as_the_gauntlet_writes_it(
                                         'ur10_robot.urdf"\ntcp = "tool0"'))
     robot = suite.load_robot()
     assert robot.name == "ur10_robot" and robot.tcp_frame == "tool0" and robot.nq == 6
+
+
+def test_gauntlet_starts_keep_the_dampers_safety_distance_between_arm_links(tmp_path):
+    """A kinova (example-robot-data, bare URDF) gauntlet, and every committed one.
+
+    The kinova's hold (joints 2-3 moved onto a singular set near home) once put
+    link_2 8.3 mm from link_4, inside the collision dampers' 1 cm safety distance:
+    the dampers pushed the pair apart and the "hold" drifted 2.3 mm. Every start
+    (a hold's start is its pose) now keeps ``ARM_CLEARANCE``, and the hold holds.
+    """
+    from rrc.control.collision import CollisionModel
+    from rrc.law.params import ControllerParams
+    from rrc.models import example_robot_data
+    from rrc.suite.gauntlet import ARM_CLEARANCE
+
+    params = ControllerParams()
+    assert ARM_CLEARANCE == params.collision_safety
+
+    def clearances(robot, suite):
+        dampers = CollisionModel(robot, params.collision_influence, params.collision_safety,
+                                 params.collision_speed)
+        return [dampers.arm_clearance(np.array(reach.start))[0] for reach in suite.reaches]
+
+    source = (example_robot_data.share_dir() / example_robot_data.PACKAGE / "robots"
+              / "kinova_description" / "robots" / "kinova.urdf")
+    path = tmp_path / "kinova.toml"
+    assert main(["gauntlet", "--robot", str(source), "--tcp", "j2s6s200_end_effector",
+                 "--seed", "0", "--out", str(path)]) == 0
+    kinova = load_suite(path)
+    assert min(clearances(kinova.load_robot(), kinova)) >= ARM_CLEARANCE
+    holds = [reach for reach in kinova.reaches if reach.expect == "hold"]
+    assert holds
+    text = path.read_text().split("\n[[reach]]")[0] + "".join(
+        "\n[[reach]]" + block for block in path.read_text().split("\n[[reach]]")[1:]
+        if any(f'name = "{hold.name}"' in block for hold in holds))
+    path.write_text(text)
+    assert main(["suite", str(path)]) == 0
+    for name in ROBOT_NAMES:
+        suite = load_suite(SUITES / f"gauntlet_{name}.toml")
+        assert min(clearances(load_robot(name), suite)) >= ARM_CLEARANCE

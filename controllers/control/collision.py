@@ -91,6 +91,8 @@ class CollisionModel:
         self._qpos_view = self.data.qpos
         self._no_rows = no_constraints(n)
         self.evaluated = 0  # pairs whose distance was computed, over the model's life
+        arm = np.array([model.body(b).name.startswith(PREFIX) for b in model.geom_bodyid])
+        self._arm_pairs = [pair for pair in self.pairs if arm[pair[1]]]
 
     def constraints(self, q: np.ndarray) -> Constraints:
         """The damper rows of the pairs within ``influence`` at ``q`` [rad]."""
@@ -111,6 +113,26 @@ class CollisionModel:
         if rows.shape[0] == 0:
             return self._no_rows
         return Constraints(rows, bounds)
+
+
+    def arm_clearance(self, q: np.ndarray) -> tuple[float, tuple[str, str] | None]:
+        """The smallest distance [m] between two arm links the dampers watch, at ``q`` [rad].
+
+        With the two bodies' names (None, and ``HORIZON``, when no pair is closer).
+        Below ``safety`` the dampers push the pair apart: a configuration the arm
+        should hold or reach (a suite's start, goal or hold) needs at least that.
+        """
+        model, data = self.model, self.data
+        data.qpos[self._qpos] = q
+        mujoco.mj_kinematics(model, data)
+        closest, names = HORIZON, None
+        for g1, g2 in self._arm_pairs:
+            distance = mujoco.mj_geomDistance(model, data, g1, g2, HORIZON, None)
+            if distance < closest:
+                closest = distance
+                names = (model.body(model.geom_bodyid[g1]).name.removeprefix(PREFIX),
+                         model.body(model.geom_bodyid[g2]).name.removeprefix(PREFIX))
+        return closest, names
 
 
 def candidate_pairs(model: mujoco.MjModel) -> list[tuple[int, int]]:

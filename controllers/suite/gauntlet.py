@@ -20,7 +20,9 @@
 Every reach is checked on the model before it is kept, never by running a controller:
 
 - its start and goal configurations are collision free in the arm's scene (table and
-  floor, `rrc.planners.prm.CollisionChecker`);
+  floor, `rrc.planners.prm.CollisionChecker`), and no two arm links the collision
+  dampers watch are closer than their safety distance (`ARM_CLEARANCE`: below it the
+  dampers push the pair apart, so a hold there drifts and a goal there is left);
 - the straight TCP line from the start to the target (what a resolved-rate law asks
   of the arm) is tracked by clipped damped least squares
   (`rrc.models.reachability.track_line`) to `DESCENT_TOLERANCE`, through collision-free
@@ -103,6 +105,9 @@ GOAL_LIMIT_MARGIN = ControllerParams().limit_margin
 DESCENT_TOLERANCE = (1e-5, 1e-4)
 #: Distance the arm keeps from table and floor in the checks [m].
 CLEARANCE = 0.01
+#: Distance two arm links keep in the checks [m]: the collision dampers' safety distance,
+#: below which they push the pair apart (a hold there would drift, a goal be left).
+ARM_CLEARANCE = ControllerParams().collision_safety
 #: A goal must lie at least this many reaches from its start's TCP.
 MIN_TRAVEL = 0.1
 #: Seeded configurations about home tried for the file's start when home will not do.
@@ -195,6 +200,7 @@ def generate_gauntlet(robot: Robot, mask: str | None = None, count: int = DEFAUL
     Raises:
         InvalidInput: A mask the arm cannot take, or count/starts out of range.
     """
+    from rrc.control.collision import CollisionModel
     from rrc.models.singularities import find_singularities
     from rrc.planners.prm import CollisionChecker
 
@@ -208,8 +214,11 @@ def generate_gauntlet(robot: Robot, mask: str | None = None, count: int = DEFAUL
     if not 1 <= starts <= MAX_STARTS:
         raise InvalidInput("--starts", f"must be 1 to {MAX_STARTS} (got {starts})")
     found = find_singularities(robot, mask, starts=starts, seed=seed, margin=LIMIT_MARGIN)
+    defaults = ControllerParams()
     builder = _Builder(robot, mask, seed, Kinematics(robot),
-                       CollisionChecker(robot, clearance=CLEARANCE))
+                       CollisionChecker(robot, clearance=CLEARANCE),
+                       CollisionModel(robot, defaults.collision_influence,
+                                      defaults.collision_safety, defaults.collision_speed))
     singular = [s for s in found if builder.free(s.q)]
     reaches, skipped = builder.build(count, singular)
     if not reaches:
@@ -239,10 +248,11 @@ class _Builder:
     """Draws and checks the candidates of one gauntlet."""
 
     def __init__(self, robot: Robot, mask: str, seed: int, kinematics: Kinematics,
-                 checker: object):
+                 checker: object, dampers: object):
         from rrc.models.dimensions import dimensions, table_top
 
         self.robot, self.mask, self.kinematics, self.checker = robot, mask, kinematics, checker
+        self.dampers = dampers
         self.rng = np.random.default_rng(seed)
         self.size = dimensions(robot)
         self.table_top = -math.inf if robot.planar else table_top(robot)
@@ -274,10 +284,11 @@ class _Builder:
     # --- checks -----------------------------------------------------------------
 
     def free(self, q: np.ndarray) -> bool:
-        """Inside the limits and collision free (table, floor, itself)."""
+        """Inside the limits, collision free (table, floor, itself), links `ARM_CLEARANCE` apart."""
         robot = self.robot
         inside = bool(np.all((robot.lower <= q) & (q <= robot.upper)))
-        return inside and not self.checker.in_collision(q)
+        return (inside and not self.checker.in_collision(q)
+                and self.dampers.arm_clearance(q)[0] >= ARM_CLEARANCE)
 
     def goal(self, q: np.ndarray) -> tuple[tuple[float, ...], tuple[float, ...] | None,
                                            np.ndarray, np.ndarray | None]:
