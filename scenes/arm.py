@@ -7,8 +7,8 @@ site, and one integrated-velocity servo per arm joint.
 The servo (MuJoCo ``intvelocity``): the control is a joint velocity [rad/s],
 the activation integrates it into a position reference [rad] clamped to the
 joint range, and the force is ``kp (reference - q) - kv qdot`` [N m]. Gains are
-set per joint from the joint-space inertia at home so every joint has the same
-critically damped bandwidth `SERVO_BANDWIDTH`.
+set per joint from the joint-space inertia where that joint is heaviest: critically
+damped there at the bandwidth `SERVO_BANDWIDTH`, overdamped elsewhere (`servo_gains`).
 """
 
 from __future__ import annotations
@@ -20,8 +20,9 @@ from rrc.models.build import tcp_placement
 from rrc.models.robot import Robot
 
 ARMATURE = 0.1  # rotor inertia added to every arm joint [kg m^2]
-SERVO_BANDWIDTH = 100.0  # natural frequency of every joint servo [rad/s]
-SERVO_DAMPING_RATIO = 1.0  # critical damping [-]
+SERVO_BANDWIDTH = 100.0  # natural frequency of every joint servo where it is heaviest [rad/s]
+SERVO_DAMPING_RATIO = 1.0  # critical damping [-], where a joint's inertia is largest
+INERTIA_SAMPLES = 256  # seeded configurations searched for each joint's largest inertia
 TCP_SITE = "tcp"
 
 
@@ -57,7 +58,7 @@ def arm_spec(robot: Robot) -> mujoco.MjSpec:
         if frozenset((link1, link2)) not in excluded:
             spec.add_exclude(bodyname1=link1, bodyname2=link2)
             excluded.add(frozenset((link1, link2)))
-    kp, kv = servo_gains(spec, robot.home)
+    kp, kv = servo_gains(spec, robot.home, robot.lower, robot.upper)
     for i, name in enumerate(robot.joint_names):
         actuator = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         actuator.set_to_intvelocity(kp=kp[i], kv=kv[i])
@@ -111,24 +112,44 @@ def touching_at(spec: mujoco.MjSpec, robot: Robot) -> list[tuple[str, str]]:
     return pairs
 
 
-def servo_gains(spec: mujoco.MjSpec, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def servo_gains(spec: mujoco.MjSpec, q: np.ndarray, lower: np.ndarray, upper: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
     """Per-joint stiffness kp [N m/rad] and damping kv [N m s/rad] for the servos.
 
-    ``kp = M_ii w^2`` and ``kv = 2 zeta M_ii w`` with ``M_ii`` the diagonal of the
-    joint-space inertia (armature included) at `q` [rad], ``w`` = `SERVO_BANDWIDTH`
-    and ``zeta`` = `SERVO_DAMPING_RATIO`.
+    ``kp = M_max w^2`` and ``kv = 2 zeta M_max w``, with ``M_max`` the largest
+    diagonal entry of the joint-space inertia (armature included) over `q` [rad]
+    and `INERTIA_SAMPLES` seeded configurations within [lower, upper] [rad],
+    ``w`` = `SERVO_BANDWIDTH` and ``zeta`` = `SERVO_DAMPING_RATIO`. Where the joint
+    is heaviest the servo is critically damped at ``w``; wherever its inertia is
+    ``M < M_max`` it is overdamped (damping ratio ``sqrt(M_max / M)``), its slow
+    pole no slower than ``w / 2``: it does not ring, and its measured speed follows the
+    command without overshoot (up to the coupling between joints).
+    (Tuned at home alone, a joint whose inertia grows k-fold as the arm stretches
+    rings with damping ratio ``1 / sqrt(k)``: 0.25 for a kinova's base, 15 times
+    heavier stretched than at home, whose measured speed overshot its cap by 6 %.)
+    MuJoCo's implicit integration of the damping keeps this stable for any ``M``:
+    ``kp dt^2 / (M + kv dt) <= w dt / 2``.
 
     Args:
         spec: The robot spec (armature set, no actuators yet); compiled on a copy.
-        q: The configuration the inertia is taken at [rad].
+        q: A configuration always included in the search (home) [rad].
+        lower: Lower joint limits [rad].
+        upper: Upper joint limits [rad].
     """
     model = spec.copy().compile()
     data = mujoco.MjData(model)
-    data.qpos[:] = q
-    mujoco.mj_forward(model, data)
     inertia = np.zeros((model.nv, model.nv))
-    mujoco.mj_fullM(model, data, inertia)
-    diagonal = np.diag(inertia)
-    kp = diagonal * SERVO_BANDWIDTH**2
-    kv = 2.0 * SERVO_DAMPING_RATIO * diagonal * SERVO_BANDWIDTH
+
+    def diagonal(at: np.ndarray) -> np.ndarray:
+        data.qpos[:] = at
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        mujoco.mj_crb(model, data)
+        mujoco.mj_fullM(model, data, inertia)
+        return np.diag(inertia).copy()
+
+    samples = np.random.default_rng(0).uniform(lower, upper, (INERTIA_SAMPLES, len(q)))
+    heaviest = np.max([diagonal(q), *(diagonal(sample) for sample in samples)], axis=0)
+    kp = heaviest * SERVO_BANDWIDTH**2
+    kv = 2.0 * SERVO_DAMPING_RATIO * SERVO_BANDWIDTH * heaviest
     return kp, kv

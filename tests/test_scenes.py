@@ -7,8 +7,9 @@ import pytest
 from rrc.common.errors import InvalidInput
 from rrc.models import ROBOT_NAMES, Robot, load_robot
 from rrc.scenes import build_scene, compile_scene
-from rrc.scenes.arm import ARMATURE, SERVO_BANDWIDTH
+from rrc.scenes.arm import ARMATURE, SERVO_BANDWIDTH, SERVO_DAMPING_RATIO
 from rrc.scenes.scene import PREFIX, TIMESTEP
+from rrc.scenes.simulation import Simulation
 
 
 @pytest.fixture(scope="module", params=ROBOT_NAMES)
@@ -69,16 +70,33 @@ def test_robot_bodies_gravity_compensated_and_joints_with_armature(model):
     np.testing.assert_array_equal(model.dof_armature, ARMATURE)
 
 
-def test_servos_are_critically_damped_integrated_velocity_actuators(robot, model):
-    data = mujoco.MjData(model)
-    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+def _arm_inertia(model: mujoco.MjModel, data: mujoco.MjData, robot: Robot, q: np.ndarray
+                 ) -> np.ndarray:
+    """The diagonal of the joint-space inertia at ``q``, in the robot's joint order."""
+    joints = [model.joint(PREFIX + name).id for name in robot.joint_names]
+    data.qpos[model.jnt_qposadr[joints]] = q
     mujoco.mj_forward(model, data)
     inertia = np.zeros((model.nv, model.nv))
     mujoco.mj_fullM(model, data, inertia)
+    return np.diag(inertia)[model.jnt_dofadr[joints]]
+
+
+def test_servos_are_integrated_velocity_actuators_never_underdamped(robot, model):
+    """kv / kp = 2 zeta / w; damping ratio >= 1 at home and at fresh seeded configurations.
+
+    (The gains come from the largest inertia over 256 other seeded configurations: a
+    fresh one may be a little heavier, hence 0.97.)
+    """
+    data = mujoco.MjData(model)
     kp = model.actuator_gainprm[:, 0]
     kv = -model.actuator_biasprm[:, 2]
-    np.testing.assert_allclose(kp, np.diag(inertia) * SERVO_BANDWIDTH**2, rtol=1e-9)
-    np.testing.assert_allclose(kv, 2.0 * np.sqrt(kp * np.diag(inertia)), rtol=1e-9)
+    np.testing.assert_allclose(kv / kp, 2.0 * SERVO_DAMPING_RATIO / SERVO_BANDWIDTH, rtol=1e-9)
+    at_home = _arm_inertia(model, data, robot, robot.home)
+    assert np.all(kp >= at_home * SERVO_BANDWIDTH**2 * (1.0 - 1e-9))  # home is in the search
+    rng = np.random.default_rng(12345)
+    for _ in range(64):
+        inertia = _arm_inertia(model, data, robot, rng.uniform(robot.lower, robot.upper))
+        assert np.all(kv / (2.0 * np.sqrt(kp * inertia)) >= 0.97)
     np.testing.assert_array_equal(model.actuator_biasprm[:, 1], -kp)
     assert np.all(model.actuator_dyntype == mujoco.mjtDyn.mjDYN_INTEGRATOR)
     assert np.all(model.actuator_actlimited)
@@ -86,6 +104,28 @@ def test_servos_are_critically_damped_integrated_velocity_actuators(robot, model
         model.actuator_actrange, np.column_stack([robot.lower, robot.upper])
     )
     np.testing.assert_array_equal(model.actuator_actrange, model.jnt_range)
+
+
+def test_the_base_joint_does_not_overshoot_a_speed_step_where_it_is_heaviest():
+    """Panda's joint 1 stretched out is ~6 x heavier than at home; tuned at home alone
+    (damping ratio ~0.4 there) its measured speed overshot a 0.5 rad/s step by 24 %."""
+    robot = load_robot("panda")
+    simulation = Simulation(robot)
+    model, scratch = simulation.model, mujoco.MjData(simulation.model)
+    rng = np.random.default_rng(7)
+    candidates = rng.uniform(robot.lower, robot.upper, (200, robot.nq))
+    q = max(candidates, key=lambda c: _arm_inertia(model, scratch, robot, c)[0])
+    assert _arm_inertia(model, scratch, robot, q)[0] > \
+        4.0 * _arm_inertia(model, scratch, robot, robot.home)[0]
+    simulation.reset(q)
+    command = np.zeros(robot.nq)
+    command[0] = 0.5
+    simulation.set_velocity_command(command)
+    peak = 0.0
+    for _ in range(round(0.3 / simulation.control_dt)):
+        simulation.step()
+        peak = max(peak, simulation.qvel[0])
+    assert 0.49 < peak <= 0.5 * 1.01  # the coupling to the other joints: 0.7 %
 
 
 def test_table_where_it_fits(robot, model):
