@@ -71,6 +71,34 @@ def test_unreachable_target_converges_to_closest_point_without_oscillating():
     assert summarize(run)["peak_commanded_speed_ratio"] <= 1.0
 
 
+def test_at_its_closest_point_with_a_joint_on_its_limit_the_arm_comes_to_rest():
+    """z1's committed outside-1: the closest point has joint 3 on its lower limit. When
+    the brake let a joint step onto its limit, the lagging servo pressed into MuJoCo's
+    soft limit and sprang back, and the commands cycled at 1.5 % of the caps (3 Hz) to
+    the timeout. Now: in the last 0.5 s every joint below 1 % of its cap, none reversing
+    while it moves (above 0.1 % of its cap). (It ends at the timeout all the same: the
+    law's descent measure, which does not see the singularity guard, still finds
+    1.1 mm/s for the free joints, just over the stall rule's 1 mm/s.)"""
+    from pathlib import Path
+
+    from rrc.suite.runner import _target
+    from rrc.suite.task_file import load_suite
+
+    suite = load_suite(Path(__file__).resolve().parents[1] / "scenes" / "suites"
+                       / "gauntlet_z1.toml")
+    robot = suite.load_robot()
+    (reach,) = [r for r in suite.reaches if r.name == "outside-1"]
+    start = np.array(reach.start)
+    controller = make_controller("guarded", robot, reach.mask)
+    run = run_reach(controller, _target(robot, reach, start), start, reach.settings)
+    tail = run.trace.qdot[-round(0.5 / run.dt):] / controller.limits.velocity
+    assert run.end_reason in ("stalled", "timeout")
+    assert np.abs(tail).max() < 0.01
+    moving = np.abs(tail) > 1e-3
+    assert not ((np.sign(tail[1:]) * np.sign(tail[:-1]) < 0) & moving[1:] & moving[:-1]).any()
+    assert np.min(run.trace.q[-1] - robot.lower) < 1e-3  # joint 3 on its limit indeed
+
+
 def test_pinv_through_singularity_spikes_guarded_does_not():
     robot = load_robot("planar2")
     target = Target([1.0, 1.0, 0.0])

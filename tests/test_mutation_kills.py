@@ -30,7 +30,7 @@ from hypothesis import strategies as st
 from rrc.common.errors import InvalidInput, NonFiniteInput
 from rrc.law import guards
 from rrc.law.guards import GUARD_NAMES
-from rrc.law.joint_box import accelerate, braking_speed, joint_box
+from rrc.law.joint_box import accelerate, braking_speed, joint_box, limit_speed
 from rrc.law.names import POLICY_NAMES
 from rrc.law.null_space import limit_avoidance_velocity, posture_velocity
 from rrc.law.params import ControllerParams
@@ -71,7 +71,8 @@ def test_the_brake_at_the_limit_stops_and_a_millimetre_before_it_allows_nearly_s
     assert np.sqrt(2 * a * d) - a * dt <= braking_speed(d, a, dt) <= np.sqrt(2 * a * d)
     low, high, _, _ = joint_box(np.array([UPPER, LOWER + d]), np.zeros(2), np.full(2, LOWER),
                                 np.full(2, UPPER), np.full(2, 2.0), np.full(2, a), dt)
-    assert high[0] == 0.0 and low[1] == -min(braking_speed(d, a, dt), a * dt)
+    assert high[0] == 0.0
+    assert low[1] == pytest.approx(-min(limit_speed(d, a, dt), a * dt), rel=1e-12)
 
 
 @PROPERTY

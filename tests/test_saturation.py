@@ -9,7 +9,15 @@ from hypothesis import strategies as st
 
 from rrc.law.guards import GUARD_NAMES
 from rrc.law.inverse_policies import POLICY_CODES, inverse_gains
-from rrc.law.joint_box import ACCELERATION, POSITION, VELOCITY, braking_speed, joint_box
+from rrc.law.joint_box import (
+    ACCELERATION,
+    LIMIT_APPROACH_TIME,
+    POSITION,
+    VELOCITY,
+    braking_speed,
+    joint_box,
+    limit_speed,
+)
 from rrc.law.names import POLICY_NAMES
 from rrc.law.params import ControllerParams
 from rrc.law.resolved_rate import Limits, resolved_rate_step
@@ -499,6 +507,39 @@ def test_the_re_solve_inverts_the_remaining_joints_with_the_policys_damping():
     expected[others] = rest.T @ np.linalg.solve(rest @ rest.T + damping**2 * np.eye(2),
                                                 twist - jacobian[:, j] * fixed)
     np.testing.assert_allclose(qdot, expected, atol=1e-12)
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(distance=st.one_of(st.floats(-1.0, 10.0), st.sampled_from([0.0, 1e-9, 1e-4, 0.0125])),
+       a=st.floats(0.1, 1000.0), dt=st.sampled_from([0.001, 0.002, 0.01]))
+def test_the_limit_speed_is_the_brake_or_slower_and_linear_near_the_limit(distance, a, dt):
+    tau = LIMIT_APPROACH_TIME
+    speed = limit_speed(distance, a, dt)
+    assert 0.0 <= speed <= braking_speed(distance, a, dt) * (1 + 1e-12)
+    assert speed <= max(distance, 0.0) / tau * (1 + 1e-12)
+    if distance <= a * tau * tau:
+        assert speed == pytest.approx(max(distance, 0.0) / tau, rel=1e-12)
+    else:  # never slower than the brake toward a point a tau^2 / 2 before the limit
+        assert speed >= np.sqrt(2 * a * (distance - 0.5 * a * tau * tau)) - a * dt - 1e-12
+
+
+@pytest.mark.parametrize("a", [0.5, 10.0, 50.0, 1000.0])
+@pytest.mark.parametrize("room", [0.003, 0.5])
+def test_at_the_limit_speed_every_step_a_joint_closes_in_exponentially_within_a_max(a, room):
+    """Following the bound from it, a joint never asks for more than a_max dt, never
+    passes its limit, and closes in on it as exp(-t / LIMIT_APPROACH_TIME) at the end."""
+    dt, q, upper = 0.002, 0.0, room
+    speed = limit_speed(upper - q, a, dt)
+    for _ in range(round(3.0 / dt)):
+        bound = limit_speed(upper - q, a, dt)
+        assert bound >= speed - a * dt * (1 + 1e-9)
+        speed = bound
+        q += speed * dt
+        assert q <= upper
+    left = upper - q
+    assert 0.0 < left < 1e-6
+    # the last steps: the gap shrinks by (1 - dt / tau) a step
+    assert limit_speed(left, a, dt) == pytest.approx(left / LIMIT_APPROACH_TIME, rel=1e-12)
 
 
 @pytest.mark.parametrize("distance", [1e-7, 3e-5, 0.01, 0.3, 2.0])

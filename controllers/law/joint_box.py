@@ -5,7 +5,8 @@ Three bounds meet in it, per joint and per step:
 - velocity cap: ``|q_dot_i| <= cap_i``;
 - position limit: toward a limit ``d`` away, the speed the acceleration cap can
   still stop before it, ``braking_speed(d)`` (about ``sqrt(2 a_max d)``, exact for
-  the discrete loop: see there);
+  the discrete loop: see there), and near the limit at most ``d / LIMIT_APPROACH_TIME``
+  (``limit_speed``: an exponential final approach);
 - acceleration cap: ``|q_dot_i - q_dot_prev_i| <= a_max_i dt``, with the previous
   command taken within the caps (the window around it).
 
@@ -43,6 +44,9 @@ from rrc.law.kernel_cache import kernel
 
 #: Codes of the bound that set a side of the box (``joint_box``'s kinds).
 VELOCITY, POSITION, ACCELERATION = 0, 1, 2
+#: Time constant [s] of a joint's final approach to a limit (``limit_speed``): a few
+#: times the plant's servo lag (about 10-20 ms in ``rrc.scenes.arm``).
+LIMIT_APPROACH_TIME = 0.05
 
 
 @kernel
@@ -64,6 +68,26 @@ def braking_speed(distance: float, acceleration: float, dt: float) -> float:
     u = acceleration * dt
     steps = math.floor(0.5 * (math.sqrt(1.0 + 8.0 * distance / (dt * u)) - 1.0))
     return distance / (dt * (steps + 1.0)) + 0.5 * u * steps
+
+
+@kernel
+def limit_speed(distance: float, acceleration: float, dt: float) -> float:
+    """Largest speed [rad/s] allowed toward a limit ``distance`` [rad] away.
+
+    Within ``a_max T^2`` of the limit (``T`` = `LIMIT_APPROACH_TIME`) at most
+    ``distance / T``: the joint closes in on its limit exponentially, never in one
+    step, which a servo that lags its command cannot follow (it pressed into MuJoCo's
+    soft joint limit and sprang back, and the law, seeing room again, commanded the
+    last step again: a z1 held at its closest point by a joint on its limit cycled at
+    1.5 % of its cap, 3 Hz). Farther, ``braking_speed`` toward a point ``a_max T^2 / 2``
+    before the limit, about ``sqrt(2 a_max d - (a_max T)^2)``: it meets the line at
+    ``a_max T`` with the same slope, so following the bound never asks for more than
+    ``a_max dt`` (within the discrete loop's rounding).
+    """
+    tau = LIMIT_APPROACH_TIME
+    if distance <= acceleration * tau * tau:
+        return max(distance, 0.0) / tau
+    return braking_speed(distance - 0.5 * acceleration * tau * tau, acceleration, dt)
 
 
 @kernel
@@ -97,8 +121,8 @@ def limit_box(q: np.ndarray, qdot_prev: np.ndarray, lower: np.ndarray, upper: np
         cap, a = velocity[i], acceleration[i]
         prev = min(max(qdot_prev[i], -cap), cap)
         hi, lo = cap, -cap
-        up = braking_speed(upper[i] - q[i], a, dt)
-        down = braking_speed(q[i] - lower[i], a, dt)
+        up = limit_speed(upper[i] - q[i], a, dt)
+        down = limit_speed(q[i] - lower[i], a, dt)
         if up < hi:
             hi, high_kind[i] = max(up, prev - a * dt), POSITION
         if -down > lo:
