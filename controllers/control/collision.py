@@ -71,7 +71,11 @@ class CollisionModel:
         model = compile_scene(robot, table=table, obstacles=obstacles)
         self.model, self.data = model, mujoco.MjData(model)
         joints = [model.joint(PREFIX + name).id for name in robot.joint_names]
-        self._qpos = model.jnt_qposadr[joints]
+        qpos = model.jnt_qposadr[joints]
+        # A slice when the arm's positions are consecutive (every shipped scene): assigning
+        # through it costs a tenth of an index array's ~1 us, paid on every measuring step.
+        consecutive = np.array_equal(qpos, np.arange(qpos[0], qpos[0] + len(qpos)))
+        self._qpos = slice(int(qpos[0]), int(qpos[0]) + len(qpos)) if consecutive else qpos
         self._dofs = model.jnt_dofadr[joints]
         self.pairs = candidate_pairs(model)
         self.reach = joint_reach(model, joints)

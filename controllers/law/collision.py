@@ -72,6 +72,7 @@ def damper_rows(q, due, distances, fromto, state, masks, constants, joints, xaxi
     influence, safety, speed = constants[n], constants[n + 1], constants[n + 2]
     rows = np.empty((due.shape[0], n))
     bounds = np.empty(due.shape[0])
+    normal, lever = np.empty(3), np.empty(3)  # (filled per pair and joint: no allocation there)
     count = 0
     for i in range(due.shape[0]):
         k, distance = due[i], distances[i]
@@ -80,8 +81,9 @@ def damper_rows(q, due, distances, fromto, state, masks, constants, joints, xaxi
         state[last, n] = min(state[last, n], distance - influence)
         if distance >= influence:
             continue
-        normal = fromto[i, :3] - fromto[i, 3:]
-        length = np.sqrt(np.sum(normal * normal))
+        for c in range(3):
+            normal[c] = fromto[i, c] - fromto[i, 3 + c]
+        length = np.sqrt(normal[0] * normal[0] + normal[1] * normal[1] + normal[2] * normal[2])
         if length < 1e-9:
             continue
         normal *= (1.0 if distance >= 0.0 else -1.0) / length
@@ -91,7 +93,8 @@ def damper_rows(q, due, distances, fromto, state, masks, constants, joints, xaxi
             rate = 0.0
             for side in range(2):
                 if masks[k, 1 + side, j]:
-                    lever = fromto[i, 3 * side:3 * side + 3] - anchor
+                    for c in range(3):
+                        lever[c] = fromto[i, 3 * side + c] - anchor[c]
                     # normal . (axis x lever), the second point's motion counted negative
                     moved = (normal[0] * (axis[1] * lever[2] - axis[2] * lever[1])
                              + normal[1] * (axis[2] * lever[0] - axis[0] * lever[2])

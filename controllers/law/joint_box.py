@@ -188,9 +188,10 @@ def accelerate(target: np.ndarray, qdot_prev: np.ndarray, low: np.ndarray, high:
         The command, in ``joint_box``, and the fraction of the step taken, in [0, 1].
     """
     n = target.shape[0]
-    prev = np.minimum(np.maximum(qdot_prev, -velocity), velocity)
+    prev = np.empty(n)
     worst = 0.0
     for i in range(n):
+        prev[i] = np.minimum(np.maximum(qdot_prev[i], -velocity[i]), velocity[i])
         worst = max(worst, abs(target[i] - prev[i]) / (acceleration[i] * dt))
     fraction = 1.0 if worst <= 1.0 else 1.0 / worst
     out = np.empty(n)

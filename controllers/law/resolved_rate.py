@@ -121,7 +121,7 @@ from rrc.law.solution import (
     row_layout,
     unpack,
 )
-from rrc.law.svd import CONDITION_FLOOR, decompose, rank
+from rrc.law.svd import CONDITION_FLOOR, _dot, decompose, rank
 from rrc.law.task import Target, twist_speed_scale
 from rrc.law.task import rotation_error as rotation_error_of
 
@@ -300,8 +300,7 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
     ``MAX_JOINT_POSITION`` (nothing else is computed then).
     """
     info = np.zeros(INFO_SIZE)
-    if not (np.isfinite(q).all() and np.isfinite(qdot_prev).all()
-            and np.abs(q).max() <= MAX_JOINT_POSITION):
+    if not _sound_input(q, qdot_prev):
         info[I_NEEDS_RATE] = -1.0
         return np.concatenate((q, q, q, info))
     jacobian = jacobian_full[:task_rows]
@@ -323,8 +322,8 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
     twist = np.zeros(m)
     for i in range(m):
         twist[i] = p[P_GAIN] * (position_error[i] if i < 3 else rotation_error[i - 3])
-    info[I_POSITION_ERROR] = np.sqrt(np.sum(position_error ** 2))
-    info[I_ORIENTATION_ERROR] = np.sqrt(np.sum(rotation_error ** 2))
+    info[I_POSITION_ERROR] = _norm(position_error)
+    info[I_ORIENTATION_ERROR] = _norm(rotation_error)
     info[I_SINGULARITY] = info[I_POSITION] = info[I_VELOCITY] = 1.0
     info[I_ACCELERATION] = info[I_COLLISION] = info[I_TASK_SCALE] = info[I_NULL_SCALE] = 1.0
     info[I_CRITICAL] = NO_CONSTRAINT
@@ -455,7 +454,7 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
         if (_mul(rows, qdot) < bounds - FEASIBILITY_TOLERANCE).any():
             qdot = brake_for_rows(qdot, rows, bounds, box_low, box_high)
     target_qdot, task_scale, free, _, critical, first, qdot_null, info[I_NULL_SCALE] = solved
-    info[I_LEAK] = np.sqrt(np.sum(_mul(jacobian, qdot_null) ** 2))
+    info[I_LEAK] = _norm(_mul(jacobian, qdot_null))
     info[I_COLLISION] = _damper_scale(rows, bounds, first, qdot)
 
     # What the limits did: each bound kind's scale, the task scale and what limited it.
@@ -474,9 +473,37 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
             saturated += 2.0 ** j
     info[I_SATURATED] = saturated
     # The command lies in the joint box up to rounding; the clip removes that rounding.
-    clipped = np.minimum(np.maximum(qdot, box_low), box_high)
-    info[I_CLIPPED] = (np.abs(clipped - qdot) / velocity).max()
+    clipped, info[I_CLIPPED] = _clip(qdot, box_low, box_high, velocity)
     return _pack(clipped, qdot_demanded, qdot_null, info, twist, sigma, position, U, Vt)
+
+
+@kernel
+def _sound_input(q, qdot_prev):
+    """True when ``q`` and ``qdot_prev`` are finite and ``|q| <= MAX_JOINT_POSITION``."""
+    for j in range(q.shape[0]):
+        if not (np.isfinite(q[j]) and np.isfinite(qdot_prev[j])):
+            return False
+    for j in range(q.shape[0]):
+        if abs(q[j]) > MAX_JOINT_POSITION:
+            return False
+    return True
+
+
+@kernel
+def _norm(x):
+    """Euclidean norm of a 1-d array."""
+    return np.sqrt(_dot(x, x))
+
+
+@kernel
+def _clip(qdot, low, high, velocity):
+    """``qdot`` clipped to ``[low, high]`` and the largest change over the caps."""
+    clipped = np.empty(qdot.shape[0])
+    largest = 0.0
+    for j in range(qdot.shape[0]):
+        clipped[j] = np.minimum(np.maximum(qdot[j], low[j]), high[j])
+        largest = max(largest, abs(clipped[j] - qdot[j]) / velocity[j])
+    return clipped, largest
 
 
 @kernel
@@ -500,7 +527,7 @@ def _damper_scale(rows, bounds, first, qdot):
 @kernel
 def _descent(jacobian, twist, low, high, velocity):
     """``(free, blocked, blocker)``: first-order error-reduction rates, see ``Solution``."""
-    norm = np.sqrt(np.sum(twist ** 2))
+    norm = _norm(twist)
     free, blocked, blocker, largest = 0.0, 0.0, -1.0, 0.0
     if norm == 0.0:
         return free, blocked, blocker
@@ -519,15 +546,39 @@ def _descent(jacobian, twist, low, high, velocity):
 
 @kernel
 def _pack(qdot, qdot_demanded, qdot_null, info, twist, sigma, position, U, Vt):
-    """The packed row; ``info[I_BINDING]`` set from the guard scales."""
+    """The packed row; ``info[I_BINDING]`` set from the guard scales.
+
+    Written piece by piece into one new row (``np.concatenate`` of the nine pieces
+    cost more than the rest of a fast step's bookkeeping).
+    """
     binding, smallest = NO_BINDING, 1.0
     for i, scale in enumerate((info[I_SINGULARITY], info[I_POSITION], info[I_VELOCITY],
                                info[I_ACCELERATION], info[I_COLLISION])):
         if scale < smallest:
             binding, smallest = i, scale
     info[I_BINDING] = binding
-    return np.concatenate((qdot, qdot_demanded, qdot_null, info, twist, sigma, position,
-                           U.ravel(), Vt.ravel()))
+    row = np.empty(3 * qdot.shape[0] + info.shape[0] + twist.shape[0] + sigma.shape[0] + 3
+                   + U.size + Vt.size)
+    at = _put(row, 0, qdot)
+    at = _put(row, at, qdot_demanded)
+    at = _put(row, at, qdot_null)
+    at = _put(row, at, info)
+    at = _put(row, at, twist)
+    at = _put(row, at, sigma)
+    at = _put(row, at, position)
+    for i in range(U.shape[0]):
+        at = _put(row, at, U[i])
+    for i in range(Vt.shape[0]):
+        at = _put(row, at, Vt[i])
+    return row
+
+
+@kernel
+def _put(row, at, values):
+    """Write ``values`` (1-d) into ``row`` from ``at``; return the index after them."""
+    for i in range(values.shape[0]):
+        row[at + i] = values[i]
+    return at + values.shape[0]
 
 
 @kernel
