@@ -136,15 +136,16 @@ def solve_in_box(jacobian, twist, low, high, low_kind, high_kind, rows, bounds, 
         qdot = p + t
         if iteration == 0:
             first[:] = qdot
-            full = _progress(jacobian, twist, qdot)
         if _feasible(qdot, low, high, free, rows, bounds, active):
-            progress = _progress(jacobian, twist, qdot)
             if not least_squares:
                 return qdot, 1.0, free, active, NO_CONSTRAINT, first, null, null_scale
+            progress = _progress(jacobian, twist, qdot)
             if progress >= best_progress:
                 return (qdot, _ratio(progress, full), free, active, NO_CONSTRAINT, first, null,
                         null_scale)
             break
+        if iteration == 0:  # (only needed from here on: iteration 0 in the box returned above)
+            full = _progress(jacobian, twist, first)
         scale, critical, side = _task_scale(p, t, low, high, free, rows, bounds, active)
         if scale >= 0.0:
             candidate = p + scale * t
