@@ -566,10 +566,8 @@ def _pack(qdot, qdot_demanded, qdot_null, info, twist, sigma, position, U, Vt):
     at = _put(row, at, twist)
     at = _put(row, at, sigma)
     at = _put(row, at, position)
-    for i in range(U.shape[0]):
-        at = _put(row, at, U[i])
-    for i in range(Vt.shape[0]):
-        at = _put(row, at, Vt[i])
+    at = _put_rows(row, at, U)
+    _put_rows(row, at, Vt)
     return row
 
 
@@ -579,6 +577,16 @@ def _put(row, at, values):
     for i in range(values.shape[0]):
         row[at + i] = values[i]
     return at + values.shape[0]
+
+
+@kernel
+def _put_rows(row, at, matrix):
+    """Write ``matrix`` (2-d) row by row into ``row`` from ``at``; return the index after it."""
+    for i in range(matrix.shape[0]):
+        for j in range(matrix.shape[1]):
+            row[at] = matrix[i, j]
+            at += 1
+    return at
 
 
 @kernel
