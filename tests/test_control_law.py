@@ -13,7 +13,8 @@ from rrc.law import guards
 from rrc.law.inverse_policies import POLICY_CODES, damped_gains, inverse_gains
 from rrc.law.names import POLICY_NAMES
 from rrc.law.params import MAX_JOINT_POSITION, PARAM_RANGE, ControllerParams
-from rrc.law.resolved_rate import Limits, resolved_rate_step
+from rrc.law.resolved_rate import Limits, resolved_rate_row, resolved_rate_step
+from rrc.law.solution import pack, row_layout
 from rrc.law.task import Target
 from tests.planar_kinematics import PlanarKinematics
 
@@ -181,6 +182,20 @@ def test_guard_scale_is_one_far_from_singularities():
                                   ControllerParams())
     assert solution.scales == (1.0, 1.0, 1.0, 1.0, 1.0)
     assert solution.binding == "none"
+
+
+@pytest.mark.parametrize("guarded", [True, False])
+def test_the_packed_row_has_exactly_its_layout(guarded):
+    # The loop stores each step's row in a (steps, layout.size) buffer: a row one entry
+    # longer or shorter would not fit, and every entry is a field of the Solution.
+    params = ControllerParams(guarded=guarded)
+    q, prev = np.array([0.3, 1.2, -0.4]), np.array([0.1, -0.2, 0.05])
+    row = resolved_rate_row(THREE, q, Target([1.2, 0.9, 0.0]), prev, "planar_xy",
+                            limits(3), params)
+    assert row.shape == (row_layout(3, 2).size,)
+    solution = resolved_rate_step(THREE, q, Target([1.2, 0.9, 0.0]), prev, "planar_xy",
+                                  limits(3), params)
+    assert np.array_equal(pack(solution), row)
 
 
 def test_velocity_cap_keeps_direction():
