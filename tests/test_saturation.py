@@ -523,6 +523,15 @@ def test_the_limit_speed_is_the_brake_or_slower_and_linear_near_the_limit(distan
         assert speed >= np.sqrt(2 * a * (distance - 0.5 * a * tau * tau)) - a * dt - 1e-12
 
 
+@pytest.mark.parametrize("a", [0.5, 10.0, 50.0])
+def test_the_limit_speed_at_the_end_of_its_line_is_still_the_line(a):
+    """At exactly a_max T^2 from the limit the bound is the line's a_max T (the brake
+    toward a_max T^2 / 2 before the limit would give its discrete value, ~2 % less)."""
+    tau = LIMIT_APPROACH_TIME
+    assert limit_speed(a * tau * tau, a, 0.002) == pytest.approx(a * tau, rel=1e-12)
+    assert braking_speed(0.5 * a * tau * tau, a, 0.002) < 0.99 * a * tau
+
+
 @pytest.mark.parametrize("a", [0.5, 10.0, 50.0, 1000.0])
 @pytest.mark.parametrize("room", [0.003, 0.5])
 def test_at_the_limit_speed_every_step_a_joint_closes_in_exponentially_within_a_max(a, room):
