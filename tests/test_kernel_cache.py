@@ -31,6 +31,8 @@ def test_kernel_modules_cover_every_kernel_and_what_it_imports():
     for name in kernel_cache.KERNEL_MODULES:
         imported = _law_imports(LAW / f"{name}.py") - {"kernel_cache"}
         assert imported <= set(kernel_cache.KERNEL_MODULES), (name, imported)
+    # kernel()'s compile options live in kernel_cache: an edit there recompiles too
+    assert "kernel_cache" in kernel_cache.KERNEL_MODULES
 
 
 def test_refresh_drops_cached_kernels_when_a_source_changes(tmp_path):

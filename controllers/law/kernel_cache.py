@@ -36,10 +36,12 @@ from pathlib import Path
 from numba import njit
 from numba.core import caching
 
-#: Modules of ``rrc.law`` whose code or constants end up in a compiled kernel.
-KERNEL_MODULES = ("collision", "guards", "inverse_policies", "joint_box", "lapack", "names",
-                  "null_space", "params", "resolved_rate", "saturation", "solution", "svd",
-                  "task")
+#: Modules of ``rrc.law`` whose code or constants end up in a compiled kernel; this one
+#: too, for ``kernel``'s compile options (an option changed here must not load machine
+#: code compiled with the old one).
+KERNEL_MODULES = ("collision", "guards", "inverse_policies", "joint_box", "kernel_cache",
+                  "lapack", "names", "null_space", "params", "resolved_rate", "saturation",
+                  "solution", "svd", "task")
 
 FOLDER = Path(__file__).resolve().parent
 MARKER = "kernels.sha256"
