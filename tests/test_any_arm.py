@@ -419,10 +419,10 @@ def test_gauntlet_starts_keep_the_dampers_safety_distance_between_arm_links(tmp_
     assert min(clearances(kinova.load_robot(), kinova)) >= ARM_CLEARANCE
     holds = [reach for reach in kinova.reaches if reach.expect == "hold"]
     assert holds
-    text = path.read_text().split("\n[[reach]]")[0] + "".join(
-        "\n[[reach]]" + block for block in path.read_text().split("\n[[reach]]")[1:]
-        if any(f'name = "{hold.name}"' in block for hold in holds))
-    path.write_text(text)
+    header, *blocks = path.read_text().split("\n[[reach]]")  # run the holds alone
+    names = [f'name = "{hold.name}"' for hold in holds]
+    path.write_text(header + "".join("\n[[reach]]" + block for block in blocks
+                                     if any(name in block for name in names)))
     assert main(["suite", str(path)]) == 0
     for name in ROBOT_NAMES:
         suite = load_suite(SUITES / f"gauntlet_{name}.toml")
