@@ -63,6 +63,8 @@ def test_unreachable_exits_1(tmp_path):
     (["reach", "--robot", "planar2", "--caps", "1", "1", "1"], "velocity_caps: needs 2"),
     (["reach", "--robot", "planar2", "--controller", "magic"], "allowed: guarded, pinv, dls"),
     (["reach", "--robot", "planar2", "--policy", "magic"], "allowed: pinv, dls, adaptive"),
+    (["reach", "--robot", "panda", "--rpy", "3", "0", "0", "--pose-path", "spiral"],
+     "--pose-path: unknown 'spiral'; allowed: straight, screw"),
     (["reach", "--robot", "planar2", "--start", "0"], "start: needs 2"),
     (["reach", "--robot", "planar2", "--rpy", "0", "0", "1"], "--rpy"),
     (["reach", "--robot", "planar2", "--duration", "-1"], "duration"),

@@ -163,6 +163,11 @@ MALFORMED = [
                  "is chosen by the controller", id="param-chosen-by-controller"),
     pytest.param(_replace("sigma_guard = 0.04", "collision = 0"), None, "params.collision",
                  "must be true or false (got a number 0)", id="switch-not-a-boolean"),
+    pytest.param(_replace("sigma_guard = 0.04", "pose_path = 1"), None, "params.pose_path",
+                 "must be a name in quotes (got a number 1)", id="name-not-a-string"),
+    pytest.param(_replace("sigma_guard = 0.04", 'pose_path = "spiral"'), None,
+                 "params.pose_path", "unknown 'spiral'; allowed: straight, screw",
+                 id="unknown-pose-path"),
     pytest.param(_replace('controller = "guarded"', 'controller = "magic"'), None, "controller",
                  "unknown 'magic'; allowed: guarded, pinv, dls", id="unknown-controller"),
     pytest.param(_replace('start = "home"\n', 'start = "home"\nsettings = 3\n').replace(
@@ -246,6 +251,18 @@ def test_cli_bad_options_exit_2(capsys, argv, fragment):
     assert main(["suite", str(SUITES / "planar2.toml"), *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and fragment in err[0]
+
+
+def test_a_named_controller_param_reaches_the_controller(tmp_path):
+    path = _write(tmp_path, _replace("sigma_guard = 0.04", 'pose_path = "screw"'))
+    suite = load_suite(path)
+    from rrc.control.factory import make_controller
+    from rrc.models import load_robot
+    from rrc.suite.task_file import params_arrays
+
+    controller = make_controller(suite.controller, load_robot(suite.robot), "pose",
+                                 **params_arrays(suite.params))
+    assert controller.params.pose_path == "screw"
 
 
 def test_a_switch_of_the_controller_params_is_true_or_false(tmp_path):

@@ -24,7 +24,7 @@ if TYPE_CHECKING:
 def add_parser(commands: Any) -> None:
     """Register ``rrc reach`` on the ``rrc`` subcommands."""
     from rrc.control.names import CONTROLLER_NAMES
-    from rrc.law.names import POLICY_NAMES
+    from rrc.law.names import POLICY_NAMES, POSE_PATHS
 
     reach = commands.add_parser("reach", help="run one headless reach in MuJoCo")
     add_robot_arguments(reach)
@@ -37,6 +37,9 @@ def add_parser(commands: Any) -> None:
     reach.add_argument("--controller", default="guarded",
                        help=f"one of {', '.join(CONTROLLER_NAMES)} (default guarded)")
     reach.add_argument("--policy", help=f"inverse policy: {', '.join(POLICY_NAMES)}")
+    reach.add_argument("--pose-path", help=f"with --rpy, how the TCP moves: "
+                       f"{', '.join(POSE_PATHS)} (default straight: the TCP point on a line; "
+                       f"screw: the SE(3) geodesic, as mink and pink)")
     reach.add_argument("--caps", nargs="+", metavar="V", help="joint velocity caps [rad/s]")
     reach.add_argument("--rate", type=float, help="control rate [Hz] (default 500)")
     reach.add_argument("--duration", type=float, help="timeout [s] (default: fitted to the "
@@ -103,6 +106,13 @@ def run(args: argparse.Namespace) -> int:
         overrides["velocity_caps"] = caps
     if args.policy is not None:
         overrides["policy"] = args.policy
+    if args.pose_path is not None:
+        from rrc.common.errors import UnknownName
+        from rrc.law.names import POSE_PATHS
+
+        if args.pose_path not in POSE_PATHS:
+            raise UnknownName("--pose-path", args.pose_path, POSE_PATHS)
+        overrides["pose_path"] = args.pose_path
     if args.rate is not None:
         if not (0 < args.rate < float("inf")):
             raise InvalidInput("--rate", f"must be > 0 [Hz] (got {args.rate})")

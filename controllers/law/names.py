@@ -7,6 +7,12 @@ names the rows of it that are controlled.
 #: Inverse policies, by name. See ``inverse_policies.py``.
 POLICY_NAMES = ("pinv", "dls", "adaptive", "filtered")
 
+#: Paths a pose task's twist follows, by name: ``straight`` the TCP point on the straight
+#: line while the frame turns about its own origin; ``screw`` the SE(3) geodesic (the
+#: frame turns about one fixed screw axis: the body twist ``log6(T^-1 T_target)`` of
+#: mink's and pink's frame tasks, ``task.screw_position_error``).
+POSE_PATHS = ("straight", "screw")
+
 #: Task masks by name: the twist rows each one controls.
 TASK_ROWS: dict[str, tuple[int, ...]] = {
     "planar_xy": (0, 1),

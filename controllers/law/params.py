@@ -15,15 +15,16 @@ from functools import cached_property
 import numpy as np
 
 from rrc.common.errors import InvalidInput, UnknownName
-from rrc.law.names import POLICY_NAMES
+from rrc.law.names import POLICY_NAMES, POSE_PATHS
 
 #: Layout of ``ControllerParams.vector``, the numbers as the compiled law reads them.
 VECTOR_FIELDS = ("dt", "gain", "max_linear_speed", "max_angular_speed", "policy", "pinv_eps",
                  "damping", "damping_max", "sigma_damping", "guarded", "sigma_guard",
-                 "singular_speed", "null_gain", "limit_margin", "limit_gain", "null_fraction")
+                 "singular_speed", "null_gain", "limit_margin", "limit_gain", "null_fraction",
+                 "pose_path")
 (P_DT, P_GAIN, P_MAX_LINEAR, P_MAX_ANGULAR, P_POLICY, P_PINV_EPS, P_DAMPING, P_DAMPING_MAX,
  P_SIGMA_DAMPING, P_GUARDED, P_SIGMA_GUARD, P_SINGULAR_SPEED, P_NULL_GAIN, P_LIMIT_MARGIN,
- P_LIMIT_GAIN, P_NULL_FRACTION) = range(len(VECTOR_FIELDS))
+ P_LIMIT_GAIN, P_NULL_FRACTION, P_POSE_PATH) = range(len(VECTOR_FIELDS))
 
 
 #: Every positive number of the law lies in this range (and the non-negative ones are 0
@@ -80,6 +81,10 @@ class ControllerParams:
         max_linear_speed: Task-space linear speed limit [m/s].
         max_angular_speed: Task-space angular speed limit [rad/s].
         policy: Inverse policy name, one of ``POLICY_NAMES``.
+        pose_path: How a pose task's twist moves the TCP, one of ``POSE_PATHS``:
+            ``straight`` the TCP point on a straight line (the default), ``screw``
+            along the SE(3) geodesic to the target (mink's and pink's frame task).
+            Position-only tasks always move it straight.
         pinv_eps: ``pinv`` truncation: singular values below it get a zero inverse.
         damping: ``dls`` constant damping factor lambda.
         damping_max: ``adaptive``/``filtered`` damping reached at sigma = 0.
@@ -114,6 +119,7 @@ class ControllerParams:
     max_linear_speed: float = 0.5
     max_angular_speed: float = 1.5
     policy: str = "adaptive"
+    pose_path: str = "straight"
     pinv_eps: float = 1e-6
     damping: float = 0.05
     damping_max: float = 0.05
@@ -152,6 +158,8 @@ class ControllerParams:
             _positive("singular_speed", self.singular_speed)
         if self.policy not in POLICY_NAMES:
             raise UnknownName("policy", self.policy, POLICY_NAMES)
+        if self.pose_path not in POSE_PATHS:
+            raise UnknownName("pose_path", self.pose_path, POSE_PATHS)
         if self.policy == "dls" and self.damping <= 0:
             raise InvalidInput("damping", "must be > 0 for the dls policy")
         for name in ("velocity_caps", "acceleration_caps"):
@@ -168,11 +176,13 @@ class ControllerParams:
     def vector(self) -> np.ndarray:
         """The scalar fields as one float array, in ``VECTOR_FIELDS`` order.
 
-        The policy is its index in ``POLICY_NAMES``, ``guarded`` is 0 or 1 and an
+        The policy is its index in ``POLICY_NAMES``, the pose path its index in
+        ``POSE_PATHS``, ``guarded`` is 0 or 1 and an
         unset ``singular_speed`` is 0 (the law then uses the smallest velocity cap).
         """
         values = {name: getattr(self, name) for name in VECTOR_FIELDS}
         values["policy"] = POLICY_NAMES.index(self.policy)
+        values["pose_path"] = POSE_PATHS.index(self.pose_path)
         values["guarded"] = float(self.guarded)
         values["singular_speed"] = self.singular_speed or 0.0
         vector = np.array([float(values[name]) for name in VECTOR_FIELDS])

@@ -6,7 +6,9 @@ command:
 1. Kinematics (Pinocchio): TCP pose and the 6 x n Jacobian, world-aligned.
 2. SVD of the masked Jacobian, ``J = U diag(sigma) V^T``, every step (LAPACK's
    Jacobi SVD, ``controllers/law/svd.py``).
-3. Task: error -> desired twist (gain [1/s]); keep the masked rows.
+3. Task: error -> desired twist (gain [1/s]); keep the masked rows. A pose task's
+   twist moves the TCP point straight, or along the SE(3) geodesic
+   (``params.pose_path``).
 4. Inverse policy: gains ``g_i`` so that ``q_dot = V diag(g) U^T x_dot``; the
    task-space speed limits apply to the twist this command produces.
 5. Secondary motion ``z``: posture toward the reference (nearest equivalent
@@ -81,6 +83,7 @@ from rrc.law.params import (
     P_NULL_GAIN,
     P_PINV_EPS,
     P_POLICY,
+    P_POSE_PATH,
     P_SIGMA_DAMPING,
     P_SIGMA_GUARD,
     P_SINGULAR_SPEED,
@@ -122,7 +125,7 @@ from rrc.law.solution import (
     unpack,
 )
 from rrc.law.svd import CONDITION_FLOOR, _dot, decompose, rank
-from rrc.law.task import Target, twist_speed_scale
+from rrc.law.task import Target, screw_position_error, twist_speed_scale
 from rrc.law.task import rotation_error as rotation_error_of
 
 
@@ -319,9 +322,13 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
     if m > 3:
         rotation_error = rotation_error_of(target[3:].reshape((3, 3)),
                                            np.ascontiguousarray(placement[:3, :3]))
+    # A pose task moves the TCP point straight, or along the SE(3) geodesic (``screw``).
+    linear_error = position_error
+    if m > 3 and p[P_POSE_PATH] == 1.0:
+        linear_error = screw_position_error(position_error, rotation_error)
     twist = np.zeros(m)
     for i in range(m):
-        twist[i] = p[P_GAIN] * (position_error[i] if i < 3 else rotation_error[i - 3])
+        twist[i] = p[P_GAIN] * (linear_error[i] if i < 3 else rotation_error[i - 3])
     info[I_POSITION_ERROR] = _norm(position_error)
     info[I_ORIENTATION_ERROR] = _norm(rotation_error)
     info[I_SINGULARITY] = info[I_POSITION] = info[I_VELOCITY] = 1.0

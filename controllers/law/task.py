@@ -123,6 +123,40 @@ def rotation_error(target_rotation: np.ndarray, rotation: np.ndarray) -> np.ndar
     return angle * axis
 
 
+@kernel
+def screw_position_error(position_error: np.ndarray, rotation_error: np.ndarray) -> np.ndarray:
+    """The linear part of the SE(3) error, world-aligned at the TCP: ``V^-1(w) e_p``.
+
+    With ``T`` the TCP pose and ``T_t`` the target, the body twist
+    ``xi = log6(T^-1 T_t)`` moves the frame along the SE(3) geodesic to the target
+    (``T exp(s xi)``, ``s`` from 0 to 1: one turn about one fixed screw axis). Its
+    linear part in world axes is ``R v_b = V^-1(w) (p_t - p)``, ``w`` the world-frame
+    rotation error (``rotation_error``) and ``V^-1(w) = I - [w]/2 + c [w]^2``,
+    ``c = (1 - (a/2) cot(a/2)) / a^2``, ``a = |w|`` (Lynch and Park, *Modern Robotics*,
+    eq. 3.92; Pinocchio's ``log6``). It equals ``position_error`` when the frame has no
+    turning left to do.
+
+    Args:
+        position_error: (3,) ``p_t - p`` [m].
+        rotation_error: (3,) ``w`` [rad], angle in [0, pi].
+
+    Returns:
+        (3,) [m].
+    """
+    w, e = rotation_error, position_error
+    angle = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    if angle < 1e-3:  # (a/2) cot(a/2) = 1 - a^2/12 - a^4/720 - ...
+        c = 1.0 / 12.0 + angle * angle / 720.0
+    else:
+        half = 0.5 * angle
+        c = (1.0 - half * math.cos(half) / math.sin(half)) / (angle * angle)
+    we = np.array([w[1] * e[2] - w[2] * e[1], w[2] * e[0] - w[0] * e[2],
+                   w[0] * e[1] - w[1] * e[0]])
+    wwe = np.array([w[1] * we[2] - w[2] * we[1], w[2] * we[0] - w[0] * we[2],
+                    w[0] * we[1] - w[1] * we[0]])
+    return e - 0.5 * we + c * wwe
+
+
 def task_error(position: np.ndarray, rotation: np.ndarray, target: Target) -> np.ndarray:
     """Full 6-D task error in the world frame.
 

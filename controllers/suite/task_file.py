@@ -88,6 +88,9 @@ VECTOR_PARAMS = ("velocity_caps", "acceleration_caps", "posture")
 #: ControllerParams switches (true or false), the rest are numbers.
 BOOLEAN_PARAMS = tuple(f.name for f in fields(ControllerParams)
                        if f.type in (bool, "bool") and f.name not in CONTROLLER_CHOSEN)
+#: ControllerParams fields that take a name (e.g. ``pose_path``).
+NAME_PARAMS = tuple(f.name for f in fields(ControllerParams)
+                    if f.type in (str, "str") and f.name not in CONTROLLER_CHOSEN)
 PARAM_KEYS = tuple(f.name for f in fields(ControllerParams) if f.name not in CONTROLLER_CHOSEN)
 
 DEFAULT_RESIDUAL_TOLERANCE = 1e-3  # [m]
@@ -326,6 +329,11 @@ def _params(where: Fields, robot: Robot, raw: object) -> dict[str, Any]:
         elif key in BOOLEAN_PARAMS:
             if not isinstance(value, bool):
                 raise where.error(field, f"must be true or false (got {kind(value)} "
+                                         f"{shown(value)})")
+            params[key] = value
+        elif key in NAME_PARAMS:
+            if not isinstance(value, str):
+                raise where.error(field, f"must be a name in quotes (got {kind(value)} "
                                          f"{shown(value)})")
             params[key] = value
         else:
