@@ -99,6 +99,33 @@ def test_at_its_closest_point_with_a_joint_on_its_limit_the_arm_comes_to_rest():
     assert np.min(run.trace.q[-1] - robot.lower) < 1e-3  # joint 3 on its limit indeed
 
 
+def test_at_a_closest_point_on_a_wrist_singularity_the_posture_comes_to_rest():
+    """z1's committed outside-2: the closest point has joint 5 at 0 (a wrist singularity,
+    sigma_min 0.0056 = 0.11 sigma_guard) and joint 2 on its limit. There the null space turns
+    with every step and the posture's motion through it moved the task at second order: with
+    the secondary bound shrinking as 4 t^2 it rode that bound (3.5 % of the caps), joint 5
+    reversing every ~60 ms, to the timeout. With t (4 t)^3: below 1 % of every cap in the
+    last 0.5 s, no joint reversing while it moves."""
+    from pathlib import Path
+
+    from rrc.suite.runner import _target
+    from rrc.suite.task_file import load_suite
+
+    suite = load_suite(Path(__file__).resolve().parents[1] / "scenes" / "suites"
+                       / "gauntlet_z1.toml")
+    robot = suite.load_robot()
+    (reach,) = [r for r in suite.reaches if r.name == "outside-2"]
+    start = np.array(reach.start)
+    controller = make_controller("guarded", robot, reach.mask)
+    run = run_reach(controller, _target(robot, reach, start), start, reach.settings)
+    tail = run.trace.qdot[-round(0.5 / run.dt):] / controller.limits.velocity
+    assert abs(run.trace.q[-1][4]) < 1e-2  # joint 5 at the wrist singularity indeed
+    assert run.trace.sigma[-1].min() < 0.25 * controller.params.sigma_guard
+    assert np.abs(tail).max() < 0.01
+    moving = np.abs(tail) > 1e-3
+    assert not ((np.sign(tail[1:]) * np.sign(tail[:-1]) < 0) & moving[1:] & moving[:-1]).any()
+
+
 def test_pinv_through_singularity_spikes_guarded_does_not():
     robot = load_robot("planar2")
     target = Target([1.0, 1.0, 0.0])

@@ -163,19 +163,19 @@ def test_the_singularity_scale_counts_what_the_speed_limit_takes_from_a_capped_d
     assert solution.binding == "singularity"
 
 
-@pytest.mark.parametrize("s", [0.02, 0.005])
+@pytest.mark.parametrize("s", [0.02, 0.01, 0.005])
 def test_near_a_singularity_the_secondary_motion_bound_shrinks_with_sigma_min(s):
     """The null space of ``[[1, 0, 0], [0, s, 0]]`` is joint 3; a posture far away pulls it
     beyond its bound, ``null_fraction * cap`` shrunk by t = sigma_min / sigma_guard (the
-    smallest singular value, not the largest) near the singularity, and by 4 t^2 below a
-    quarter of sigma_guard (docs/control-law.md): t = 0.4 and 0.1 here. (The joints turn
+    smallest singular value, not the largest) near the singularity, and by t (4 t)^3 below a
+    quarter of sigma_guard (docs/control-law.md): t = 0.4, 0.2 and 0.1 here. (The joints turn
     more than once: the posture 2 rad is its own nearest equivalent angle.)"""
     cap = 2.0
     arm = HandBuilt([[1.0, 0.0, 0.0], [0.0, s, 0.0]])
     params = _params(null_gain=1.0)
     solution = _step(arm, [0.0, 0.0], _limits(3, cap=cap, posture=[0.0, 0.0, 2.0]), params)
     t = s / params.sigma_guard
-    shrink = t if t >= 0.25 else 4.0 * t * t
+    shrink = t if t >= 0.25 else t * (4.0 * t) ** 3
     bound = params.null_fraction * cap * shrink
     assert bound < 2.0  # the pull (2 rad/s) is beyond it
     np.testing.assert_allclose(solution.qdot_null, [0.0, 0.0, bound], **TIGHT)

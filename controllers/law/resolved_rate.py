@@ -425,9 +425,11 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
     (info[I_DESCENT], info[I_BLOCKED_DESCENT],
      info[I_BLOCKER]) = _descent(jacobian, twist, low, high, velocity)
     # Near a singularity the null space turns fast and its motion moves the task at second
-    # order: the secondary motion's bound shrinks with sigma_min / sigma_guard there.
+    # order: the secondary motion's bound shrinks with t = sigma_min / sigma_guard there, and
+    # as t (4 t)^3 below t = 1/4 (as 4 t^2, z1's posture rode the bound at a wrist
+    # singularity of a closest point, reversing: 3.6 % of a cap; now 0.8 %).
     thin = sigma[k - 1] / p[P_SIGMA_GUARD]
-    fraction = p[P_NULL_FRACTION] * min(1.0, thin) * min(1.0, 4.0 * thin)
+    fraction = p[P_NULL_FRACTION] * min(1.0, thin) * min(1.0, 4.0 * thin) ** 3
     null_low, null_high = secondary_bounds(q, lower, upper, p[P_LIMIT_MARGIN], velocity,
                                            fraction, acceleration, p[P_DT])
     guarded_twist = _mul(U_k, limited)
