@@ -76,9 +76,10 @@ def test_at_its_closest_point_with_a_joint_on_its_limit_the_arm_comes_to_rest():
     the brake let a joint step onto its limit, the lagging servo pressed into MuJoCo's
     soft limit and sprang back, and the commands cycled at 1.5 % of the caps (3 Hz) to
     the timeout. Now: in the last 0.5 s every joint below 1 % of its cap, none reversing
-    while it moves (above 0.1 % of its cap). (It ends at the timeout all the same: the
-    law's descent measure, which does not see the singularity guard, still finds
-    1.1 mm/s for the free joints, just over the stall rule's 1 mm/s.)"""
+    while it moves (above 0.1 % of its cap), and the run ends stalled at joint 3's limit
+    (the descent measure counts the thin direction only as far as the singularity guard
+    lets it move; counting its demand, it found 1.1 mm/s, over the stall rule's 1 mm/s,
+    and the run timed out at rest)."""
     from pathlib import Path
 
     from rrc.suite.runner import _target
@@ -92,7 +93,8 @@ def test_at_its_closest_point_with_a_joint_on_its_limit_the_arm_comes_to_rest():
     controller = make_controller("guarded", robot, reach.mask)
     run = run_reach(controller, _target(robot, reach, start), start, reach.settings)
     tail = run.trace.qdot[-round(0.5 / run.dt):] / controller.limits.velocity
-    assert run.end_reason in ("stalled", "timeout")
+    assert run.end_reason == "stalled"
+    assert run.stall_reason == "joint limit 3 (joint3)"
     assert np.abs(tail).max() < 0.01
     moving = np.abs(tail) > 1e-3
     assert not ((np.sign(tail[1:]) * np.sign(tail[:-1]) < 0) & moving[1:] & moving[:-1]).any()

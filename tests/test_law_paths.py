@@ -141,6 +141,25 @@ def test_the_approach_keeps_a_floor_speed_only_where_passing_the_singularity_hel
     np.testing.assert_allclose(solution.qdot[0], 0.1, rtol=1e-12)
 
 
+@pytest.mark.parametrize("thick", [0.0, 0.3])
+def test_the_descent_counts_a_thin_direction_only_up_to_its_cap(thick):
+    """The descent measure (what bounded motion could still do for the task, read by the
+    stall rule) is ``sum_j cap_j |g_j| / |x|`` with ``g = J^T x``; along a thin direction
+    it counts the task speed the guard leaves, not the demand. ``J = diag(1, s)``, s =
+    0.005, pinv (gain 1/s), dJ/dt = 0 (neither approaching nor leaving: the cap is the
+    singular speed, ``speed * s`` on the task speed along u)."""
+    s, speed, cap = 0.005, 0.4, 3.0
+    twist = np.array([thick, 0.5])
+    arm = HandBuilt([[1.0, 0.0], [0.0, s]])
+    params = _params(gain=5.0, singular_speed=speed)
+    solution = _step(arm, twist, _limits(2, cap=cap), params)
+    allowed = speed * s  # the guard's cap on |u_2^T x|
+    assert solution.scales[SINGULARITY] == pytest.approx(allowed / 0.5, rel=1e-9)
+    expected = (cap * thick + cap * s * allowed) / np.linalg.norm(twist)
+    assert solution.descent == pytest.approx(expected, rel=1e-9)
+    assert solution.blocked_descent == 0.0
+
+
 def test_the_singularity_scale_counts_what_the_speed_limit_takes_from_a_capped_direction():
     """A far target on a stretched arm (s = 0.02, leaving: cap = singular_speed * s = 0.2),
     with the task-speed limit binding: the speed-limited demand along the thin direction

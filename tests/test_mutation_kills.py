@@ -569,23 +569,24 @@ def test_descent_splits_the_error_gradient_between_free_and_blocked_joints():
 
     jacobian = np.array([[1.0, 0.0, 2.0], [0.0, -1.0, 0.0]])
     twist = np.array([3.0, 4.0])  # gradient J^T x = (3, -4, 6), |x| = 5
+    norm = 5.0  # |x|
     velocity = np.array([1.0, 2.0, 0.5])
     rates = velocity * np.array([3.0, 4.0, 6.0]) / 5.0  # 0.6, 1.6, 0.6
     low, high = np.full(3, -1.0), np.full(3, 1.0)
-    assert _descent(jacobian, twist, low, high, velocity) == pytest.approx(
+    assert _descent(jacobian, twist, norm, low, high, velocity) == pytest.approx(
         (rates.sum(), 0.0, -1.0))
     # Joint 1 (gradient < 0) pinned at its low side, joint 2 (> 0) with under 1 % of its
     # speed left on its high side: both blocked, joint 1 the larger.
     low[1], high[2] = 0.0, 0.004
-    free, blocked, blocker = _descent(jacobian, twist, low, high, velocity)
+    free, blocked, blocker = _descent(jacobian, twist, norm, low, high, velocity)
     assert free == pytest.approx(0.6) and blocked == pytest.approx(2.2) and blocker == 1.0
     # Room exactly 1 % of the speed: free again; on the other side of the box: free.
     high[2], low[1] = 0.005, -0.02
-    free, blocked, blocker = _descent(jacobian, twist, low, high, velocity)
+    free, blocked, blocker = _descent(jacobian, twist, norm, low, high, velocity)
     assert free == pytest.approx(rates.sum()) and blocked == 0.0 and blocker == -1.0
     high[1] = -5.0  # joint 1 cannot go up, but the gradient wants it down
-    assert _descent(jacobian, twist, low, high, velocity)[1] == 0.0
-    assert _descent(jacobian, np.zeros(2), low, high, velocity) == (0.0, 0.0, -1.0)
+    assert _descent(jacobian, twist, norm, low, high, velocity)[1] == 0.0
+    assert _descent(jacobian, np.zeros(2), 0.0, low, high, velocity) == (0.0, 0.0, -1.0)
 
 
 def test_box_scales_take_each_kinds_smallest_ratio_over_the_saturated_joints():
@@ -674,9 +675,10 @@ def test_descent_names_the_first_largest_blocked_joint_at_any_speed():
 
     jacobian = np.array([[0.5, 0.0, 0.3], [0.0, 0.3, 0.0]])
     twist = np.array([1.0, 0.0])  # gradient (0.5, 0, 0.3): all within (0, 1]
+    norm = 1.0  # |x|
     velocity = np.array([0.2, 0.2, 0.2])
     low, high = np.full(3, -1.0), np.array([0.0, 1.0, 0.0])  # joints 0 and 2 pinned up
-    free, blocked, blocker = _descent(jacobian, twist, low, high, velocity)
+    free, blocked, blocker = _descent(jacobian, twist, norm, low, high, velocity)
     assert blocked == pytest.approx(0.2 * 0.8) and free == 0.0 and blocker == 0.0
     jacobian[0, 2] = 0.5  # equal rates: the first one named
-    assert _descent(jacobian, twist, low, high, velocity)[2] == 0.0
+    assert _descent(jacobian, twist, norm, low, high, velocity)[2] == 0.0

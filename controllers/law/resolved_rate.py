@@ -367,6 +367,7 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
     #    the singularity: then the direction is also inverted exactly (damping would
     #    slow the last millimetres to a near-singular goal by sigma^2/(sigma^2+lambda^2)).
     limited = demanded
+    descent_twist = twist  # what the descent measure below may count on
     if sigma[k - 1] < p[P_SIGMA_GUARD]:
         if not have_rate:  # the caller computes dJ/dt along the thin v_i and calls again
             info[I_NEEDS_RATE] = 1.0
@@ -403,6 +404,9 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
         caps = guards.singularity_caps(sigma, gains, sigma_rate, p[P_SIGMA_GUARD], speed,
                                        errors, sensitivity, saddle)
         capped, info[I_SINGULARITY] = guards.cap_coefficients(coefficients, caps, demanded)
+        # Motion along a thin direction counts for the descent only as far as its cap lets
+        # it: the guard bounds it as the box bounds the joints.
+        descent_twist = twist + _mul(U_k, capped - coefficients)
         # The speed limits apply again to what the capped command produces.
         limited = capped * twist_speed_scale(_mul(U_k, transmission * capped), n_linear,
                                              p[P_MAX_LINEAR], p[P_MAX_ANGULAR])
@@ -423,7 +427,7 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
     # split between joints free to move along it and joints pinned at a limit against it
     # (the end reasons of a reach, ``controllers/closed_loop.py``).
     (info[I_DESCENT], info[I_BLOCKED_DESCENT],
-     info[I_BLOCKER]) = _descent(jacobian, twist, low, high, velocity)
+     info[I_BLOCKER]) = _descent(jacobian, descent_twist, _norm(twist), low, high, velocity)
     # Near a singularity the null space turns fast and its motion moves the task at second
     # order: the secondary motion's bound shrinks with t = sigma_min / sigma_guard there, and
     # as t (4 t)^3 below t = 1/4 (as 4 t^2, z1's posture rode the bound at a wrist
@@ -534,9 +538,12 @@ def _damper_scale(rows, bounds, first, qdot):
 
 
 @kernel
-def _descent(jacobian, twist, low, high, velocity):
-    """``(free, blocked, blocker)``: first-order error-reduction rates, see ``Solution``."""
-    norm = _norm(twist)
+def _descent(jacobian, twist, norm, low, high, velocity):
+    """``(free, blocked, blocker)``: first-order error-reduction rates, see ``Solution``.
+
+    ``twist`` is the task's, its components along thin directions capped by the
+    singularity guard; ``norm`` is the uncapped twist's norm.
+    """
     free, blocked, blocker, largest = 0.0, 0.0, -1.0, 0.0
     if norm == 0.0:
         return free, blocked, blocker

@@ -58,7 +58,9 @@ class Solution(NamedTuple):
             (``|change_i| / cap_i``): rounding only, ~1e-16.
         descent: How fast the joints not pinned at a limit could reduce the task
             error to first order, each at its cap: ``sum_j cap_j |g_j| / |x_dot|``
-            with ``g = J^T x_dot`` [m/s, rad/s] (0 at a closest point).
+            with ``g = J^T x_dot`` [m/s, rad/s] (0 at a closest point), ``x_dot``'s
+            components along thin directions held to the singularity guard's caps in
+            ``g`` (so 0 too where the guard stops the approach to a singularity).
         blocked_descent: The same for the joints pinned at a limit with ``g_j``
             pointing into it (braking leaves them < 1 % of the cap that way).
         blocker: The pinned joint with the largest share of ``blocked_descent``, or -1.

@@ -12,7 +12,8 @@ below ``REST_FRACTION`` of its cap (at rest: slow progress while re-routing is
 motion, not a stall), and the law's last step saw no first-order descent left
 to the joints free to move: at rest speed along it they would not gain
 ``stall_progress`` in ``stall_time`` (``Solution.descent``, at the caps, below
-``stall_progress / (REST_FRACTION stall_time)``; a controller that does not
+``stall_progress / (REST_FRACTION stall_time)``; along thin directions it counts
+only what the singularity guard lets through; a controller that does not
 report it is judged on the first two). The run's ``stall_reason`` says which:
 ``joint limit j (name)`` when the error's gradient points into joints pinned
 at their limits, ``closest point`` when no small motion along the Jacobian's
