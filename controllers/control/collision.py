@@ -41,7 +41,7 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
-from rrc.law.collision import damper_rows, due_pairs
+from rrc.law.collision import damper_rows, due_pairs, sentinel_witnesses
 from rrc.law.resolved_rate import Constraints, no_constraints
 from rrc.models.robot import Robot
 from rrc.scenes.obstacles import SceneObstacle
@@ -50,6 +50,9 @@ from rrc.scenes.scene import PREFIX, compile_scene
 #: How far distances are measured [m]: beyond it a pair counts as this far (no arm's
 #: link moves that much between two measurements of a pair).
 HORIZON = 1.0
+#: Sentinel points of an arm mesh against the world's planes and boxes
+#: (``rrc.law.collision``): this many of its vertices, spread by farthest-point sampling.
+MESH_SENTINELS = 12
 
 
 class CollisionModel:
@@ -97,6 +100,15 @@ class CollisionModel:
         self.evaluated = 0  # pairs whose distance was computed, over the model's life
         arm = np.array([model.body(b).name.startswith(PREFIX) for b in model.geom_bodyid])
         self._arm_pairs = [pair for pair in self.pairs if arm[pair[1]]]
+        # Pairs of an arm geom with a static plane or box: its sentinels, their reach
+        # beyond them, and the plane's (0) or box's (1) kind.
+        self._sentinels: dict[int, tuple[np.ndarray, float, int]] = {}
+        for k, (g1, g2) in enumerate(self.pairs):
+            kind = {int(mujoco.mjtGeom.mjGEOM_PLANE): 0, int(mujoco.mjtGeom.mjGEOM_BOX): 1}.get(
+                int(model.geom_type[g2]))
+            points = sentinel_points(model, g1)
+            if kind is not None and model.body_weldid[model.geom_bodyid[g2]] == 0 and points:
+                self._sentinels[k] = (*points, kind)
 
     def constraints(self, q: np.ndarray) -> Constraints:
         """The damper rows of the pairs within ``influence`` at ``q`` [rad]."""
@@ -108,10 +120,24 @@ class CollisionModel:
         mujoco.mj_kinematics(model, data)
         distances = np.empty(due.shape[0])
         fromto = np.empty((due.shape[0], 6))
+        extra = None
         for i, k in enumerate(due):
             g1, g2 = pairs[k]
             distances[i] = mujoco.mj_geomDistance(model, data, g1, g2, HORIZON, fromto[i])
+            if distances[i] < self.influence and k in self._sentinels:
+                points, radius, kind = self._sentinels[k]
+                found = sentinel_witnesses(points, radius, data.geom_xpos[g1],
+                                           data.geom_xmat[g1], kind, data.geom_xpos[g2],
+                                           data.geom_xmat[g2], model.geom_size[g2],
+                                           self.influence)
+                if found[0].shape[0]:
+                    extra = [] if extra is None else extra
+                    extra.append((np.full(found[0].shape[0], k), *found))
         self.evaluated += due.shape[0]
+        if extra is not None:  # the sentinels' rows first: each pair's last record is its own
+            due = np.concatenate([e[0] for e in extra] + [due])
+            distances = np.concatenate([e[1] for e in extra] + [distances])
+            fromto = np.concatenate([e[2] for e in extra] + [fromto])
         rows, bounds = damper_rows(q, due, distances, fromto, self._state, self._masks,
                                     self._constants, self._joints, self._xaxis, self._xanchor)
         if rows.shape[0] == 0:
@@ -137,6 +163,39 @@ class CollisionModel:
                 names = (model.body(model.geom_bodyid[g1]).name.removeprefix(PREFIX),
                          model.body(model.geom_bodyid[g2]).name.removeprefix(PREFIX))
         return closest, names
+
+
+def sentinel_points(model: mujoco.MjModel, geom: int) -> tuple[np.ndarray, float] | None:
+    """Points spread over an arm geom, in its frame [m], and how far it reaches beyond them.
+
+    A box's 8 corners; a capsule's two segment ends (reach: its radius); a cylinder's
+    rims, 8 points each; a mesh's ``MESH_SENTINELS`` vertices by farthest-point
+    sampling from the one farthest from its centre (MuJoCo collides a mesh as its
+    convex hull, whose extreme points are vertices). None for other shapes (a sphere
+    has one witness).
+    """
+    kind, size = int(model.geom_type[geom]), model.geom_size[geom]
+    if kind == int(mujoco.mjtGeom.mjGEOM_BOX):
+        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
+        return signs * size, 0.0
+    if kind == int(mujoco.mjtGeom.mjGEOM_CAPSULE):
+        return np.array([[0.0, 0.0, -size[1]], [0.0, 0.0, size[1]]]), float(size[0])
+    if kind == int(mujoco.mjtGeom.mjGEOM_CYLINDER):
+        angles = np.linspace(0.0, 2.0 * np.pi, 8, endpoint=False)
+        rim = np.stack((size[0] * np.cos(angles), size[0] * np.sin(angles)), axis=1)
+        return np.concatenate([np.column_stack((rim, np.full(8, z)))
+                               for z in (-size[1], size[1])]), 0.0
+    if kind == int(mujoco.mjtGeom.mjGEOM_MESH):
+        mesh = model.geom_dataid[geom]
+        start, count = model.mesh_vertadr[mesh], model.mesh_vertnum[mesh]
+        vertices = np.array(model.mesh_vert[start:start + count], dtype=float)
+        chosen = [int(np.argmax(np.linalg.norm(vertices - vertices.mean(axis=0), axis=1)))]
+        nearest = np.linalg.norm(vertices - vertices[chosen[0]], axis=1)
+        while len(chosen) < min(MESH_SENTINELS, count):
+            chosen.append(int(np.argmax(nearest)))
+            nearest = np.minimum(nearest, np.linalg.norm(vertices - vertices[chosen[-1]], axis=1))
+        return vertices[chosen], 0.0
+    return None
 
 
 def candidate_pairs(model: mujoco.MjModel) -> list[tuple[int, int]]:

@@ -12,8 +12,17 @@ the law's constraint rows (``resolved_rate.Constraints``), met inside the task's
 re-solve (``controllers/law/saturation.py``). The distances themselves come from
 MuJoCo, measured by the controller that binds the law to a robot
 (``controllers/control/collision.py``); here only arrays: the travel bound that
-decides which pairs must be measured (``due_pairs``) and the rows from the witness
+decides which pairs must be measured (``due_pairs``), the extra witnesses of an arm
+geom against a plane or a box (``sentinel_witnesses``) and the rows from the witness
 points and the joints' axes and anchors (``damper_rows``). Compiled with numba.
+
+One witness pair per geom pair is not enough where the closest point jumps: a link
+lying parallel to the floor has its closest point at one end while the other end
+swings down (the row of the closest point, near the joint, says the joint does not
+approach). Against the world's planes and boxes each arm geom therefore also has
+sentinel points spread over it (``controllers/control/collision.py``): each one's own
+distance to the plane or box is exact for that point, and its row keeps that point
+above the safety distance, so every row is a true condition of the geom staying clear.
 """
 
 from __future__ import annotations
@@ -106,3 +115,70 @@ def damper_rows(q, due, distances, fromto, state, masks, constants, joints, xaxi
             bounds[count] = -speed * (distance - safety) / (influence - safety)
             count += 1
     return rows[:count].copy(), bounds[:count].copy()
+
+
+@kernel
+def sentinel_witnesses(points, radius, position, rotation, kind, other_position,
+                       other_rotation, half, influence):
+    """Distances and witness points of an arm geom's sentinels against a plane or box.
+
+    Args:
+        points: (s, 3) the sentinels in the arm geom's frame [m].
+        radius: How far the geom reaches beyond its sentinels [m] (a capsule's).
+        position: (3,) the arm geom's position [m].
+        rotation: (9,) its frame, row-major.
+        kind: 0 for a plane (its normal the frame's z axis), 1 for a box.
+        other_position: (3,) the plane's or box's position [m].
+        other_rotation: (9,) its frame, row-major.
+        half: (3,) the box's half sizes [m] (unused for a plane).
+        influence: Only sentinels closer than this [m] are returned.
+
+    Returns:
+        ``(distances, fromto)``: (w,) and (w, 6), each sentinel's distance to the other
+        geom (less ``radius``) and its witness points, the sentinel's first, as
+        ``mj_geomDistance`` gives them.
+    """
+    count = points.shape[0]
+    distances = np.empty(count)
+    fromto = np.empty((count, 6))
+    world, local, closest = np.empty(3), np.empty(3), np.empty(3)
+    found = 0
+    for i in range(count):
+        for c in range(3):
+            world[c] = (position[c] + rotation[3 * c] * points[i, 0]
+                        + rotation[3 * c + 1] * points[i, 1] + rotation[3 * c + 2] * points[i, 2])
+        for c in range(3):  # in the other geom's frame
+            local[c] = ((world[0] - other_position[0]) * other_rotation[c]
+                        + (world[1] - other_position[1]) * other_rotation[3 + c]
+                        + (world[2] - other_position[2]) * other_rotation[6 + c])
+        if kind == 0:
+            closest[0], closest[1], closest[2] = local[0], local[1], 0.0
+            distance = local[2]
+        else:
+            outside = 0.0
+            deepest = -np.inf
+            for c in range(3):
+                closest[c] = min(max(local[c], -half[c]), half[c])
+                gap = abs(local[c]) - half[c]
+                deepest = max(deepest, gap)
+                if gap > 0.0:
+                    outside += gap * gap
+            if outside > 0.0:
+                distance = np.sqrt(outside)
+            else:  # inside the box: out through the nearest face
+                distance = deepest
+                for c in range(3):
+                    if abs(local[c]) - half[c] == deepest:
+                        closest[c] = half[c] if local[c] >= 0.0 else -half[c]
+                        break
+        distance -= radius
+        if distance >= influence:
+            continue
+        distances[found] = distance
+        for c in range(3):
+            fromto[found, c] = world[c]
+            fromto[found, 3 + c] = (other_position[c] + other_rotation[3 * c] * closest[0]
+                                    + other_rotation[3 * c + 1] * closest[1]
+                                    + other_rotation[3 * c + 2] * closest[2])
+        found += 1
+    return distances[:found].copy(), fromto[:found].copy()

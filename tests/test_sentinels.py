@@ -1,0 +1,111 @@
+"""Sentinel witnesses: an arm geom's extra damper points against the world's planes and boxes.
+
+The closest point of a link can jump (a link parallel to the floor: one end, then the
+other), and a row at the near end says nothing of the far end swinging down. Each
+sentinel's distance is checked here against a closed form, against MuJoCo's own
+distance on the shipped arms (never closer than the geom, equal where a corner is the
+closest feature), and in the closed loop on the reach that showed the jump.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from rrc.law.collision import sentinel_witnesses
+
+
+def _frame(rng):
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    return q * np.sign(np.linalg.det(q))
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_sentinel_distances_and_witnesses_against_a_closed_form(seed):
+    rng = np.random.default_rng(seed)
+    points = rng.uniform(-0.3, 0.3, size=(9, 3))
+    radius = rng.uniform(0.0, 0.05)
+    rotation, position = _frame(rng), rng.uniform(-0.5, 0.5, 3)
+    other_rotation, other_position = _frame(rng), rng.uniform(-0.5, 0.5, 3)
+    half = rng.uniform(0.05, 0.4, 3)
+    world = points @ rotation.T + position
+    local = (world - other_position) @ other_rotation  # in the other geom's frame
+    outside = np.linalg.norm(np.maximum(np.abs(local) - half, 0.0), axis=1)
+    inside = np.max(np.abs(local) - half, axis=1)
+    expected = {0: local[:, 2] - radius, 1: np.where(outside > 0, outside, inside) - radius}
+    for kind in (0, 1):
+        distances, fromto = sentinel_witnesses(points, radius, position, rotation.reshape(-1),
+                                               kind, other_position,
+                                               other_rotation.reshape(-1), half, 10.0)
+        np.testing.assert_allclose(distances, expected[kind], atol=1e-12)
+        np.testing.assert_allclose(fromto[:, :3], world, atol=1e-12)
+        # The witness on the other geom: on the plane (z = 0) or on the box's surface, at
+        # the sentinel's distance (plus the reach beyond it) from the sentinel.
+        on_other = (fromto[:, 3:] - other_position) @ other_rotation
+        gap = np.linalg.norm(fromto[:, :3] - fromto[:, 3:], axis=1)
+        np.testing.assert_allclose(gap, np.abs(expected[kind] + radius), atol=1e-12)
+        if kind == 0:
+            np.testing.assert_allclose(on_other[:, 2], 0.0, atol=1e-12)
+        else:
+            np.testing.assert_allclose(np.max(np.abs(on_other) - half, axis=1), 0.0,
+                                       atol=1e-12)
+        # Only those within the influence distance come back.
+        ordered = np.sort(expected[kind])
+        cut = float(0.5 * (ordered[4] + ordered[5]))  # between two of them
+        near, _ = sentinel_witnesses(points, radius, position, rotation.reshape(-1), kind,
+                                     other_position, other_rotation.reshape(-1), half, cut)
+        np.testing.assert_allclose(near, expected[kind][expected[kind] < cut], atol=1e-12)
+
+
+@pytest.mark.parametrize("robot_name", ["ur5", "panda"])
+def test_no_sentinel_is_closer_than_mujocos_distance_and_box_corners_attain_it(robot_name):
+    from rrc.control.factory import make_controller
+    from rrc.models import load_robot
+
+    robot = load_robot(robot_name)
+    collision = make_controller("guarded", robot, "position").collision
+    model, data = collision.model, collision.data
+    assert collision._sentinels  # every shipped arm has links facing the floor and table
+    rng = np.random.default_rng(3)
+    corners_checked = 0
+    for _ in range(100):
+        data.qpos[collision._qpos] = rng.uniform(robot.lower, robot.upper)
+        mujoco.mj_kinematics(model, data)
+        for k, (points, radius, kind) in collision._sentinels.items():
+            g1, g2 = collision.pairs[k]
+            distance = mujoco.mj_geomDistance(model, data, g1, g2, 10.0, None)
+            found, _ = sentinel_witnesses(points, radius, data.geom_xpos[g1],
+                                          data.geom_xmat[g1], kind, data.geom_xpos[g2],
+                                          data.geom_xmat[g2], model.geom_size[g2], 10.0)
+            assert found.min() >= distance - 1e-9
+            if kind == 0 and model.geom_type[g1] == mujoco.mjtGeom.mjGEOM_BOX:
+                assert found.min() == pytest.approx(distance, abs=1e-9)  # a box's lowest corner
+                corners_checked += 1
+    assert robot_name == "ur5" or corners_checked > 0
+
+
+def test_a_link_swinging_down_parallel_to_the_floor_does_not_touch_it():
+    """ur5-random_pair-009 of docs/random_reaches.json: the upper arm passes horizontal
+    about 3 cm above the floor with the shoulder lifting at 2.4 rad/s. Its closest point
+    stayed at the shoulder end (a row with almost no lever) while the elbow end swung
+    down: with one witness a pair, 87 steps of arm contact and 2.8 x a cap measured;
+    with the sentinels, no contact and the measured speed within the cap."""
+    from rrc.bench.random_bench import _controller, _simulation
+    from rrc.law.task import Target
+    from rrc.loop.closed_loop import ReachSettings, run_reach
+    from rrc.loop.metrics import summarize
+    from rrc.models import load_robot
+
+    robot = load_robot("ur5")
+    controller = _controller("guarded", robot, "position", {})
+    start = np.array([-2.100347429112497, -0.6881110897056955, -2.4786896114477717,
+                      -0.3330786385093525, 0.5491846640179716, 0.6282393220061007])
+    target = Target(np.array([-0.24752955545912975, -0.38786443229266165,
+                              0.10705877642336242]))
+    run = run_reach(controller, target, start, ReachSettings(duration=6.0),
+                    _simulation(robot, controller.params.dt))
+    metrics = summarize(run)
+    assert run.end_reason == "reached"
+    assert metrics["arm_contact_steps"] == 0
+    assert metrics["peak_measured_speed_ratio"] <= 1.05
