@@ -71,6 +71,32 @@ def test_unreachable_target_converges_to_closest_point_without_oscillating():
     assert summarize(run)["peak_commanded_speed_ratio"] <= 1.0
 
 
+def _z1_closest(name):
+    """Run z1's committed closest-point reach ``name``: the robot, controller, run and the
+    last 0.5 s of commands over the caps."""
+    from pathlib import Path
+
+    from rrc.suite.runner import _target
+    from rrc.suite.task_file import load_suite
+
+    suite = load_suite(Path(__file__).resolve().parents[1] / "scenes" / "suites"
+                       / "gauntlet_z1.toml")
+    robot = suite.load_robot()
+    (reach,) = [r for r in suite.reaches if r.name == name]
+    start = np.array(reach.start)
+    controller = make_controller("guarded", robot, reach.mask)
+    run = run_reach(controller, _target(robot, reach, start), start, reach.settings)
+    tail = run.trace.qdot[-round(0.5 / run.dt):] / controller.limits.velocity
+    return robot, controller, run, tail
+
+
+def _at_rest(tail):
+    """Below 1 % of every cap, and no joint reversing while it moves (above 0.1 %)."""
+    moving = np.abs(tail) > 1e-3
+    reversing = (np.sign(tail[1:]) * np.sign(tail[:-1]) < 0) & moving[1:] & moving[:-1]
+    return np.abs(tail).max() < 0.01 and not reversing.any()
+
+
 def test_at_its_closest_point_with_a_joint_on_its_limit_the_arm_comes_to_rest():
     """z1's committed outside-1: the closest point has joint 3 on its lower limit. When
     the brake let a joint step onto its limit, the lagging servo pressed into MuJoCo's
@@ -80,24 +106,10 @@ def test_at_its_closest_point_with_a_joint_on_its_limit_the_arm_comes_to_rest():
     (the descent measure counts the thin direction only as far as the singularity guard
     lets it move; counting its demand, it found 1.1 mm/s, over the stall rule's 1 mm/s,
     and the run timed out at rest)."""
-    from pathlib import Path
-
-    from rrc.suite.runner import _target
-    from rrc.suite.task_file import load_suite
-
-    suite = load_suite(Path(__file__).resolve().parents[1] / "scenes" / "suites"
-                       / "gauntlet_z1.toml")
-    robot = suite.load_robot()
-    (reach,) = [r for r in suite.reaches if r.name == "outside-1"]
-    start = np.array(reach.start)
-    controller = make_controller("guarded", robot, reach.mask)
-    run = run_reach(controller, _target(robot, reach, start), start, reach.settings)
-    tail = run.trace.qdot[-round(0.5 / run.dt):] / controller.limits.velocity
+    robot, _, run, tail = _z1_closest("outside-1")
     assert run.end_reason == "stalled"
     assert run.stall_reason == "joint limit 3 (joint3)"
-    assert np.abs(tail).max() < 0.01
-    moving = np.abs(tail) > 1e-3
-    assert not ((np.sign(tail[1:]) * np.sign(tail[:-1]) < 0) & moving[1:] & moving[:-1]).any()
+    assert _at_rest(tail)
     assert np.min(run.trace.q[-1] - robot.lower) < 1e-3  # joint 3 on its limit indeed
 
 
@@ -108,24 +120,10 @@ def test_at_a_closest_point_on_a_wrist_singularity_the_posture_comes_to_rest():
     the secondary bound shrinking as 4 t^2 it rode that bound (3.5 % of the caps), joint 5
     reversing every ~60 ms, to the timeout. With t (4 t)^3: below 1 % of every cap in the
     last 0.5 s, no joint reversing while it moves."""
-    from pathlib import Path
-
-    from rrc.suite.runner import _target
-    from rrc.suite.task_file import load_suite
-
-    suite = load_suite(Path(__file__).resolve().parents[1] / "scenes" / "suites"
-                       / "gauntlet_z1.toml")
-    robot = suite.load_robot()
-    (reach,) = [r for r in suite.reaches if r.name == "outside-2"]
-    start = np.array(reach.start)
-    controller = make_controller("guarded", robot, reach.mask)
-    run = run_reach(controller, _target(robot, reach, start), start, reach.settings)
-    tail = run.trace.qdot[-round(0.5 / run.dt):] / controller.limits.velocity
+    _, controller, run, tail = _z1_closest("outside-2")
     assert abs(run.trace.q[-1][4]) < 1e-2  # joint 5 at the wrist singularity indeed
     assert run.trace.sigma[-1].min() < 0.25 * controller.params.sigma_guard
-    assert np.abs(tail).max() < 0.01
-    moving = np.abs(tail) > 1e-3
-    assert not ((np.sign(tail[1:]) * np.sign(tail[:-1]) < 0) & moving[1:] & moving[:-1]).any()
+    assert _at_rest(tail)
 
 
 def test_pinv_through_singularity_spikes_guarded_does_not():
