@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rrc.law.collision import damper_rows, due_pairs
+from rrc.law.collision import damper_rows, due_pairs, sentinel_witnesses
 
 N = 4
 #: Each joint's axis and offset from the previous joint in the previous link's frame.
@@ -328,3 +328,48 @@ def test_measuring_lowers_the_margin_so_the_next_step_checks_again():
     assert due_pairs(small, state, masks, CONSTANTS).shape == (0,)
     large = q + np.array([1.01 * (0.6 - INFLUENCE) / REACH[0], 0.0, 0.0, 0.0])
     np.testing.assert_array_equal(due_pairs(large, state, masks, CONSTANTS), [0])
+
+
+# -- sentinel witnesses against a plane or a box (tests/test_sentinels.py: on the arms) --
+
+
+def _frame(rng):
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    return q * np.sign(np.linalg.det(q))
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_sentinel_distances_and_witnesses_against_a_closed_form(seed):
+    rng = np.random.default_rng(seed)
+    points = rng.uniform(-0.3, 0.3, size=(9, 3))
+    radius = rng.uniform(0.0, 0.05)
+    rotation, position = _frame(rng), rng.uniform(-0.5, 0.5, 3)
+    other_rotation, other_position = _frame(rng), rng.uniform(-0.5, 0.5, 3)
+    half = rng.uniform(0.05, 0.4, 3)
+    world = points @ rotation.T + position
+    local = (world - other_position) @ other_rotation  # in the other geom's frame
+    outside = np.linalg.norm(np.maximum(np.abs(local) - half, 0.0), axis=1)
+    inside = np.max(np.abs(local) - half, axis=1)
+    expected = {0: local[:, 2] - radius, 1: np.where(outside > 0, outside, inside) - radius}
+    for kind in (0, 1):
+        distances, fromto = sentinel_witnesses(points, radius, position, rotation.reshape(-1),
+                                               kind, other_position,
+                                               other_rotation.reshape(-1), half, 10.0)
+        np.testing.assert_allclose(distances, expected[kind], atol=1e-12)
+        np.testing.assert_allclose(fromto[:, :3], world, atol=1e-12)
+        # The witness on the other geom: on the plane (z = 0) or on the box's surface, at
+        # the sentinel's distance (plus the reach beyond it) from the sentinel.
+        on_other = (fromto[:, 3:] - other_position) @ other_rotation
+        gap = np.linalg.norm(fromto[:, :3] - fromto[:, 3:], axis=1)
+        np.testing.assert_allclose(gap, np.abs(expected[kind] + radius), atol=1e-12)
+        if kind == 0:
+            np.testing.assert_allclose(on_other[:, 2], 0.0, atol=1e-12)
+        else:
+            np.testing.assert_allclose(np.max(np.abs(on_other) - half, axis=1), 0.0,
+                                       atol=1e-12)
+        # Only those within the influence distance come back.
+        ordered = np.sort(expected[kind])
+        cut = float(0.5 * (ordered[4] + ordered[5]))  # between two of them
+        near, _ = sentinel_witnesses(points, radius, position, rotation.reshape(-1), kind,
+                                     other_position, other_rotation.reshape(-1), half, cut)
+        np.testing.assert_allclose(near, expected[kind][expected[kind] < cut], atol=1e-12)
