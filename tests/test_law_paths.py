@@ -659,3 +659,28 @@ def test_secondary_motion_below_its_lower_bound_is_scaled_onto_it():
                                   np.full(3, -0.1), np.full(3, 0.2))
     assert scale == pytest.approx(0.25, rel=1e-15)
     np.testing.assert_allclose(out, [0.0125, -0.1, 0.025], rtol=1e-15)
+
+
+# -- the pose task's path ---------------------------------------------------------------
+
+
+@pytest.mark.parametrize("path", ["straight", "screw"])
+def test_a_pose_task_demands_the_twist_of_its_path(path):
+    """A 6 x 7 arm at the origin frame (identity rotation) and a target half a turn away:
+    the twist is gain * (linear, w) with w = log3(R_t), and linear the position error
+    (``straight``) or the world-aligned linear part of log6(T^-1 T_t) (``screw``),
+    computed here with Pinocchio."""
+    import pinocchio as pin
+
+    rng = np.random.default_rng(11)
+    arm = HandBuilt(rng.normal(size=(6, 7)))
+    params = _params(pose_path=path, gain=2.0, max_linear_speed=1e6, max_angular_speed=1e6)
+    rotation = pin.exp3(np.array([0.4, -1.1, 1.3]))
+    position = np.array([0.3, -0.2, 0.5])
+    solution = resolved_rate_step(arm, np.zeros(7), Target(position, rotation), np.zeros(7),
+                                  "pose", _limits(7), params)
+    xi = pin.log6(pin.SE3(rotation, position))  # from the identity frame at the origin
+    linear = xi.linear if path == "screw" else position
+    np.testing.assert_allclose(solution.twist, 2.0 * np.concatenate((linear, xi.angular)),
+                               rtol=1e-12, atol=1e-12)
+    assert not np.allclose(xi.linear, position, atol=1e-3)  # the two paths differ here
