@@ -17,7 +17,11 @@ cannot hold. mink's ``CollisionAvoidanceLimit`` is the QP form of the same dampe
 
 What it needs from the scene: the MuJoCo model of the same world the plant
 simulates (``rrc.scenes.scene.compile_scene`` with the same table and obstacles),
-evaluated at the law's ``q`` in its own ``MjData`` (never the plant's). Pairs are
+evaluated at the law's ``q`` in its own ``MjData`` (never the plant's). Against the
+world's planes and boxes an arm geom within ``d_i`` also gives one row per sentinel point
+(``sentinel_points``) within ``d_i``, each at its own distance: one witness a pair misses a
+link end swinging down while the closest point sits at the other end
+(``rrc.law.collision``). Pairs are
 the ones MuJoCo itself would collide: an arm geom with the floor, the table, an
 obstacle, or an arm geom of a link that is neither the same rigid body, nor its
 parent or child, nor excluded by the robot's collision matrix
