@@ -65,6 +65,8 @@ def test_unreachable_exits_1(tmp_path):
     (["reach", "--robot", "planar2", "--policy", "magic"], "allowed: pinv, dls, adaptive"),
     (["reach", "--robot", "panda", "--rpy", "3", "0", "0", "--pose-path", "spiral"],
      "--pose-path: unknown 'spiral'; allowed: straight, screw"),
+    (["reach", "--robot", "panda", "--pose-path", "screw"],
+     "--pose-path: applies to a full-pose task only: give --rpy too"),
     (["reach", "--robot", "planar2", "--start", "0"], "start: needs 2"),
     (["reach", "--robot", "planar2", "--rpy", "0", "0", "1"], "--rpy"),
     (["reach", "--robot", "planar2", "--duration", "-1"], "duration"),

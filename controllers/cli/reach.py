@@ -112,6 +112,8 @@ def run(args: argparse.Namespace) -> int:
 
         if args.pose_path not in POSE_PATHS:
             raise UnknownName("--pose-path", args.pose_path, POSE_PATHS)
+        if rpy is None:
+            raise InvalidInput("--pose-path", "applies to a full-pose task only: give --rpy too")
         overrides["pose_path"] = args.pose_path
     if args.rate is not None:
         if not (0 < args.rate < float("inf")):
