@@ -106,13 +106,18 @@ class CollisionModel:
         self._arm_pairs = [pair for pair in self.pairs if arm[pair[1]]]
         # Pairs of an arm geom with a static plane or box: its sentinels, their reach
         # beyond them, and the plane's (0) or box's (1) kind.
+        # (Sampled once per arm geom, and only for geoms facing a static plane or box.)
         self._sentinels: dict[int, tuple[np.ndarray, float, int]] = {}
+        kinds = {int(mujoco.mjtGeom.mjGEOM_PLANE): 0, int(mujoco.mjtGeom.mjGEOM_BOX): 1}
+        sampled: dict[int, tuple[np.ndarray, float] | None] = {}
         for k, (g1, g2) in enumerate(self.pairs):
-            kind = {int(mujoco.mjtGeom.mjGEOM_PLANE): 0, int(mujoco.mjtGeom.mjGEOM_BOX): 1}.get(
-                int(model.geom_type[g2]))
-            points = sentinel_points(model, g1)
-            if kind is not None and model.body_weldid[model.geom_bodyid[g2]] == 0 and points:
-                self._sentinels[k] = (*points, kind)
+            kind = kinds.get(int(model.geom_type[g2]))
+            if kind is None or model.body_weldid[model.geom_bodyid[g2]] != 0:
+                continue
+            if g1 not in sampled:
+                sampled[g1] = sentinel_points(model, g1)
+            if sampled[g1] is not None:
+                self._sentinels[k] = (*sampled[g1], kind)
 
     def constraints(self, q: np.ndarray) -> Constraints:
         """The damper rows of the pairs within ``influence`` at ``q`` [rad]."""
@@ -124,7 +129,7 @@ class CollisionModel:
         mujoco.mj_kinematics(model, data)
         distances = np.empty(due.shape[0])
         fromto = np.empty((due.shape[0], 6))
-        extra = None
+        extra = []  # the sentinels' (pair, distances, witnesses)
         for i, k in enumerate(due):
             g1, g2 = pairs[k]
             distances[i] = mujoco.mj_geomDistance(model, data, g1, g2, HORIZON, fromto[i])
@@ -135,10 +140,9 @@ class CollisionModel:
                                            data.geom_xmat[g2], model.geom_size[g2],
                                            self.influence)
                 if found[0].shape[0]:
-                    extra = [] if extra is None else extra
                     extra.append((np.full(found[0].shape[0], k), *found))
         self.evaluated += due.shape[0]
-        if extra is not None:  # the sentinels' rows first: each pair's last record is its own
+        if extra:  # the sentinels' rows first: each pair's last record is its own
             due = np.concatenate([e[0] for e in extra] + [due])
             distances = np.concatenate([e[1] for e in extra] + [distances])
             fromto = np.concatenate([e[2] for e in extra] + [fromto])
