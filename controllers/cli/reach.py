@@ -104,12 +104,14 @@ def run(args: argparse.Namespace) -> int:
     caps = floats("--caps", args.caps)
     if caps is not None:
         overrides["velocity_caps"] = caps
+    from rrc.common.errors import UnknownName
+    from rrc.law.names import POLICY_NAMES, POSE_PATHS
+
     if args.policy is not None:
+        if args.policy not in POLICY_NAMES:  # named as the flag, not the parameter
+            raise UnknownName("--policy", args.policy, POLICY_NAMES)
         overrides["policy"] = args.policy
     if args.pose_path is not None:
-        from rrc.common.errors import UnknownName
-        from rrc.law.names import POSE_PATHS
-
         if args.pose_path not in POSE_PATHS:
             raise UnknownName("--pose-path", args.pose_path, POSE_PATHS)
         if rpy is None:
@@ -129,8 +131,6 @@ def run(args: argparse.Namespace) -> int:
             start = np.array(task.start)
     if start is None and start_name is not None:
         if start_name not in robot.named_configurations:
-            from rrc.common.errors import UnknownName
-
             raise UnknownName("--start-name", start_name, robot.named_configurations)
         start = robot.named_configurations[start_name]
     duration = args.duration
