@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from rrc.law.svd import bidiagonal_svd, decompose, jacobian_svd
+from rrc.law.svd import bidiagonal_svd, decompose, decompose_thin, jacobian_svd
 from rrc.models import Kinematics, load_robot
 
 SHAPES = st.tuples(st.integers(1, 7), st.integers(1, 8))
@@ -51,6 +51,36 @@ def assert_decomposition(a: np.ndarray, U: np.ndarray, sigma: np.ndarray, Vt: np
 def test_decompose_is_an_svd_with_thin_vt(a):
     U, sigma, Vt = decompose(np.ascontiguousarray(a))
     assert_decomposition(a, U, sigma, Vt, min(a.shape))
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(matrices())
+def test_decompose_thin_is_decompose_without_completing_a_tall_matrixs_u(a):
+    # The re-solve's constraint rows: more active rows than joints make the matrix tall.
+    a = np.ascontiguousarray(a)
+    U, sigma, Vt = decompose(a)
+    thin_U, thin_sigma, thin_Vt = decompose_thin(a)
+    m, n = a.shape
+    k = min(m, n)
+    assert thin_U.shape == (m, k)
+    # Bit for bit the same sigma, Vt and columns of U wherever a singular value is nonzero.
+    assert np.array_equal(thin_sigma, sigma) and np.array_equal(thin_Vt, Vt)
+    nonzero = sigma > 0.0
+    assert np.array_equal(thin_U[:, nonzero], U[:, :k][:, nonzero])
+    if m <= n:
+        assert np.array_equal(thin_U, U)
+    scale = max(1.0, np.abs(a).max())
+    assert np.allclose(thin_U @ np.diag(sigma) @ Vt, a, rtol=0, atol=1e-12 * scale)
+
+
+def test_decompose_thin_skips_the_cubic_completion_of_a_tall_u():
+    # 40 active rows over 7 joints: decompose completes U to 40 x 40, decompose_thin
+    # keeps 40 x 7 (the columns the re-solve reads), the same numbers in them.
+    a = np.random.default_rng(5).normal(size=(40, 7))
+    U, sigma, Vt = decompose(a)
+    thin_U, _, _ = decompose_thin(a)
+    assert U.shape == (40, 40) and thin_U.shape == (40, 7)
+    assert np.array_equal(thin_U, U[:, :7])
 
 
 @settings(max_examples=200, deadline=None, derandomize=True)

@@ -48,7 +48,7 @@ from rrc.law.inverse_policies import inverse_gains
 from rrc.law.joint_box import POSITION
 from rrc.law.kernel_cache import kernel
 from rrc.law.null_space import secondary_motion
-from rrc.law.svd import _dot, decompose, rank
+from rrc.law.svd import _dot, decompose, decompose_thin, rank
 
 #: Slack [rad/s] under which a bound counts as met (rounding of the products).
 FEASIBILITY_TOLERANCE = 1e-12
@@ -237,7 +237,7 @@ def _reduced(jacobian, rows, free, active, policy, eps, damping, damping_max, si
                 for j in range(n):
                     A[i, j] = rows[k, j] if free[j] else 0.0
                 i += 1
-        _, sigma_A, Vt_A = decompose(A)
+        _, sigma_A, Vt_A = decompose_thin(A)
         rank_A = rank(sigma_A, eps)
     M = np.zeros((m, n))
     for i in range(m):
@@ -279,7 +279,7 @@ def _constraint_solution(rows, bounds, free, active, fixed, eps):
                 else:
                     rhs[i] -= rows[k, j] * fixed[j]
             i += 1
-    U_A, sigma_A, Vt_A = decompose(A)
+    U_A, sigma_A, Vt_A = decompose_thin(A)
     for a in range(sigma_A.shape[0]):
         if sigma_A[a] >= eps:
             weight = 0.0

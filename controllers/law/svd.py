@@ -74,6 +74,24 @@ def decompose(jacobian: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     rows of ``Vt`` orthonormal. Runs ``dgesvj`` on the tall one of ``J`` and
     ``J^T`` (LAPACK needs rows >= columns).
     """
+    return _factors(jacobian, True)
+
+
+@kernel
+def decompose_thin(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``decompose`` without completing ``U``: ``U (m, k)`` (its columns of zero sigma may be 0).
+
+    For callers that read only the columns of nonzero singular values. Equal to
+    ``decompose`` for m <= n. For a tall matrix (m > n: more active constraint rows
+    than joints in the re-solve) completing ``U`` to m x m by Gram-Schmidt costs
+    O(m^3), the SVD itself O(m n^2).
+    """
+    return _factors(matrix, False)
+
+
+@kernel
+def _factors(jacobian: np.ndarray, complete: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``decompose``'s factors; ``complete`` False leaves a tall matrix's ``U`` thin."""
     # Entries far from 1 (denormal, near overflow: never a real Jacobian) are scaled by a
     # power of two first, exactly, and sigma scaled back: LAPACK's vectors degrade there.
     exponent = 0
@@ -95,12 +113,16 @@ def decompose(jacobian: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
             v.ctypes, ints[4:].ctypes, work.ctypes, ints[5:].ctypes, ints[6:].ctypes)
     if ints[6] != 0:  # no convergence in 30 sweeps (not seen in practice)
         U, sigma, Vt = bidiagonal_svd(jacobian * half * rest)
+        if not complete:
+            U = np.ascontiguousarray(U[:, :sigma.shape[0]])
         return U, sigma / half / rest, Vt
     # work[0] is LAPACK's own scale factor (1 unless over/underflow); then undo ours.
     sigma = sva * work[0] / half / rest
     # Rows of ``a`` are the left vectors of A, rows of ``v`` (C order) its right vectors.
     if wide:  # A = J^T: A's left vectors are J's right ones (thin), A's right are J's left.
         return np.ascontiguousarray(v.T), sigma, orthonormal_rows(a, cols)
+    if not complete:
+        return np.ascontiguousarray(a.T), sigma, v.copy()
     return orthonormal_rows(a, rows).T.copy(), sigma, v.copy()
 
 
