@@ -207,6 +207,25 @@ def test_target_behind_a_joint_limit_brakes_at_the_limit():
     assert summary["peak_accel_ratio"] <= 1.0 + 1e-9
 
 
+def test_braking_from_where_the_servo_is_heading_keeps_the_measured_speed_within_the_cap():
+    # Seed 31337's ur5-max_reach-019: joint 1 brakes toward its -2 pi limit. Braked from the
+    # measured q, the servo's reference (clamped to the joint range, scenes/arm.py) reaches the
+    # limit 0.02 s x speed early; the clamp throws wrist 2 to 1.057 x its cap for a step. With
+    # the servos' lag (kv / kp = 0.02 s) as tracking_lag the brake counts from where the
+    # servo is heading, and every measured speed stays within 1.05 x its cap.
+    robot = load_robot("ur5")
+    start = np.array([-4.661836996672018, -1.2374395719396176, -1.493029501691421,
+                      -0.5162504485591786, 2.213222912611365, 4.645524496343261])
+    target = Target([-0.20504113845575603, 0.38951916011821647, 0.898822004181059])
+    peak = {}
+    for lag in (0.0, 0.02):
+        run = run_reach(make_controller("guarded", robot, "position", tracking_lag=lag), target,
+                        start, ReachSettings(duration=2.0))
+        peak[lag] = summarize(run)["peak_measured_speed_ratio"]
+        assert summarize(run)["peak_commanded_speed_ratio"] <= 1.0
+    assert peak[0.0] > 1.05 > peak[0.02]
+
+
 def _planar2_failing_at(step: int, error: type[BaseException]) -> FailAt:
     return FailAt(make_controller("guarded", load_robot("planar2"), "planar_xy"), step, error)
 

@@ -72,7 +72,7 @@ zero_or_magnitude = st.one_of(st.just(0.0), magnitude)
 @given(q=st.tuples(angles, st.one_of(angles, singular_angle), st.one_of(angles, singular_angle)),
        x=st.floats(-100.0, 100.0), y=st.floats(-100.0, 100.0), yaw=st.floats(-4.0, 4.0),
        prev=st.tuples(speed, speed, speed), policy=st.sampled_from(POLICY_NAMES),
-       positive=st.tuples(*[magnitude] * 7), non_negative=st.tuples(*[zero_or_magnitude] * 5),
+       positive=st.tuples(*[magnitude] * 7), non_negative=st.tuples(*[zero_or_magnitude] * 6),
        singular_speed=st.one_of(st.none(), magnitude), cap=magnitude, accel=magnitude,
        mask=st.sampled_from(["planar_xy", "pose"]))
 def test_guarded_stays_finite_and_within_caps_for_any_accepted_parameters(
@@ -80,7 +80,7 @@ def test_guarded_stays_finite_and_within_caps_for_any_accepted_parameters(
     """The key guarantee over every parameter set validation accepts, not only the defaults
     (at 1e-300 / 1e300 the products overflowed: a NaN command, a ZeroDivisionError)."""
     dt, gain, linear, angular, eps, sigma_damping, sigma_guard = positive
-    damping, damping_max, null_gain, margin, limit_gain = non_negative
+    damping, damping_max, null_gain, margin, limit_gain, lag = non_negative
     if policy == "dls" and damping == 0.0:
         damping = 1.0
     params = ControllerParams(policy=policy, dt=dt, gain=gain, max_linear_speed=linear,
@@ -88,7 +88,7 @@ def test_guarded_stays_finite_and_within_caps_for_any_accepted_parameters(
                               sigma_damping=sigma_damping, sigma_guard=sigma_guard,
                               damping=damping, damping_max=damping_max, null_gain=null_gain,
                               limit_margin=margin, limit_gain=limit_gain,
-                              singular_speed=singular_speed)
+                              singular_speed=singular_speed, tracking_lag=lag)
     caps = np.full(3, cap)
     lim = Limits.create(np.full(3, -3.0), np.full(3, 3.0), caps, np.full(3, accel), np.zeros(3))
     rotation = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0],
@@ -355,3 +355,41 @@ def test_controller_solve_accepts_lists_and_rejects_wrong_lengths():
         controller.solve([0.4, 1.2, 0.0], Target([1.2, 0.9, 0.0]), [0.0, 0.0])
     with pytest.raises(InvalidInput, match="qdot_prev: needs 2 numbers"):
         controller.solve([0.4, 1.2], Target([1.2, 0.9, 0.0]), [0.0])
+
+
+def test_tracking_lag_brakes_each_joint_from_where_its_servo_is_heading():
+    # The elbow at 2.9 rad, 0.1 rad short of its limit, commanded up at 1.2 rad/s, the target
+    # asking it to fold further. Braking from 2.9 allows 1.31 rad/s: the command need not slow.
+    # With a lag of 0.05 s the brake counts from 2.9 + 0.05 * 1.2 = 2.96 rad, 0.04 from the
+    # limit (0.73 rad/s): the command brakes as hard as a_max allows, to 1.2 - a_max dt.
+    from rrc.law.joint_box import limit_speed
+
+    lim, dt = limits(2, cap=2.0, accel=10.0), 0.002
+    fast = dict(null_gain=0.0, gain=50.0, max_linear_speed=100.0)  # the task asks for the caps
+    q, prev = np.array([0.0, 2.9]), np.array([0.0, 1.2])
+    tcp = TWO.placement_and_jacobian(q)[0][:3, 3]
+    target = Target(0.2 * tcp)  # nearer the base: the elbow folds further
+    qdot = {}
+    for lag in (0.0, 0.05):
+        params = ControllerParams(tracking_lag=lag, dt=dt, **fast)
+        qdot[lag] = resolved_rate_step(TWO, q, target, prev, "planar_xy", lim, params).qdot
+    assert limit_speed(0.1, 10.0, dt) > 1.2 + 10.0 * dt > 1.2 - 10.0 * dt > limit_speed(0.04, 10.0,
+                                                                                         dt)
+    assert qdot[0.0][1] > 1.2  # not braking
+    assert qdot[0.05][1] == pytest.approx(1.2 - 10.0 * dt, abs=1e-12)  # braking as hard as it may
+    # 0 is the measured q, bit for bit the default law.
+    default = resolved_rate_step(TWO, q, target, prev, "planar_xy", lim,
+                                 ControllerParams(dt=dt, **fast)).qdot
+    assert np.array_equal(default, qdot[0.0])
+    # Where the braking speed from the heading lies inside the acceleration window it is the
+    # bound itself: lag 0.0125 s heads to 2.915 rad, 0.085 from the limit.
+    params = ControllerParams(tracking_lag=0.0125, dt=dt, **fast)
+    bounded = resolved_rate_step(TWO, q, target, prev, "planar_xy", lim, params).qdot
+    assert bounded[1] == pytest.approx(limit_speed(0.085, 10.0, dt), abs=1e-12)
+    # A previous command beyond the cap counts at the cap (as the box takes it): from 2.5 rad
+    # at 3 rad/s with a lag of 0.1 s the heading is 2.7 (braking allows 2.39, above the
+    # cap: full speed), not 2.8 (1.93: braking).
+    q, prev = np.array([0.0, 2.5]), np.array([0.0, 3.0])
+    target = Target(0.2 * TWO.placement_and_jacobian(q)[0][:3, 3])
+    params = ControllerParams(tracking_lag=0.1, dt=dt, **fast)
+    assert resolved_rate_step(TWO, q, target, prev, "planar_xy", lim, params).qdot[1] == 2.0

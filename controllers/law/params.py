@@ -21,10 +21,10 @@ from rrc.law.names import POLICY_NAMES, POSE_PATHS
 VECTOR_FIELDS = ("dt", "gain", "max_linear_speed", "max_angular_speed", "policy", "pinv_eps",
                  "damping", "damping_max", "sigma_damping", "guarded", "sigma_guard",
                  "singular_speed", "null_gain", "limit_margin", "limit_gain", "null_fraction",
-                 "pose_path")
+                 "pose_path", "tracking_lag")
 (P_DT, P_GAIN, P_MAX_LINEAR, P_MAX_ANGULAR, P_POLICY, P_PINV_EPS, P_DAMPING, P_DAMPING_MAX,
  P_SIGMA_DAMPING, P_GUARDED, P_SIGMA_GUARD, P_SINGULAR_SPEED, P_NULL_GAIN, P_LIMIT_MARGIN,
- P_LIMIT_GAIN, P_NULL_FRACTION, P_POSE_PATH) = range(len(VECTOR_FIELDS))
+ P_LIMIT_GAIN, P_NULL_FRACTION, P_POSE_PATH, P_TRACKING_LAG) = range(len(VECTOR_FIELDS))
 
 
 #: Every positive number of the law lies in this range (and the non-negative ones are 0
@@ -102,6 +102,12 @@ class ControllerParams:
         limit_gain: Joint-limit avoidance gain [1/s].
         null_fraction: Null-space (posture and limit avoidance) speed bound, as a
             fraction of each joint's velocity cap [-], in (0, 1].
+        tracking_lag: How far the servos' position lags the commanded one, as a time [s]:
+            the position-limit braking brakes each joint as if it stood at
+            ``q + tracking_lag * q_dot_prev`` (where its servo is heading). 0 brakes at the
+            measured ``q``. The simulated servos lag by ``kv / kp`` = 0.02 s
+            (``scenes/arm.py``): braking on the measured q lets the servo's reference reach
+            the limit 0.02 s x speed early, where MuJoCo clamps it (docs/benchmarks.md).
         collision: Apply the collision dampers (``controllers/collision.py``) when
             guarded: arm links against each other, the table, the floor and the
             declared obstacles.
@@ -131,6 +137,7 @@ class ControllerParams:
     limit_margin: float = 0.15
     limit_gain: float = 2.0
     null_fraction: float = 0.7
+    tracking_lag: float = 0.0
     collision: bool = True
     collision_influence: float = 0.1
     collision_safety: float = 0.01
@@ -143,7 +150,8 @@ class ControllerParams:
         for name in ("dt", "gain", "max_linear_speed", "max_angular_speed", "pinv_eps",
                      "sigma_damping", "sigma_guard"):
             _positive(name, getattr(self, name))
-        for name in ("damping", "damping_max", "null_gain", "limit_margin", "limit_gain"):
+        for name in ("damping", "damping_max", "null_gain", "limit_margin", "limit_gain",
+                     "tracking_lag"):
             _non_negative(name, getattr(self, name))
         for name in ("collision_influence", "collision_safety", "collision_speed"):
             _positive(name, getattr(self, name))

@@ -17,7 +17,8 @@ command:
 6. Singularity guard (when guarded): the task speed along thin singular
    directions is capped, approaching ones decelerating (``controllers/law/guards.py``).
 7. The joint box (``controllers/law/joint_box.py``): velocity caps, position-limit
-   braking and acceleration caps as one interval per joint. The task is solved
+   braking (from where the servo is heading with ``params.tracking_lag``) and
+   acceleration caps as one interval per joint. The task is solved
    inside the caps and braking by saturation in the null space
    (``controllers/law/saturation.py``): the most critical joint is held at its bound
    and the task re-solved with the others through the same inverse policy,
@@ -87,6 +88,7 @@ from rrc.law.params import (
     P_SIGMA_DAMPING,
     P_SIGMA_GUARD,
     P_SINGULAR_SPEED,
+    P_TRACKING_LAG,
     ControllerParams,
 )
 from rrc.law.saturation import (  # _mul: the law's one small A @ x kernel
@@ -421,7 +423,12 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
     #    it, saturating joints (SNS), the secondary motion riding along in the null space
     #    left; when the two do not fit, the secondary motion yields. Then the step toward
     #    that command, at most a_max dt per joint (the acceleration caps).
-    low, high, low_kind, high_kind = limit_box(q, qdot_prev, lower, upper, velocity,
+    # Braking for a limit starts from where the servo is heading: q plus its lag times the
+    # previous command (``params.tracking_lag``; 0: from the measured q).
+    heading = q
+    if p[P_TRACKING_LAG] > 0.0:
+        heading = q + p[P_TRACKING_LAG] * np.minimum(np.maximum(qdot_prev, -velocity), velocity)
+    low, high, low_kind, high_kind = limit_box(heading, qdot_prev, lower, upper, velocity,
                                                acceleration, p[P_DT])
     # What bounded motion could still do for the task: the error's gradient g = J^T x_dot,
     # split between joints free to move along it and joints pinned at a limit against it
