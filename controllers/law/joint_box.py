@@ -92,7 +92,7 @@ def limit_speed(distance: float, acceleration: float, dt: float) -> float:
 
 @kernel
 def limit_box(q: np.ndarray, qdot_prev: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-              velocity: np.ndarray, acceleration: np.ndarray, dt: float
+              velocity: np.ndarray, acceleration: np.ndarray, dt: float, lag: float = 0.0
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per-joint velocity bounds from the caps and the braking, and the bound that set each.
 
@@ -108,6 +108,8 @@ def limit_box(q: np.ndarray, qdot_prev: np.ndarray, lower: np.ndarray, upper: np
         velocity: (n,) velocity caps [rad/s], > 0.
         acceleration: (n,) acceleration caps [rad/s^2], > 0.
         dt: Control period [s].
+        lag: The servos' lag [s] (``params.tracking_lag``): each joint is braked from
+            where its servo is heading, ``q + lag * q_dot_prev``; 0 from ``q``.
 
     Returns:
         ``low, high`` (n,) [rad/s] with ``-cap <= low <= high <= cap``, and the kinds
@@ -121,8 +123,9 @@ def limit_box(q: np.ndarray, qdot_prev: np.ndarray, lower: np.ndarray, upper: np
         cap, a = velocity[i], acceleration[i]
         prev = min(max(qdot_prev[i], -cap), cap)
         hi, lo = cap, -cap
-        up = limit_speed(upper[i] - q[i], a, dt)
-        down = limit_speed(q[i] - lower[i], a, dt)
+        heading = q[i] + lag * prev  # q itself for a lag of 0
+        up = limit_speed(upper[i] - heading, a, dt)
+        down = limit_speed(heading - lower[i], a, dt)
         if up < hi:
             hi, high_kind[i] = max(up, prev - a * dt), POSITION
         if -down > lo:

@@ -423,13 +423,9 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
     #    it, saturating joints (SNS), the secondary motion riding along in the null space
     #    left; when the two do not fit, the secondary motion yields. Then the step toward
     #    that command, at most a_max dt per joint (the acceleration caps).
-    # Braking for a limit starts from where the servo is heading: q plus its lag times the
-    # previous command (``params.tracking_lag``; 0: from the measured q).
-    heading = q
-    if p[P_TRACKING_LAG] > 0.0:
-        heading = q + p[P_TRACKING_LAG] * np.minimum(np.maximum(qdot_prev, -velocity), velocity)
-    low, high, low_kind, high_kind = limit_box(heading, qdot_prev, lower, upper, velocity,
-                                               acceleration, p[P_DT])
+    # Braking for a limit starts from where the servo is heading (``params.tracking_lag``).
+    low, high, low_kind, high_kind = limit_box(q, qdot_prev, lower, upper, velocity,
+                                               acceleration, p[P_DT], p[P_TRACKING_LAG])
     # What bounded motion could still do for the task: the error's gradient g = J^T x_dot,
     # split between joints free to move along it and joints pinned at a limit against it
     # (the end reasons of a reach, ``controllers/closed_loop.py``).
