@@ -50,20 +50,19 @@ def test_a_link_swinging_down_parallel_to_the_floor_does_not_touch_it():
     stayed at the shoulder end (a row with almost no lever) while the elbow end swung
     down: with one witness a pair, 87 steps of arm contact and 2.8 x a cap measured;
     with the sentinels, no contact and the measured speed within the cap."""
-    from rrc.bench.random_bench import _controller, _simulation
+    from rrc.control.factory import make_controller
     from rrc.law.task import Target
     from rrc.loop.closed_loop import ReachSettings, run_reach
     from rrc.loop.metrics import summarize
     from rrc.models import load_robot
 
     robot = load_robot("ur5")
-    controller = _controller("guarded", robot, "position", {})
+    controller = make_controller("guarded", robot, "position")
     start = np.array([-2.100347429112497, -0.6881110897056955, -2.4786896114477717,
                       -0.3330786385093525, 0.5491846640179716, 0.6282393220061007])
     target = Target(np.array([-0.24752955545912975, -0.38786443229266165,
                               0.10705877642336242]))
-    run = run_reach(controller, target, start, ReachSettings(duration=6.0),
-                    _simulation(robot, controller.params.dt))
+    run = run_reach(controller, target, start, ReachSettings(duration=6.0))
     metrics = summarize(run)
     assert run.end_reason == "reached"
     assert metrics["arm_contact_steps"] == 0
