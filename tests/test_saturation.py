@@ -560,6 +560,19 @@ def test_braking_speed_inverts_the_discrete_stopping_distance(distance):
     assert dt * ((k + 1) * v - u * k * (k + 1) / 2) == pytest.approx(distance, rel=1e-9)
 
 
+def test_limit_box_brakes_from_q_without_a_lag_and_from_the_heading_with_one():
+    from rrc.law.joint_box import limit_box, limit_speed
+
+    args = (np.array([-1.0]), np.array([1.0]), np.array([2.0]), np.array([10.0]), 0.002)
+    q, prev = np.array([0.8]), np.array([1.0])
+    _, high, _, kind = limit_box(q, prev, *args)  # no lag given: braked from q itself
+    assert high[0] == limit_speed(1.0 - 0.8, 10.0, 0.002) and kind[0] == POSITION
+    _, lagged, _, _ = limit_box(q, prev, *args, 0.05)  # heading 0.8 + 0.05 x 1.0
+    assert lagged[0] == limit_speed(1.0 - (0.8 + 0.05 * 1.0), 10.0, 0.002)
+    low, _, _, _ = limit_box(-q, -prev, *args, 0.05)  # toward the lower limit the same
+    assert low[0] == -lagged[0]
+
+
 def test_limit_box_brakes_as_hard_as_allowed_toward_either_limit():
     from rrc.law.joint_box import limit_box
 
