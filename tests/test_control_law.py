@@ -377,10 +377,12 @@ def test_tracking_lag_brakes_each_joint_from_where_its_servo_is_heading():
                                                                                          dt)
     assert qdot[0.0][1] > 1.2  # not braking
     assert qdot[0.05][1] == pytest.approx(1.2 - 10.0 * dt, abs=1e-12)  # braking as hard as it may
-    # 0 is the measured q, bit for bit the default law.
+    # The default is the simulated servos' lag, 0.02 s (tests/test_scenes.py): heading
+    # 2.924 rad, braking allows limit_speed(0.076) = 1.12 rad/s: braking as hard as it may.
     default = resolved_rate_step(TWO, q, target, prev, "planar_xy", lim,
                                  ControllerParams(dt=dt, **fast)).qdot
-    assert np.array_equal(default, qdot[0.0])
+    assert limit_speed(0.1 - 0.02 * 1.2, 10.0, dt) < 1.2 - 10.0 * dt
+    assert default[1] == pytest.approx(1.2 - 10.0 * dt, abs=1e-12)
     # Where the braking speed from the heading lies inside the acceleration window it is the
     # bound itself: lag 0.0125 s heads to 2.915 rad, 0.085 from the limit.
     params = ControllerParams(tracking_lag=0.0125, dt=dt, **fast)

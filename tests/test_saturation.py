@@ -573,6 +573,27 @@ def test_limit_box_brakes_from_q_without_a_lag_and_from_the_heading_with_one():
     assert low[0] == -lagged[0]
 
 
+def test_limit_box_counts_the_final_approach_from_q_with_a_lag():
+    # 5 mm from the upper limit at 0.1 rad/s: from the heading 0.02 x 0.1 rad nearer, the
+    # final line would allow (0.005 - 0.002) / 0.05 = 0.06 rad/s; it counts from q, 0.1.
+    # A servo on that line leads its joint by 0.02 x 0.1 = 0.002 rad, short of the limit.
+    from rrc.law.joint_box import LIMIT_APPROACH_TIME, final_approach, limit_box, limit_speed
+
+    args = (np.array([-1.0]), np.array([1.0]), np.array([2.0]), np.array([10.0]), 0.002)
+    q, prev = np.array([0.995]), np.array([0.1])
+    assert limit_speed(0.005 - 0.002, 10.0, 0.002) == pytest.approx(0.06)
+    _, high, _, kind = limit_box(q, prev, *args, 0.02)
+    assert high[0] == pytest.approx(0.005 / LIMIT_APPROACH_TIME) and kind[0] == POSITION
+    low, _, _, _ = limit_box(-q, -prev, *args, 0.02)
+    assert low[0] == -high[0]
+    # A lag over half the approach time slows the line: the servo leads by at most d / 2.
+    assert final_approach(0.005, 10.0, 0.04) == pytest.approx(0.005 / 0.08)
+    assert 0.04 * final_approach(0.005, 10.0, 0.04) <= 0.005 / 2
+    # The line ends at a T, where braking from 2 a T^2 / 2 takes over; none beyond a limit.
+    assert final_approach(1.0, 10.0, 0.0) == pytest.approx(10.0 * LIMIT_APPROACH_TIME)
+    assert final_approach(-0.01, 10.0, 0.02) == 0.0
+
+
 def test_limit_box_brakes_as_hard_as_allowed_toward_either_limit():
     from rrc.law.joint_box import limit_box
 

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from rrc.common.errors import InvalidInput
+from rrc.law.params import ControllerParams
 from rrc.models import ROBOT_NAMES, Robot, load_robot
 from rrc.scenes import build_scene, compile_scene
 from rrc.scenes.arm import ARMATURE, SERVO_BANDWIDTH, SERVO_DAMPING_RATIO
@@ -91,6 +92,8 @@ def test_servos_are_integrated_velocity_actuators_never_underdamped(robot, model
     kp = model.actuator_gainprm[:, 0]
     kv = -model.actuator_biasprm[:, 2]
     np.testing.assert_allclose(kv / kp, 2.0 * SERVO_DAMPING_RATIO / SERVO_BANDWIDTH, rtol=1e-9)
+    # The law's default tracking_lag is this lag: it brakes from where these servos head.
+    np.testing.assert_allclose(kv / kp, ControllerParams().tracking_lag, rtol=1e-9)
     at_home = _arm_inertia(model, data, robot, robot.home)
     assert np.all(kp >= at_home * SERVO_BANDWIDTH**2 * (1.0 - 1e-9))  # home is in the search
     rng = np.random.default_rng(12345)

@@ -6,7 +6,9 @@ Three bounds meet in it, per joint and per step:
 - position limit: toward a limit ``d`` away, the speed the acceleration cap can
   still stop before it, ``braking_speed(d)`` (about ``sqrt(2 a_max d)``, exact for
   the discrete loop: see there), and near the limit at most ``d / LIMIT_APPROACH_TIME``
-  (``limit_speed``: an exponential final approach);
+  (``limit_speed``: an exponential final approach); with servos that lag their
+  command (``params.tracking_lag``) the braking counts from where each servo is
+  heading and the final line from the measured position (``final_approach``);
 - acceleration cap: ``|q_dot_i - q_dot_prev_i| <= a_max_i dt``, with the previous
   command taken within the caps (the window around it).
 
@@ -91,6 +93,20 @@ def limit_speed(distance: float, acceleration: float, dt: float) -> float:
 
 
 @kernel
+def final_approach(distance: float, acceleration: float, lag: float) -> float:
+    """The final line toward a limit ``distance`` [rad] away for servos lagging ``lag`` [s].
+
+    ``min(d, a T^2) / T`` [rad/s] with ``T = max(LIMIT_APPROACH_TIME, 2 lag)``, from the
+    measured position: ``limit_speed``'s final approach, slowed for a lag over half of
+    it. A servo following the line leads its joint by ``lag d / T <= d / 2``: its
+    reference stays short of the limit, so braking need not count the lag there (counted
+    from the heading, the line would slow the last approach to ``d / (T + lag)``).
+    """
+    tau = max(LIMIT_APPROACH_TIME, 2.0 * lag)
+    return min(max(distance, 0.0), acceleration * tau * tau) / tau
+
+
+@kernel
 def limit_box(q: np.ndarray, qdot_prev: np.ndarray, lower: np.ndarray, upper: np.ndarray,
               velocity: np.ndarray, acceleration: np.ndarray, dt: float, lag: float = 0.0
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -109,7 +125,8 @@ def limit_box(q: np.ndarray, qdot_prev: np.ndarray, lower: np.ndarray, upper: np
         acceleration: (n,) acceleration caps [rad/s^2], > 0.
         dt: Control period [s].
         lag: The servos' lag [s] (``params.tracking_lag``): each joint is braked from
-            where its servo is heading, ``q + lag * q_dot_prev``; 0 from ``q``.
+            where its servo is heading, ``q + lag * q_dot_prev``, its final line
+            (``final_approach``) from ``q``; 0 brakes from ``q``.
 
     Returns:
         ``low, high`` (n,) [rad/s] with ``-cap <= low <= high <= cap``, and the kinds
@@ -126,6 +143,9 @@ def limit_box(q: np.ndarray, qdot_prev: np.ndarray, lower: np.ndarray, upper: np
         heading = q[i] + lag * prev  # q itself for a lag of 0
         up = limit_speed(upper[i] - heading, a, dt)
         down = limit_speed(heading - lower[i], a, dt)
+        if lag > 0.0:  # the final line counts from q (``final_approach``)
+            up = max(up, final_approach(upper[i] - q[i], a, lag))
+            down = max(down, final_approach(q[i] - lower[i], a, lag))
         if up < hi:
             hi, high_kind[i] = max(up, prev - a * dt), POSITION
         if -down > lo:

@@ -104,10 +104,12 @@ class ControllerParams:
             fraction of each joint's velocity cap [-], in (0, 1].
         tracking_lag: How far the servos' position lags the commanded one, as a time [s]:
             the position-limit braking brakes each joint as if it stood at
-            ``q + tracking_lag * q_dot_prev`` (where its servo is heading). 0 brakes at the
-            measured ``q``. The simulated servos lag by ``kv / kp`` = 0.02 s
+            ``q + tracking_lag * q_dot_prev`` (where its servo is heading), its final
+            approach from ``q`` (``joint_box.final_approach``). 0 brakes at the measured
+            ``q``. The default is the simulated servos' lag, ``kv / kp`` = 0.02 s
             (``scenes/arm.py``): braking on the measured q lets the servo's reference reach
             the limit 0.02 s x speed early, where MuJoCo clamps it (docs/benchmarks.md).
+            Set your servos' lag for a real arm.
         collision: Apply the collision dampers (``controllers/collision.py``) when
             guarded: arm links against each other, the table, the floor and the
             declared obstacles.
@@ -137,7 +139,7 @@ class ControllerParams:
     limit_margin: float = 0.15
     limit_gain: float = 2.0
     null_fraction: float = 0.7
-    tracking_lag: float = 0.0
+    tracking_lag: float = 0.02
     collision: bool = True
     collision_influence: float = 0.1
     collision_safety: float = 0.01
