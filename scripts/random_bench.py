@@ -13,6 +13,12 @@ the stored record of the same reach and controller::
         --only panda-random_pair-011 ur5-boundary-002 --controllers guarded mink-1e-3
     python scripts/random_bench.py --from docs/random_reaches.json --failed-by guarded \\
         --controllers guarded --jobs 2          # every stored guarded failure again
+
+After a change to the law, guarded again on every reach with the stored peers kept
+(minutes, not the peers' hour): the file a full run would write, timings aside::
+
+    python scripts/random_bench.py --from docs/random_reaches.json --controllers guarded \\
+        --keep --classify guarded --out /tmp/random_reaches.json
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ from rrc.bench.random_bench import (
     causes_markdown,
     check_labels,
     classify_failures,
+    keep_others,
     make_tasks,
     markdown,
     read_results,
@@ -59,6 +66,9 @@ def _parser() -> argparse.ArgumentParser:
                         help="only the reaches LABEL failed in the --from file")
     parser.add_argument("--classify", metavar="LABEL",
                         help="explain LABEL's failures (three confirming re-runs each)")
+    parser.add_argument("--keep", action="store_true",
+                        help="with --from: keep the file's records of the other controllers "
+                             "(rerun yours against the stored peers)")
     parser.add_argument("--out", type=Path, metavar="RESULTS", help="write the results file")
     parser.add_argument("--markdown", type=Path, metavar="PATH", help="write the tables")
     return parser
@@ -89,8 +99,9 @@ def _run(args: argparse.Namespace) -> int:
     for label in (args.failed_by, args.classify):
         if label is not None:
             check_labels([label])
-    if args.failed_by and not args.source:
-        raise InvalidInput("--failed-by", "reads the failures of a results file: give --from")
+    for option, given in (("--failed-by", args.failed_by), ("--keep", args.keep)):
+        if given and not args.source:
+            raise InvalidInput(option, "reads the records of a results file: give --from")
     for option, path in (("--out", args.out), ("--markdown", args.markdown)):
         if path is not None:
             output_file(option, path)
@@ -117,15 +128,19 @@ def _run(args: argparse.Namespace) -> int:
 
     records = benchmark(tasks, labels, args.jobs, progress)
     ran = time.perf_counter() - start - generated
+    fresh, runs, failures = records, len(records), {}
+    if args.keep:  # the stored records of the other controllers, in task then label order
+        records, labels, failures = keep_others(stored, tasks, records, labels)
     text = markdown(records, labels)
-    text += (f"\n{len(tasks)} reaches x {len(labels)} configurations: {len(records)} runs in "
+    text += (f"\n{len(tasks)} reaches x {len(labels)} configurations: {runs} runs in "
              f"{ran:.0f} s with --jobs {args.jobs} (reaches {'read' if stored else 'generated'} "
-             f"in {generated:.0f} s).\n")
+             f"in {generated:.0f} s)"
+             + (f"; {len(records) - runs} records kept from {args.source}" if args.keep else "")
+             + ".\n")
     if stored is not None:
-        text += "\n" + _against(stored, records)
+        text += "\n" + _against(stored, fresh)
 
     # One configuration's failures, each re-run three ways, classified.
-    failures = {}
     if args.classify:
         begun = time.perf_counter()
         failures[args.classify] = classify_failures(tasks, records, args.classify, args.jobs)

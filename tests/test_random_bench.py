@@ -161,6 +161,34 @@ def test_the_script_reruns_single_reaches_by_id_beside_the_stored_records(tmp_pa
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "reach id" in bad.stderr
 
 
+def test_keep_reruns_one_controller_against_the_stored_others(tmp_path):
+    # A file of guarded and dls; guarded rerun with --keep: the file a full run gives.
+    full, kept = tmp_path / "full.json", tmp_path / "kept.json"
+    common = [sys.executable, str(SCRIPT), "--robots", "planar2", "--per-kind", "1",
+              "--jobs", "2"]
+    first = subprocess.run([*common, "--controllers", "dls", "guarded", "--out", str(full)],
+                           capture_output=True, text=True, timeout=600, check=False, cwd=tmp_path)
+    assert first.returncode == 0, first.stderr
+    again = subprocess.run([*common, "--from", str(full), "--controllers", "guarded", "--keep",
+                            "--out", str(kept)], capture_output=True, text=True, timeout=600,
+                           check=False, cwd=tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert "7 runs in" in again.stdout and "7 records kept from" in again.stdout
+    assert "| planar2 | dls | " in again.stdout  # the kept controller in the tables
+    a, b = read_results(full), read_results(kept)
+    assert list(b["configs"]) == list(a["configs"]) == ["guarded", "dls"]
+    assert [(r["id"], r["controller"]) for r in b["records"]] == \
+        [(r["id"], r["controller"]) for r in a["records"]]
+    for x, y in zip(a["records"], b["records"], strict=True):
+        if x["controller"] == "dls":
+            assert x == y  # kept as stored, timings included
+        else:
+            assert x.pop("wall_time_s") > 0 and y.pop("wall_time_s") > 0 and x == y
+    alone = subprocess.run([*common, "--keep"], capture_output=True, text=True, timeout=300,
+                           check=False, cwd=tmp_path)
+    assert alone.returncode == 2 and alone.stderr.count("\n") == 1 and "--keep" in alone.stderr
+
+
 def test_rrc_bench_random_reaches_on_a_tiny_set(tmp_path, monkeypatch, capsys):
     import rrc.bench.bench as bench
 

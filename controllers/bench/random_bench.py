@@ -678,6 +678,36 @@ def select(reaches: Sequence[RandomReach], ids: Sequence[str]) -> list[RandomRea
     return [by_id[i] for i in dict.fromkeys(ids)]
 
 
+def keep_others(stored: dict[str, Any], tasks: Sequence[RandomReach],
+                records: Sequence[dict[str, Any]], labels: Sequence[str]
+                ) -> tuple[list[dict[str, Any]], tuple[str, ...], dict[str, list]]:
+    """``records`` of ``labels`` joined by ``stored``'s records of the other configurations.
+
+    For rerunning one configuration against stored peers (``--keep``): the records
+    of ``tasks`` in task then label order (``benchmark``'s; the labels in the stored
+    file's order, new ones last), those labels, and the stored failure
+    classifications of the labels kept (those of ``labels`` are stale). Every run is
+    deterministic, so the result is the file a full run of those labels would give,
+    timings aside.
+    """
+    rerun = set(labels)
+    reaches = {task.id: task for task in tasks}
+    # A stored record keeps ``KEPT`` only; the tables also read the reach's own fields.
+    kept = [{**r, "robot": reach.robot, "kind": reach.kind, "mask": reach.mask,
+             "expect": reach.expect, "residual_m": reach.residual,
+             "features": {"start_sigma": reach.start_sigma, "goal_sigma": reach.goal_sigma}}
+            for r in stored["records"] if r["controller"] not in rerun
+            and (reach := reaches.get(r["id"])) is not None]
+    by_key = {(r["id"], r["controller"]): r for r in [*kept, *records]}
+    # The stored file's label order, the new labels after it.
+    order = tuple(dict.fromkeys([*(r["controller"] for r in stored["records"]), *labels]))
+    joined = [by_key[(task.id, label)] for task in tasks for label in order
+              if (task.id, label) in by_key]
+    failures = {label: items for label, items in stored.get("failures", {}).items()
+                if label not in rerun}
+    return joined, order, failures
+
+
 def run_random_bench(jobs: int = 2, seed: int = DEFAULT_SEED, robots: Sequence[str] = ROBOTS,
                      labels: Sequence[str] = tuple(CONFIGS), per_kind: int | None = None,
                      progress: Callable[[int, int, str], None] | None = None
