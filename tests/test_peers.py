@@ -405,3 +405,30 @@ def test_pink_moves_the_tcp_along_the_error():
     position, _, jacobian = Kinematics(robot).update(q)
     produced, wanted = jacobian[:3] @ solution.qdot, target.position - position
     assert produced @ wanted / (np.linalg.norm(produced) * np.linalg.norm(wanted)) > 0.95
+
+
+def test_pink_tracks_the_law_s_tcp_where_its_name_is_ambiguous():
+    # z1's URDF names a fixed joint and its link gripperStator: Pinocchio's name lookup
+    # (pink's) cannot choose, so pink gets a frame of its own at the link the law uses.
+    from rrc.control.peers.pink_controller import UNIQUE_TCP_FRAME
+
+    robot = load_robot("z1")
+    controller = make_controller("pink", robot, "pose")
+    assert controller.frame_task.frame == UNIQUE_TCP_FRAME
+    assert make_controller("pink", load_robot("panda"), "pose").frame_task.frame == \
+        load_robot("panda").tcp_frame  # an unambiguous name is used as it is
+    kinematics = Kinematics(robot)
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        q = rng.uniform(robot.lower, robot.upper)
+        controller.configuration.update(q)
+        placement = controller.configuration.get_transform_frame_to_world(UNIQUE_TCP_FRAME)
+        position, rotation = kinematics.tcp_pose(q)
+        np.testing.assert_allclose(placement.translation, position, atol=1e-12)
+        np.testing.assert_allclose(placement.rotation, rotation, atol=1e-12)
+    # and it reaches a pose there, within the caps
+    goal = rng.uniform(robot.lower, robot.upper) * 0.3 + 0.7 * np.array(robot.home)
+    position, rotation = kinematics.tcp_pose(goal)
+    run = run_reach(controller, Target(position, rotation), settings=ReachSettings(duration=6.0))
+    assert run.end_reason == "reached"
+    assert summarize(run)["peak_commanded_speed_ratio"] <= 1.0 + 1e-3

@@ -49,6 +49,7 @@ from rrc.law.params import ControllerParams
 from rrc.law.solution import Solution
 from rrc.law.task import Target, speed_limit_scale
 from rrc.models import Robot
+from rrc.models.build import tcp_frame_id
 
 #: QP solvers pink may use here (the installed, dependency-declared one).
 SOLVERS = ("daqp",)
@@ -121,6 +122,9 @@ class PinkController:
             "pinv", robot, params.with_overrides(policy="pinv", guarded=False), mask)
 
         model = robot.pinocchio_model()
+        # pink names frames by name alone; where a URDF fixed joint and its link share the
+        # TCP's name (z1's gripperStator), a frame of its own at the one the law uses.
+        tcp = _unique_tcp_frame(model, robot.tcp_frame)
         self.model = model
         self.configuration = pink.Configuration(model, model.createData(), np.array(robot.home))
         self._lower, self._upper = model.lowerPositionLimit, model.upperPositionLimit
@@ -131,7 +135,7 @@ class PinkController:
             position_cost, orientation_cost = 1.0, 0.0
         else:
             position_cost, orientation_cost = 1.0, 1.0
-        self.frame_task = FrameTask(robot.tcp_frame, position_cost=position_cost,
+        self.frame_task = FrameTask(tcp, position_cost=position_cost,
                                     orientation_cost=orientation_cost, gain=self._alpha)
         self.tasks: list = [self.frame_task]
         if pp.posture_cost > 0:
@@ -142,7 +146,7 @@ class PinkController:
         self.pink_limits = [ConfigurationLimit(model, pp.configuration_limit_gain),
                             VelocityLimit(model, np.array(self.limits.velocity))]
         self._damping = math.sqrt(pp.qp_damping + pp.posture_cost**2)
-        self._frame_id = model.getFrameId(robot.tcp_frame)
+        self._frame_id = model.getFrameId(tcp)
         self._ones = (1.0, 1.0, 1.0, 1.0, 1.0)
 
     def solve(self, q: np.ndarray, target: Target, qdot_prev: np.ndarray) -> Solution:
@@ -196,3 +200,22 @@ class PinkController:
                                   qdot_demanded=reference.qdot, qdot_null=np.zeros_like(q),
                                   leak=0.0, damping=self._damping, scales=self._ones,
                                   binding="none")
+
+
+#: The TCP frame pink's tasks name where the robot's own TCP name is ambiguous.
+UNIQUE_TCP_FRAME = "rrc_tcp"
+
+
+def _unique_tcp_frame(model: pin.Model, name: str) -> str:
+    """``name``, or a new frame ``UNIQUE_TCP_FRAME`` (added to ``model``) at the same place.
+
+    The place is the frame the law and the plant use (``rrc.models.build.tcp_frame_id``):
+    with several frames named ``name``, Pinocchio's name lookup (pink's) cannot choose.
+    """
+    matches = sum(frame.name == name for frame in model.frames)
+    if matches <= 1:
+        return name
+    frame = model.frames[tcp_frame_id(model, name)]
+    model.addFrame(pin.Frame(UNIQUE_TCP_FRAME, frame.parentJoint, frame.parentFrame,
+                             frame.placement, pin.FrameType.OP_FRAME))
+    return UNIQUE_TCP_FRAME
