@@ -51,8 +51,9 @@ def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
                                      epilog="\n".join(__doc__.splitlines()[2:]))
-    parser.add_argument("--robots", nargs="+", default=list(ROBOTS), metavar="ROBOT",
-                        help=f"robots (default: {' '.join(ROBOTS)})")
+    parser.add_argument("--robots", nargs="+", default=None, metavar="ROBOT",
+                        help=f"shipped arms or .toml robot files (default: {' '.join(ROBOTS)}; "
+                             f"with --from, every robot of the file)")
     parser.add_argument("--controllers", nargs="+", default=list(CONFIGS), metavar="LABEL",
                         help=f"configurations (default: all of {' '.join(CONFIGS)})")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes")
@@ -110,9 +111,9 @@ def _run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     stored = read_results(args.source) if args.source else None
     if stored is not None:
-        tasks = [t for t in stored["reaches"] if t.robot in args.robots]
+        tasks = [t for t in stored["reaches"] if args.robots is None or t.robot in args.robots]
     else:
-        tasks = make_tasks(args.robots, args.seed, args.jobs, args.per_kind)
+        tasks = make_tasks(args.robots or ROBOTS, args.seed, args.jobs, args.per_kind)
     if args.only:
         tasks = select(tasks, args.only)
     if args.failed_by:

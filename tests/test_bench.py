@@ -102,12 +102,13 @@ def test_rrc_bench_rejects_bad_repeats(capsys):
     assert "--repeats" in capsys.readouterr().err
 
 
-def test_rrc_bench_random_reaches_take_a_shipped_arm_only(tmp_path, capsys):
-    (tmp_path / "arm.toml").write_text('source = "example-robot-data:ur_description/urdf/'
-                                       'ur10_robot.urdf"\ntcp = "tool0"\n')
-    assert main(["bench", "--random-reaches", "--robot", str(tmp_path / "arm.toml")]) == 2
+def test_rrc_bench_random_reaches_take_a_shipped_arm_or_a_robot_file(capsys):
+    # A bare URDF's TCP lives on the command line only: refused before any timing.
+    assert main(["bench", "--random-reaches", "--robot",
+                 "example-robot-data:ur_description/urdf/ur10_robot.urdf", "--tcp",
+                 "tool0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--robot: the random reaches are generated for the shipped" in err[0]
+    assert len(err) == 1 and "--robot: random reaches need a shipped arm or a .toml" in err[0]
 
 
 def test_behaviour_table_separates_guarded_from_pinv():

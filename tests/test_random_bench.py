@@ -214,3 +214,48 @@ def test_rrc_bench_random_reaches_bad_input(argv, field, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert f"error: {field}: " in err and err.count("\n") == 1
+
+
+def test_the_script_runs_a_robot_file_s_random_reaches(tmp_path):
+    # A user's arm (z1 under another name): generated, run, stored, rerun by id from the
+    # file without naming the robot again; a URDF alone is one line naming --robots.
+    arm = tmp_path / "arm.toml"
+    arm.write_text('name = "my-z1"\nsource = "example-robot-data:z1_description/urdf/z1.urdf"'
+                   '\ntcp = "gripperStator"\n')
+    out = tmp_path / "results.json"
+    first = subprocess.run([sys.executable, str(SCRIPT), "--robots", str(arm), "--controllers",
+                            "guarded", "--per-kind", "1", "--jobs", "2", "--out", str(out)],
+                           capture_output=True, text=True, timeout=900, check=False, cwd=tmp_path)
+    assert first.returncode == 0, first.stderr
+    assert f"| {arm} | guarded | " in first.stdout
+    stored = read_results(out)
+    assert len(stored["reaches"]) == 9 == len(stored["records"])  # the nine spatial kinds
+    assert {r.id.split("-")[0] for r in stored["reaches"]} == {"my_z1"}
+    assert all(r["over_cap"] is False and r["peak_accel_ratio"] <= 1.0 + 1e-9
+               for r in stored["records"])
+    again = subprocess.run([sys.executable, str(SCRIPT), "--from", str(out), "--only",
+                            "my_z1-random_home-000", "--controllers", "guarded", "--jobs", "1"],
+                           capture_output=True, text=True, timeout=300, check=False, cwd=tmp_path)
+    assert again.returncode == 0, again.stderr
+    (row,) = [line for line in again.stdout.splitlines()
+              if line.startswith("| my_z1-random_home-000 | guarded |")]
+    stored_cell, now_cell = row.split(" | ")[2:4]
+    assert stored_cell == now_cell.rstrip(" |")  # deterministic
+    bad = subprocess.run([sys.executable, str(SCRIPT), "--robots", "arm.urdf"],
+                         capture_output=True, text=True, timeout=300, check=False, cwd=tmp_path)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "--robots" in bad.stderr
+
+
+def test_rrc_bench_names_a_robot_file_s_random_reaches_by_its_file(tmp_path):
+    from rrc.bench.bench import random_reach_robot
+    from rrc.common.errors import InvalidInput
+
+    assert random_reach_robot(load_robot("z1")) == "z1"
+    arm = tmp_path / "arm.toml"
+    arm.write_text('name = "my-z1"\nsource = "example-robot-data:z1_description/urdf/z1.urdf"'
+                   '\ntcp = "gripperStator"\n')
+    assert random_reach_robot(load_robot(str(arm))) == str(arm.resolve())
+    bare = load_robot("example-robot-data:z1_description/urdf/z1.urdf", "gripperStator")
+    with pytest.raises(InvalidInput, match="--robot: random reaches need a shipped arm or a "
+                                           ".toml robot file"):
+        random_reach_robot(bare)

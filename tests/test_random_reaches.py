@@ -108,3 +108,55 @@ def test_the_other_shipped_arms_get_the_spatial_kinds_and_the_set_is_unchanged()
         for reach in reaches:
             assert len(reach.start) == robot.nq and reach.duration == 6.0
         assert reach_by_id(reaches[1].id, 3) == reaches[1]
+
+
+def _user_arm(folder, name):
+    """z1 as a user's robot file, under its own name."""
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "arm.toml"
+    path.write_text(f'name = "{name}"\nsource = "example-robot-data:z1_description/urdf/'
+                    f'z1.urdf"\ntcp = "gripperStator"\n')
+    return str(path)
+
+
+def test_a_robot_file_gets_the_spatial_kinds_named_by_its_arm(tmp_path):
+    from rrc.bench.random_reaches import SPATIAL_KINDS, kinds_of
+
+    path = _user_arm(tmp_path / "a", "my-z1")
+    assert kinds_of(path) == SPATIAL_KINDS
+    reaches = generate(path, 3, kinds=["random_home", "boundary"], per_kind=1)
+    assert [r.id for r in reaches] == ["my_z1-random_home-000", "my_z1-boundary-000"]
+    assert all(r.robot == path and r.duration == 6.0 and len(r.start) == 6 for r in reaches)
+    assert parse_id(reaches[1].id) == ("my_z1", "boundary", 0)
+    # The same arm file elsewhere gives the same reaches; another name, other reaches.
+    elsewhere = generate(_user_arm(tmp_path / "b", "my-z1"), 3, kinds=["random_home"],
+                         per_kind=1)
+    assert elsewhere[0].start == reaches[0].start and elsewhere[0].target == reaches[0].target
+    renamed = generate(_user_arm(tmp_path / "c", "other"), 3, kinds=["random_home"],
+                       per_kind=1)
+    assert renamed[0].target != reaches[0].target
+    # Starts and goals collision-free and inside the limits, as for a shipped arm.
+    robot = load_robot(path)
+    counter = ContactCounter(Simulation(robot))
+    for reach in reaches:
+        for q in (reach.start, reach.goal_q):
+            assert np.all(np.array(q) > robot.lower) and np.all(np.array(q) < robot.upper)
+            assert not counter.touching(np.array(q))
+
+
+@pytest.mark.parametrize("robot", ["arm.urdf", "nowhere"])
+def test_random_reaches_of_anything_else_are_one_line_naming_the_robot(robot):
+    from rrc.common.errors import UnknownName
+
+    with pytest.raises(UnknownName) as error:
+        generate(robot, 3, per_kind=1)
+    assert error.value.field == "robot" and "a .toml robot file" in str(error.value)
+    assert "\n" not in str(error.value)
+
+
+def test_a_shipped_arm_s_own_file_gets_the_shipped_arm_s_reaches():
+    from rrc.models.registry import robot_file_path
+
+    by_file = generate(str(robot_file_path("z1")), 3, kinds=["random_home"], per_kind=1)
+    assert [r.as_json() for r in by_file] == \
+        [r.as_json() for r in generate("z1", 3, kinds=["random_home"], per_kind=1)]

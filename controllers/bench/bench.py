@@ -44,6 +44,7 @@ from typing import Any
 import mink
 import numpy as np
 
+from rrc.common.errors import InvalidInput
 from rrc.control.controller import row_solver
 from rrc.control.factory import make_controller
 from rrc.control.names import CONTROLLER_NAMES, PEER_NAMES
@@ -311,6 +312,25 @@ def _dt(suite: Any) -> float:
     return float(suite.params.get("dt", ControllerParams().dt))
 
 
+def random_reach_robot(robot: Robot) -> str:
+    """How the random reaches name ``robot``: a shipped arm's name, else its robot file.
+
+    Raises:
+        InvalidInput: A robot loaded from a bare URDF/MJCF (its TCP lives on the command
+            line only): the reaches' records could not name it again.
+    """
+    from rrc.models import load_robot
+    from rrc.models.names import ROBOT_NAMES
+
+    if robot.name in ROBOT_NAMES and load_robot(robot.name) is robot:
+        return robot.name
+    if robot.robot_file is None:
+        raise InvalidInput("--robot", "random reaches need a shipped arm or a .toml robot "
+                                      "file (a URDF/MJCF gets one in three lines: "
+                                      "docs/robots.md)")
+    return str(robot.robot_file)
+
+
 def run_bench(repeats: int = 15, configurations: int = CONFIGURATIONS, jobs: int = 2,
               gauntlet: bool = True, random_reaches: bool = False, seed: int | None = None,
               progress: Any = None, robot: Robot | None = None) -> dict[str, Any]:
@@ -328,8 +348,8 @@ def run_bench(repeats: int = 15, configurations: int = CONFIGURATIONS, jobs: int
             of a phase with many (suite reaches, random reaches) finish
             (``rrc.cli.progress.Progress``).
         robot: Time this robot's steps (its masks, `cases_of`) and loop rate instead
-            of `CASES` and the panda's, and run its random reaches (a shipped arm's,
-            ``rrc.bench.random_reaches.KINDS``) instead of the benchmark's three arms.
+            of `CASES` and the panda's, and run its random reaches (a shipped arm's or a
+            robot file's, `random_reach_robot`) instead of the benchmark's three arms.
     """
     phases: list[tuple[str, Callable[[], None]]] = []
     result: dict[str, Any] = {"machine": machine(), "step_us": {}}
@@ -360,7 +380,8 @@ def run_bench(repeats: int = 15, configurations: int = CONFIGURATIONS, jobs: int
         def random_section() -> None:
             section = run_random_bench(jobs=jobs, seed=DEFAULT_SEED if seed is None else seed,
                                        progress=items,
-                                       **({} if robot is None else {"robots": (robot.name,)}))
+                                       **({} if robot is None else
+                                          {"robots": (random_reach_robot(robot),)}))
             result["random_reaches"] = {
                 **section, "reaches": [reach.as_json() for reach in section["reaches"]],
                 "records": [compact(record) for record in section["records"]]}

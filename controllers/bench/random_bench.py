@@ -42,11 +42,12 @@ import numpy as np
 
 from rrc.bench.random_reaches import (
     DEFAULT_SEED,
-    KINDS,
     SIGMA_GUARD,
     RandomReach,
+    canonical,
     check_seed,
     generate,
+    kinds_of,
 )
 from rrc.common.errors import DataFileError, InvalidInput, RunInterrupted, UnknownName
 
@@ -288,10 +289,9 @@ def make_tasks(robots: Sequence[str] = ROBOTS, seed: int = DEFAULT_SEED, jobs: i
                progress: Callable[[int, int], None] | None = None) -> list[RandomReach]:
     """The benchmark's reaches for ``robots``: ``generate``'s, one kind per worker job."""
     check_seed(seed)
-    for robot in robots:
-        if robot not in KINDS:
-            raise UnknownName("--robots", robot, KINDS)
-    work = [(robot, kind, seed, per_kind) for robot in robots for kind, _ in KINDS[robot]]
+    robots = [canonical(robot) if str(robot).endswith(".toml") else robot for robot in robots]
+    work = [(robot, kind, seed, per_kind) for robot in robots
+            for kind, _ in kinds_of(robot, "--robots")]
     parts = _in_pool(_generate_kind, work, jobs, progress)
     return [RandomReach.from_json(item) for part in parts for item in part]
 

@@ -35,6 +35,7 @@ an arm geom with anything (table, floor, itself) in the robot's default scene
 from __future__ import annotations
 
 import math
+import zlib
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass
 from functools import cache
@@ -68,6 +69,11 @@ KINDS["ur5"] = KINDS["panda"]
 # rrc.bench.random_bench.ROBOTS; so100's pose kinds ask 6 rows of a 5-joint arm).
 for _name in ("ur10", "z1", "so100"):
     KINDS[_name] = KINDS["panda"]
+#: The kinds of any other arm (a robot file): a spatial arm's, or planar2's reachable ones
+#: (the unreachable kinds' targets are drawn from planar2's two-link geometry).
+SPATIAL_KINDS = KINDS["panda"]
+PLANAR_KINDS = tuple((kind, count) for kind, count in KINDS["planar2"]
+                     if kind not in ("outside", "hole"))
 #: Default seed of the benchmark set (chosen once, before any result was seen).
 DEFAULT_SEED = 20261218
 #: Kinds whose target is unreachable.
@@ -139,8 +145,9 @@ class RandomReach:
 class _Arm:
     """What the generator needs of one robot: kinematics, sigma, collisions."""
 
-    def __init__(self, robot: Robot):
+    def __init__(self, robot: Robot, spec: str):
         self.robot = robot
+        self.spec = spec  # how ``load_robot`` names it: a shipped arm or a robot file
         self.kinematics = Kinematics(robot)
         self.lower = robot.lower + INSIDE
         self.upper = robot.upper - INSIDE
@@ -177,9 +184,64 @@ class _Arm:
         return np.clip(result.x, self.lower, self.upper)
 
 
+def is_shipped(robot: str) -> bool:
+    """True for an arm of ``KINDS`` (named), False for a robot file."""
+    return robot in KINDS
+
+
+def canonical(robot: str) -> str:
+    """``robot`` as the reaches name it.
+
+    A shipped arm's own file (``models/robots/z1.toml``) as the arm's name, so that it
+    gets the shipped arm's reaches; any other robot file as given.
+    """
+    if is_shipped(robot) or not str(robot).endswith(".toml"):
+        return robot
+    name = load_robot(robot).name
+    return name if is_shipped(name) and load_robot(name) is load_robot(robot) else robot
+
+
+def kinds_of(robot: str, field: str = "robot") -> tuple[tuple[str, int], ...]:
+    """The kinds and counts of ``robot``: a shipped arm's ``KINDS``, else by its shape.
+
+    Raises:
+        UnknownName: ``robot`` is neither a shipped arm nor a ``.toml`` robot file (a
+            URDF/MJCF gets one for its TCP: docs/robots.md); ``field`` names it.
+        RobotFileError: A bad robot file (one line, naming it).
+    """
+    if is_shipped(robot):
+        return KINDS[robot]
+    if not str(robot).endswith(".toml"):
+        raise UnknownName(field, str(robot), (*KINDS, "a .toml robot file"))
+    return PLANAR_KINDS if load_robot(robot).planar else SPATIAL_KINDS
+
+
+def reach_label(robot: str) -> str:
+    """How reach ids name ``robot``: its name (a robot file's, ``-`` as ``_``)."""
+    return robot if is_shipped(robot) else load_robot(robot).name.replace("-", "_")
+
+
+def _robot_key(robot: str) -> int:
+    """``robot``'s part of each reach's seed.
+
+    Its index among the shipped arms, else a stable hash of its name: the same arm
+    file anywhere gives the same reaches.
+    """
+    if robot in ROBOT_NAMES:
+        return ROBOT_NAMES.index(robot)
+    return 1000 + zlib.crc32(load_robot(robot).name.encode()) % 1_000_000
+
+
+def _duration(robot: str) -> float:
+    """Each reach's timeout [s]: ``DURATIONS``, else 6 s (15 s for a planar arm)."""
+    if robot in DURATIONS:
+        return DURATIONS[robot]
+    return 15.0 if load_robot(robot).planar else 6.0
+
+
 @cache
 def _arm(name: str) -> _Arm:
-    return _Arm(load_robot(name))
+    return _Arm(load_robot(name), name)
 
 
 @cache
@@ -236,7 +298,7 @@ def _singular(arm: _Arm, rng: np.random.Generator, mask: str, index: int) -> np.
 
 
 def _near_max_reach(arm: _Arm, rng: np.random.Generator) -> np.ndarray | None:
-    reach = max_reach(arm.robot.name)
+    reach = max_reach(arm.spec)
     goal = rng.uniform(0.93, 0.99) * reach
     for _ in range(40):
         q = arm.minimise(lambda q: (arm.reach_distance(q) - goal) ** 2, arm.uniform(rng))
@@ -282,8 +344,9 @@ def _unreachable_target(arm: _Arm, rng: np.random.Generator, kind: str) -> np.nd
 def _one(name: str, kind: str, index: int, seed: int) -> RandomReach:
     robot = load_robot(name)
     arm = _arm(name)
-    kind_index = [k for k, _ in KINDS[name]].index(kind)
-    rng = np.random.default_rng([seed, ROBOT_NAMES.index(name), kind_index, index])
+    kinds = kinds_of(name)
+    kind_index = [k for k, _ in kinds].index(kind)
+    rng = np.random.default_rng([seed, _robot_key(name), kind_index, index])
     mask = "planar_xy" if robot.planar else ("pose" if kind.startswith("pose") else "position")
     home = np.array(robot.home)
     for _ in range(_ATTEMPTS):
@@ -306,7 +369,7 @@ def _one(name: str, kind: str, index: int, seed: int) -> RandomReach:
         elif kind == "boundary":
             start, goal = _on_boundary(arm, rng), _on_boundary(arm, rng)
         else:
-            raise UnknownName("kind", kind, [k for k, _ in KINDS[name]])
+            raise UnknownName("kind", kind, [k for k, _ in kinds])
         if start is None or (goal is None and kind not in UNREACHABLE_KINDS):
             continue
         start_position = arm.tcp(start)[0]
@@ -325,11 +388,11 @@ def _one(name: str, kind: str, index: int, seed: int) -> RandomReach:
                 continue
             goal_sigma = arm.sigma_min(goal, mask)
         return RandomReach(
-            id=f"{name}-{kind}-{index:03d}", robot=name, kind=kind, mask=mask,
+            id=f"{reach_label(name)}-{kind}-{index:03d}", robot=name, kind=kind, mask=mask,
             start=tuple(float(x) for x in start),
             target=tuple(float(x) for x in target), rpy=rpy,
             expect="closest" if residual is not None else "reach", residual=residual,
-            duration=DURATIONS[name], start_sigma=arm.sigma_min(start, mask),
+            duration=_duration(name), start_sigma=arm.sigma_min(start, mask),
             goal_sigma=goal_sigma,
             goal_q=None if goal is None else tuple(float(x) for x in goal), seed=seed)
     raise RrcError(f"could not generate {name} {kind} #{index} in {_ATTEMPTS} attempts")
@@ -341,19 +404,20 @@ def generate(robot_name: str, seed: int = DEFAULT_SEED, kinds: Iterable[str] | N
 
     Args:
         robot_name: A shipped arm (``KINDS``; the benchmark's set is ``planar2``,
-            ``panda`` and ``ur5``).
+            ``panda`` and ``ur5``) or a robot file (``kinds_of``).
         seed: Benchmark seed, an integer >= 0.
-        kinds: Only these kinds (default: all of ``KINDS[robot_name]``).
+        kinds: Only these kinds (default: all of ``kinds_of(robot_name)``).
         per_kind: At most this many reaches of each kind (the first ones: the same
             reaches as in the full set), for tiny settings; default all.
 
     Raises:
         InvalidInput: An unknown robot or kind, a negative seed or ``per_kind < 1``.
+        RobotFileError: A bad robot file.
     """
-    if robot_name not in KINDS:
-        raise UnknownName("robot", robot_name, KINDS)
+    robot_name = canonical(robot_name)
+    robot_kinds = kinds_of(robot_name)
     check_seed(seed)
-    names = [k for k, _ in KINDS[robot_name]]
+    names = [k for k, _ in robot_kinds]
     wanted = None if kinds is None else list(kinds)
     for kind in wanted or ():
         if kind not in names:
@@ -361,7 +425,7 @@ def generate(robot_name: str, seed: int = DEFAULT_SEED, kinds: Iterable[str] | N
     if per_kind is not None and (isinstance(per_kind, bool) or not isinstance(per_kind, int)
                                  or per_kind < 1):
         raise InvalidInput("per_kind", f"must be an integer >= 1 (got {per_kind!r})")
-    return [_one(robot_name, kind, i, seed) for kind, count in KINDS[robot_name]
+    return [_one(robot_name, kind, i, seed) for kind, count in robot_kinds
             if wanted is None or kind in wanted
             for i in range(count if per_kind is None else min(count, per_kind))]
 
@@ -381,12 +445,14 @@ def parse_id(reach_id: str) -> tuple[str, str, int]:
     """
     robot, _, rest = str(reach_id).partition("-")
     kind, _, index = rest.rpartition("-")
-    if robot not in KINDS or kind not in dict(KINDS[robot]) or not index.isdigit() \
-            or int(index) >= dict(KINDS[robot])[kind]:
+    # A robot file's arm is named by its own name: its kinds are a spatial or planar arm's.
+    known = dict(KINDS[robot]) if robot in KINDS else {**dict(PLANAR_KINDS),
+                                                      **dict(SPATIAL_KINDS)}
+    if not robot or kind not in known or not index.isdigit() or int(index) >= known[kind]:
         shown = repr(reach_id) if len(repr(reach_id)) <= 40 else repr(reach_id)[:37] + "..."
         raise InvalidInput("reach id", f"{shown} is not <robot>-<kind>-<index> of a generated "
                                        f"reach (e.g. panda-random_pair-011; robots: "
-                                       f"{', '.join(KINDS)})")
+                                       f"{', '.join(KINDS)} or a robot file's arm)")
     return robot, kind, int(index)
 
 

@@ -27,7 +27,8 @@ def add_parser(commands: Any) -> None:
                        help="seed of the random reaches (default: the benchmark's, 20261218)")
     bench.add_argument("--robot", help="time this arm's steps and loop instead of planar2, ur5 "
                        "and panda's (a built-in name, a robot file, or a URDF/MJCF with --tcp); "
-                       "with --random-reaches, that shipped arm's random reaches")
+                       "with --random-reaches, that arm's random reaches (a shipped arm or a "
+                       "robot file)")
     bench.add_argument("--tcp", metavar="FRAME", help="with a URDF/MJCF --robot: its TCP frame")
     bench.add_argument("--json", metavar="PATH", help="write the figures here (atomically)")
     bench.add_argument("--markdown", metavar="PATH", help="write the tables here (atomically)")
@@ -57,13 +58,10 @@ def run(args: Any) -> int:
         robot = robot_from(args)
     elif args.tcp is not None:
         raise InvalidInput("--tcp", "goes with --robot (a URDF or MJCF file)")
-    if args.random_reaches and args.robot is not None:
-        from rrc.models.names import ROBOT_NAMES
+    if args.random_reaches and robot is not None:
+        from rrc.bench.bench import random_reach_robot
 
-        if args.robot not in ROBOT_NAMES:  # the generator's reach ids name a shipped arm
-            raise InvalidInput("--robot", f"the random reaches are generated for the shipped "
-                                          f"arms ({', '.join(ROBOT_NAMES)}); for a robot file "
-                                          f"or a URDF/MJCF, rrc gauntlet writes a suite")
+        random_reach_robot(robot)  # a shipped arm or a robot file: before the timing
     progress = Progress("rrc bench")
     try:
         result = run_bench(args.repeats, args.configurations or CONFIGURATIONS, args.jobs,
