@@ -67,3 +67,33 @@ def test_a_link_swinging_down_parallel_to_the_floor_does_not_touch_it():
     assert run.end_reason == "reached"
     assert metrics["arm_contact_steps"] == 0
     assert metrics["peak_measured_speed_ratio"] <= 1.05
+
+
+def test_a_pair_no_joint_can_move_closer_is_not_watched():
+    # planar2's links over the floor: both hinges turn about the floor's normal, so the
+    # height of every point is fixed; the pair (6 cm: within the dampers' 10 cm) was
+    # measured every step for a zero row. A UR5 link over the floor is watched.
+    from rrc.control.collision import candidate_pairs, plane_distance_invariant
+    from rrc.control.factory import make_controller
+    from rrc.models import load_robot
+
+    robot = load_robot("planar2")
+    controller = make_controller("guarded", robot, "planar_xy")
+    model, data = controller.collision.model, controller.collision.data
+    everything = candidate_pairs(model)
+    assert everything and controller.collision.pairs == []
+    rng = np.random.default_rng(3)
+    joints = controller.collision._joints
+    for g1, g2 in everything:
+        assert plane_distance_invariant(model, joints, (g1, g2))
+        distances = []
+        for _ in range(20):
+            data.qpos[controller.collision._qpos] = rng.uniform(robot.lower, robot.upper)
+            mujoco.mj_kinematics(model, data)
+            distances.append(mujoco.mj_geomDistance(model, data, g1, g2, 1.0, None))
+        assert np.ptp(distances) < 1e-12  # the same distance at every configuration
+    ur5 = make_controller("guarded", load_robot("ur5"), "position").collision
+    names = [(ur5.model.body(ur5.model.geom_bodyid[a]).name, ur5.model.geom(b).name)
+             for a, b in ur5.pairs]
+    assert ("robot/upper_arm_link", "floor") in names
+    assert len(ur5.pairs) == len(candidate_pairs(ur5.model))  # no UR5 pair is invariant

@@ -84,7 +84,8 @@ class CollisionModel:
         consecutive = np.array_equal(qpos, np.arange(qpos[0], qpos[0] + len(qpos)))
         self._qpos = slice(int(qpos[0]), int(qpos[0]) + len(qpos)) if consecutive else qpos
         self._dofs = model.jnt_dofadr[joints]
-        self.pairs = candidate_pairs(model)
+        self.pairs = [pair for pair in candidate_pairs(model)
+                      if not plane_distance_invariant(model, joints, pair)]
         self.reach = joint_reach(model, joints)
         self.moving = pair_joints(model, joints, self.pairs)
         self._joints = np.array(joints, dtype=np.int64)
@@ -239,6 +240,34 @@ def candidate_pairs(model: mujoco.MjModel) -> list[tuple[int, int]]:
                 continue
             pairs.append((g1, g2) if w1 != 0 else (g2, g1))
     return pairs
+
+
+def plane_distance_invariant(model: mujoco.MjModel, joints: Sequence[int],
+                             pair: tuple[int, int]) -> bool:
+    """True when no joint motion can change the pair's distance: never a damper row.
+
+    An arm geom and a static plane, every arm joint above the geom a hinge whose axis
+    lies along the plane's normal: rotations about the normal keep each point's
+    height over the plane, and keep the axes below them along it, for every ``q``
+    (planar2's links over the floor; a base link over it). Measured every step
+    while within the influence distance, such a pair costs a distance call per step
+    for a row that is identically zero.
+    """
+    arm_geom, other = pair
+    if int(model.geom_type[other]) != int(mujoco.mjtGeom.mjGEOM_PLANE) \
+            or model.body_weldid[model.geom_bodyid[other]] != 0:
+        return False
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    normal = data.geom_xmat[other].reshape(3, 3)[:, 2]
+    above = _ancestors(model, model.geom_bodyid[arm_geom])
+    for joint in joints:
+        if model.jnt_bodyid[joint] not in above:
+            continue
+        if int(model.jnt_type[joint]) != int(mujoco.mjtJoint.mjJNT_HINGE) \
+                or np.linalg.norm(np.cross(data.xaxis[joint], normal)) > 1e-12:
+            return False
+    return True
 
 
 def joint_reach(model: mujoco.MjModel, joints: Sequence[int]) -> np.ndarray:
