@@ -100,6 +100,9 @@ class CollisionModel:
         self._state[:, n] = -np.inf
         self._constants = np.append(self.reach, [influence, safety, speed])
         self._xaxis, self._xanchor = self.data.xaxis, self.data.xanchor  # fixed buffers
+        # (as are these: each property read of MjData builds a new view, ~0.3 us)
+        self._geom_xpos, self._geom_xmat = self.data.geom_xpos, self.data.geom_xmat
+        self._geom_size = model.geom_size
         self._qpos_view = self.data.qpos
         self._no_rows = no_constraints(n)
         self.evaluated = 0  # pairs whose distance was computed, over the model's life
@@ -128,18 +131,20 @@ class CollisionModel:
         model, data, pairs = self.model, self.data, self.pairs
         self._qpos_view[self._qpos] = q
         mujoco.mj_kinematics(model, data)
-        distances = np.empty(due.shape[0])
-        fromto = np.empty((due.shape[0], 6))
+        count = due.shape[0]
+        distances = np.empty(count)
+        fromto = np.empty((count, 6))
         extra = []  # the sentinels' (pair, distances, witnesses)
-        for i, k in enumerate(due):
+        influence, sentinels, distance_of = self.influence, self._sentinels, mujoco.mj_geomDistance
+        xpos, xmat = self._geom_xpos, self._geom_xmat
+        for i in range(count):
+            k = int(due[i])
             g1, g2 = pairs[k]
-            distances[i] = mujoco.mj_geomDistance(model, data, g1, g2, HORIZON, fromto[i])
-            if distances[i] < self.influence and k in self._sentinels:
-                points, radius, kind = self._sentinels[k]
-                found = sentinel_witnesses(points, radius, data.geom_xpos[g1],
-                                           data.geom_xmat[g1], kind, data.geom_xpos[g2],
-                                           data.geom_xmat[g2], model.geom_size[g2],
-                                           self.influence)
+            distance = distances[i] = distance_of(model, data, g1, g2, HORIZON, fromto[i])
+            if distance < influence and k in sentinels:
+                points, radius, kind = sentinels[k]
+                found = sentinel_witnesses(points, radius, xpos[g1], xmat[g1], kind, xpos[g2],
+                                           xmat[g2], self._geom_size[g2], influence)
                 if found[0].shape[0]:
                     extra.append((np.full(found[0].shape[0], k), *found))
         self.evaluated += due.shape[0]
