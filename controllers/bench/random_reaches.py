@@ -27,6 +27,11 @@ Kinds (``KINDS`` gives the counts per robot):
   numerically (multi-start bounded minimisation of the distance over the joint box;
   checked against the annulus formula ``rrc.suite.task_file.planar_residual``).
 
+Any other arm, given as a ``.toml`` robot file, gets the spatial kinds (a planar arm
+planar2's reachable ones, ``kinds_of``); its reach ids and seeds come from the arm's
+``name``, so the same file anywhere gives the same reaches (``canonical`` names a shipped
+arm's own file by the arm).
+
 Every start and every goal configuration is collision-free: no MuJoCo contact of
 an arm geom with anything (table, floor, itself) in the robot's default scene
 (``rrc.scenes.contacts``). Every configuration keeps 1e-3 rad inside the limits.
