@@ -589,6 +589,13 @@ def test_limit_box_counts_the_final_approach_from_q_with_a_lag():
     # A lag over half the approach time slows the line: the servo leads by at most d / 2.
     assert final_approach(0.005, 10.0, 0.04) == pytest.approx(0.005 / 0.08)
     assert 0.04 * final_approach(0.005, 10.0, 0.04) <= 0.005 / 2
+    # Without a lag the box is limit_speed alone: just beyond the line (d = 1.01 a T^2) the
+    # discrete braking speed lies below the line's end a T, and is the bound.
+    d = 1.01 * 10.0 * LIMIT_APPROACH_TIME**2
+    assert limit_speed(d, 10.0, 0.002) < final_approach(d, 10.0, 0.0)
+    _, high, _, _ = limit_box(np.array([1.0 - d]), np.array([0.0]), *args)
+    assert high[0] == pytest.approx(limit_speed(d, 10.0, 0.002), abs=1e-12)
+    assert high[0] < final_approach(d, 10.0, 0.0) - 1e-3
     # The line ends at a T, where braking from 2 a T^2 / 2 takes over; none beyond a limit.
     assert final_approach(1.0, 10.0, 0.0) == pytest.approx(10.0 * LIMIT_APPROACH_TIME)
     assert final_approach(-0.01, 10.0, 0.02) == 0.0
