@@ -138,6 +138,18 @@ def test_the_results_file_round_trips_and_rejects_what_it_is_not(tmp_path):
         read_results(tmp_path / "other.json")
 
 
+def _assert_rerun_matches(results, reach_id, folder):
+    """The script reruns ``reach_id`` from ``results`` and prints it beside the same record."""
+    again = subprocess.run([sys.executable, str(SCRIPT), "--from", str(results), "--only",
+                            reach_id, "--controllers", "guarded", "--jobs", "1"],
+                           capture_output=True, text=True, timeout=300, check=False, cwd=folder)
+    assert again.returncode == 0, again.stderr
+    (row,) = [line for line in again.stdout.splitlines()
+              if line.startswith(f"| {reach_id} | guarded |")]
+    stored_cell, now_cell = row.split(" | ")[2:4]
+    assert stored_cell == now_cell.rstrip(" |")  # deterministic
+
+
 def test_the_script_reruns_single_reaches_by_id_beside_the_stored_records(tmp_path):
     out = tmp_path / "results.json"
     first = subprocess.run([sys.executable, str(SCRIPT), "--robots", "planar2", "--controllers",
@@ -147,14 +159,7 @@ def test_the_script_reruns_single_reaches_by_id_beside_the_stored_records(tmp_pa
     assert "| planar2 | guarded | " in first.stdout
     stored = read_results(out)
     assert len(stored["reaches"]) == 7 and len(stored["records"]) == 7
-    again = subprocess.run([sys.executable, str(SCRIPT), "--from", str(out), "--only",
-                            "planar2-hole-000", "--controllers", "guarded", "--jobs", "1"],
-                           capture_output=True, text=True, timeout=300, check=False, cwd=tmp_path)
-    assert again.returncode == 0, again.stderr
-    (row,) = [line for line in again.stdout.splitlines()
-              if line.startswith("| planar2-hole-000 | guarded |")]
-    stored_cell, now_cell = row.split(" | ")[2:4]
-    assert stored_cell == now_cell.rstrip(" |")  # deterministic
+    _assert_rerun_matches(out, "planar2-hole-000", tmp_path)
     bad = subprocess.run([sys.executable, str(SCRIPT), "--from", str(out), "--only",
                           "planar2-hole-099"], capture_output=True, text=True, timeout=300,
                          check=False, cwd=tmp_path)
@@ -233,14 +238,7 @@ def test_the_script_runs_a_robot_file_s_random_reaches(tmp_path):
     assert {r.id.split("-")[0] for r in stored["reaches"]} == {"my_z1"}
     assert all(r["over_cap"] is False and r["peak_accel_ratio"] <= 1.0 + 1e-9
                for r in stored["records"])
-    again = subprocess.run([sys.executable, str(SCRIPT), "--from", str(out), "--only",
-                            "my_z1-random_home-000", "--controllers", "guarded", "--jobs", "1"],
-                           capture_output=True, text=True, timeout=300, check=False, cwd=tmp_path)
-    assert again.returncode == 0, again.stderr
-    (row,) = [line for line in again.stdout.splitlines()
-              if line.startswith("| my_z1-random_home-000 | guarded |")]
-    stored_cell, now_cell = row.split(" | ")[2:4]
-    assert stored_cell == now_cell.rstrip(" |")  # deterministic
+    _assert_rerun_matches(out, "my_z1-random_home-000", tmp_path)
     bad = subprocess.run([sys.executable, str(SCRIPT), "--robots", "arm.urdf"],
                          capture_output=True, text=True, timeout=300, check=False, cwd=tmp_path)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "--robots" in bad.stderr
