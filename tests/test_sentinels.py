@@ -85,7 +85,7 @@ def test_a_pair_no_joint_can_move_closer_is_not_watched():
     rng = np.random.default_rng(3)
     joints = controller.collision._joints
     for g1, g2 in everything:
-        assert plane_distance_invariant(model, joints, (g1, g2))
+        assert plane_distance_invariant(model, data, joints, (g1, g2))
         distances = []
         for _ in range(20):
             data.qpos[controller.collision._qpos] = rng.uniform(robot.lower, robot.upper)

@@ -84,8 +84,9 @@ class CollisionModel:
         consecutive = np.array_equal(qpos, np.arange(qpos[0], qpos[0] + len(qpos)))
         self._qpos = slice(int(qpos[0]), int(qpos[0]) + len(qpos)) if consecutive else qpos
         self._dofs = model.jnt_dofadr[joints]
+        mujoco.mj_kinematics(model, self.data)  # for the invariance test's axes and normals
         self.pairs = [pair for pair in candidate_pairs(model)
-                      if not plane_distance_invariant(model, joints, pair)]
+                      if not plane_distance_invariant(model, self.data, joints, pair)]
         self.reach = joint_reach(model, joints)
         self.moving = pair_joints(model, joints, self.pairs)
         self._joints = np.array(joints, dtype=np.int64)
@@ -147,7 +148,7 @@ class CollisionModel:
                                            xmat[g2], self._geom_size[g2], influence)
                 if found[0].shape[0]:
                     extra.append((np.full(found[0].shape[0], k), *found))
-        self.evaluated += due.shape[0]
+        self.evaluated += count
         if extra:  # the sentinels' rows first: each pair's last record is its own
             due = np.concatenate([e[0] for e in extra] + [due])
             distances = np.concatenate([e[1] for e in extra] + [distances])
@@ -247,8 +248,8 @@ def candidate_pairs(model: mujoco.MjModel) -> list[tuple[int, int]]:
     return pairs
 
 
-def plane_distance_invariant(model: mujoco.MjModel, joints: Sequence[int],
-                             pair: tuple[int, int]) -> bool:
+def plane_distance_invariant(model: mujoco.MjModel, data: mujoco.MjData,
+                             joints: Sequence[int], pair: tuple[int, int]) -> bool:
     """True when no joint motion can change the pair's distance: never a damper row.
 
     An arm geom and a static plane, every arm joint above the geom a hinge whose axis
@@ -256,14 +257,12 @@ def plane_distance_invariant(model: mujoco.MjModel, joints: Sequence[int],
     height over the plane, and keep the axes below them along it, for every ``q``
     (planar2's links over the floor; a base link over it). Measured every step
     while within the influence distance, such a pair costs a distance call per step
-    for a row that is identically zero.
+    for a row that is identically zero. ``data`` holds ``mj_kinematics`` at any ``q``.
     """
     arm_geom, other = pair
     if int(model.geom_type[other]) != int(mujoco.mjtGeom.mjGEOM_PLANE) \
             or model.body_weldid[model.geom_bodyid[other]] != 0:
         return False
-    data = mujoco.MjData(model)
-    mujoco.mj_kinematics(model, data)
     normal = data.geom_xmat[other].reshape(3, 3)[:, 2]
     above = _ancestors(model, model.geom_bodyid[arm_geom])
     for joint in joints:
