@@ -129,14 +129,15 @@ def _run(args: argparse.Namespace) -> int:
 
     records = benchmark(tasks, labels, args.jobs, progress)
     ran = time.perf_counter() - start - generated
-    fresh, runs, failures = records, len(records), {}
+    fresh, failures = records, {}
     if args.keep:  # the stored records of the other controllers, in task then label order
         records, labels, failures = keep_others(stored, tasks, records, labels)
     text = markdown(records, labels)
-    text += (f"\n{len(tasks)} reaches x {len(labels)} configurations: {runs} runs in "
+    text += (f"\n{len(tasks)} reaches x {len(labels)} configurations: {len(fresh)} runs in "
              f"{ran:.0f} s with --jobs {args.jobs} (reaches {'read' if stored else 'generated'} "
              f"in {generated:.0f} s)"
-             + (f"; {len(records) - runs} records kept from {args.source}" if args.keep else "")
+             + (f"; {len(records) - len(fresh)} records kept from {args.source}" if args.keep
+                else "")
              + ".\n")
     if stored is not None:
         text += "\n" + _against(stored, fresh)

@@ -319,16 +319,13 @@ def random_reach_robot(robot: Robot) -> str:
         InvalidInput: A robot loaded from a bare URDF/MJCF (its TCP lives on the command
             line only): the reaches' records could not name it again.
     """
-    from rrc.models import load_robot
-    from rrc.models.names import ROBOT_NAMES
+    from rrc.bench.random_reaches import canonical
 
-    if robot.name in ROBOT_NAMES and load_robot(robot.name) is robot:
-        return robot.name
-    if robot.robot_file is None:
+    if robot.robot_file is None:  # (a shipped arm is loaded from its own robot file)
         raise InvalidInput("--robot", "random reaches need a shipped arm or a .toml robot "
                                       "file (a URDF/MJCF gets one in three lines: "
                                       "docs/robots.md)")
-    return str(robot.robot_file)
+    return canonical(str(robot.robot_file))
 
 
 def run_bench(repeats: int = 15, configurations: int = CONFIGURATIONS, jobs: int = 2,

@@ -289,7 +289,7 @@ def make_tasks(robots: Sequence[str] = ROBOTS, seed: int = DEFAULT_SEED, jobs: i
                progress: Callable[[int, int], None] | None = None) -> list[RandomReach]:
     """The benchmark's reaches for ``robots``: ``generate``'s, one kind per worker job."""
     check_seed(seed)
-    robots = [canonical(robot) if str(robot).endswith(".toml") else robot for robot in robots]
+    robots = [canonical(robot) for robot in robots]
     work = [(robot, kind, seed, per_kind) for robot in robots
             for kind, _ in kinds_of(robot, "--robots")]
     parts = _in_pool(_generate_kind, work, jobs, progress)
