@@ -65,6 +65,9 @@ KEYS = ("name", "source", "package_dirs", "tcp", "joints", "locked", "limits",
 DIMENSION_KEYS = ("reach", "tool_radius", "base_radius", "floor_z")
 #: How many frame names a "no such frame" error lists.
 CLOSEST = 5
+#: Fewest controlled joints an arm may have: the law and the singularity search work on a
+#: Jacobian's singular values and null space, which one joint does not have.
+MIN_JOINTS = 2
 
 
 def _where(label: str) -> Fields:
@@ -174,6 +177,11 @@ def build_robot(table: Mapping[str, Any], where: Fields, base: Path, *, default_
         raise where.error(error.field, str(error).split(": ", 1)[-1]) from None
     if n == 0:
         raise where.error(tcp_key, f"no actuated joint between the root and {tcp!r}")
+    if n < MIN_JOINTS:
+        field = "joints" if "joints" in table else tcp_key
+        raise where.error(field, f"needs at least {MIN_JOINTS} controlled joints; got {n} "
+                                 f"({', '.join(joints)}) on the chain from the root to "
+                                 f"{tcp!r}")
     _check_models(where, robot)
     if planar:
         _check_planar(where, robot)

@@ -341,6 +341,10 @@ def test_load_robot_takes_a_name_a_robot_file_or_a_bare_path(tmp_path):
     (arm_urdf(), 'servo_tip = "tip"', ("servo_tip", "no frame 'tip'", "closest")),
     (arm_urdf(), "dimensions = { floor_z = 1e3 }", ("dimensions.floor_z", "within +-100 m")),
     (arm_urdf(), "dimensions = { reach = 0 }", ("dimensions.reach", "positive")),
+    (arm_urdf(), 'joints = ["j2"]', ("joints", "needs at least 2 controlled joints", "(j2)")),
+    (arm_urdf(joints=[joint("j1", "base", "l1", axis="0 0 1"), joint("j2", "l1", "l2", "fixed"),
+                      joint("j3", "l2", "l3", "fixed")]),
+     None, ("tcp", "needs at least 2 controlled joints; got 1 (j1)")),
 ])
 def test_bad_robot_files_are_one_line(tmp_path, urdf, toml, keys):
     write(tmp_path, "arm.urdf", urdf)
