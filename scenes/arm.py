@@ -1,8 +1,9 @@
 """A robot's MuJoCo spec made ready to simulate under a joint-velocity command.
 
 On top of `Robot.mujoco_spec` (the description alone) this adds what the
-description does not carry: gravity compensation, rotor armature, a ``tcp``
-site, and one integrated-velocity servo per arm joint.
+description does not carry: gravity compensation, rotor armature and one
+integrated-velocity servo per arm joint. (The TCP site is the scene's:
+`rrc.scenes.scene.TCP_SITE`, outside the robot's names.)
 
 The servo (MuJoCo ``intvelocity``): the control is a joint velocity [rad/s],
 the activation integrates it into a position reference [rad] clamped to the
@@ -16,18 +17,16 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from rrc.models.build import tcp_placement
 from rrc.models.robot import Robot
 
 ARMATURE = 0.1  # rotor inertia added to every arm joint [kg m^2]
 SERVO_BANDWIDTH = 100.0  # natural frequency of every joint servo where it is heaviest [rad/s]
 SERVO_DAMPING_RATIO = 1.0  # critical damping [-], where a joint's inertia is largest
 INERTIA_SAMPLES = 256  # seeded configurations searched for each joint's largest inertia
-TCP_SITE = "tcp"
 
 
 def arm_spec(robot: Robot) -> mujoco.MjSpec:
-    """The robot alone, gravity compensated, with a ``tcp`` site and velocity servos.
+    """The robot alone, gravity compensated, with velocity servos.
 
     Actuators are named after their joints, in `robot.joint_names` order. The
     link pairs of ``robot.disabled_collisions`` are excluded from collision
@@ -45,9 +44,6 @@ def arm_spec(robot: Robot) -> mujoco.MjSpec:
             body.gravcomp = 1.0
     for joint in spec.joints:
         joint.armature = ARMATURE
-    body, pos, quat = tcp_placement(spec, robot.tcp_frame)
-    body.add_site(name=TCP_SITE, pos=pos, quat=quat, size=[0.01, 0.01, 0.01],
-                  rgba=[1.0, 0.5, 0.0, 0.6], group=1)
     bodies = {body.name for body in spec.bodies}
     excluded = set()
     for link1, link2 in robot.disabled_collisions:

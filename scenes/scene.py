@@ -1,7 +1,9 @@
 """The simulated world: floor, light, camera, optional table and obstacles, target marker, arm.
 
 The arm is attached at the world origin with the prefix ``robot/``: its joints
-and actuators are ``robot/<joint>``, its TCP site ``robot/tcp``. The table is a
+and actuators are ``robot/<joint>``. Its TCP site is ``tcp``, unprefixed: every name
+of the robot's own starts with ``robot/``, so no site of the source (an MJCF's own
+``tcp`` site included) can take it. The table is a
 static body ``table`` (so contacts name it); the mocap body and site ``target``
 are a visual marker only (a site never collides).
 """
@@ -15,11 +17,14 @@ import numpy as np
 
 from rrc.common.errors import InvalidInput
 from rrc.models import dimensions
+from rrc.models.build import tcp_placement
 from rrc.models.robot import Robot
 from rrc.scenes.arm import arm_spec
 from rrc.scenes.obstacles import SceneObstacle, add_obstacles
 
 PREFIX = "robot/"
+#: The site on the arm's TCP frame that the simulation reads (no robot name can be it).
+TCP_SITE = "tcp"
 TARGET = "target"
 TABLE = "table"
 CAMERA = "overview"
@@ -98,6 +103,7 @@ def build_scene(robot: Robot, *, table: bool | None = None,
         add_obstacles(scene, obstacles)
 
     scene.attach(arm_spec(robot), prefix=PREFIX, frame=world.add_frame())
+    _add_tcp_site(scene, robot)
     scene.add_key(name="home", qpos=robot.home, act=robot.home, ctrl=np.zeros(robot.nq))
     return scene
 
@@ -106,6 +112,13 @@ def compile_scene(robot: Robot, *, table: bool | None = None,
                   obstacles: Sequence[SceneObstacle] | None = None) -> mujoco.MjModel:
     """The compiled `build_scene` world (same arguments)."""
     return build_scene(robot, table=table, obstacles=obstacles).compile()
+
+
+def _add_tcp_site(scene: mujoco.MjSpec, robot: Robot) -> None:
+    """The site `TCP_SITE` on the attached arm's TCP frame (a body, or an MJCF site)."""
+    body, pos, quat = tcp_placement(scene, PREFIX + robot.tcp_frame)
+    body.add_site(name=TCP_SITE, pos=pos, quat=quat, size=[0.01, 0.01, 0.01],
+                  rgba=[1.0, 0.5, 0.0, 0.6], group=1)
 
 
 def _add_target(world: mujoco.MjsBody, position: np.ndarray) -> None:

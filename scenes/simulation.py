@@ -10,9 +10,8 @@ from numpy.typing import ArrayLike
 
 from rrc.common.errors import InvalidInput, NonFiniteInput
 from rrc.models.robot import Robot
-from rrc.scenes.arm import TCP_SITE
 from rrc.scenes.obstacles import SceneObstacle
-from rrc.scenes.scene import PREFIX, TARGET, compile_scene, control_substeps
+from rrc.scenes.scene import PREFIX, TARGET, TCP_SITE, compile_scene, control_substeps
 
 
 class Simulation:
@@ -58,7 +57,7 @@ class Simulation:
         self._act_index = _selector(model.actuator_actadr[actuators])
         # Views on MjData's fixed buffers: skip the attribute lookup in the hot path.
         self._qpos, self._qvel, self._ctrl = data.qpos, data.qvel, data.ctrl
-        self._site_id = model.site(PREFIX + TCP_SITE).id
+        self._site_id = model.site(TCP_SITE).id
         self._mocap_id = model.body_mocapid[model.body(TARGET).id]
         self._robot_geom = np.array(
             [model.body(b).name.startswith(PREFIX) for b in model.geom_bodyid]
@@ -147,7 +146,7 @@ class Simulation:
         mujoco.mj_kinematics(self.model, self.data)
 
     def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        """Position (3,) [m] and rotation (3, 3) of MuJoCo's ``robot/tcp`` site, world frame."""
+        """Position (3,) [m] and rotation (3, 3) of MuJoCo's ``tcp`` site, world frame."""
         return (
             self.data.site_xpos[self._site_id].copy(),
             self.data.site_xmat[self._site_id].reshape(3, 3).copy(),

@@ -288,6 +288,15 @@ def test_bare_mjcf_site_tcp_keyframe_home_and_actuator_caps(tmp_path):
     assert_models_agree(robot)
 
 
+def test_an_mjcf_site_named_tcp_does_not_clash_with_the_scene_s_tcp_site(tmp_path):
+    other = MJCF.replace('<joint name="j1" axis="0 0 1"/>',
+                         '<joint name="j1" axis="0 0 1"/><site name="tcp"/>')
+    robot = load_bare(write(tmp_path, "other.xml", other), "tip")  # a site "tcp", not the TCP
+    assert_models_agree(robot, count=5)
+    robot = load_bare(write(tmp_path, "own.xml", MJCF.replace('"tip"', '"tcp"')), "tcp")
+    assert_models_agree(robot, count=5)  # the TCP itself a site "tcp"
+
+
 def test_mjcf_body_with_two_joints_on_the_chain_is_refused(tmp_path):
     text = MJCF.replace('<joint name="j2" axis="0 1 0" range="-1 1"/>',
                         '<joint name="j2" axis="0 1 0" range="-1 1"/>'

@@ -9,7 +9,7 @@ from rrc.law.params import ControllerParams
 from rrc.models import ROBOT_NAMES, Robot, load_robot
 from rrc.scenes import build_scene, compile_scene
 from rrc.scenes.arm import ARMATURE, SERVO_BANDWIDTH, SERVO_DAMPING_RATIO
-from rrc.scenes.scene import PREFIX, TIMESTEP
+from rrc.scenes.scene import PREFIX, TCP_SITE, TIMESTEP
 from rrc.scenes.simulation import Simulation
 
 
@@ -50,7 +50,7 @@ def test_names_and_order(robot, model):
         assert model.joint(PREFIX + name).id == i
         assert model.actuator(PREFIX + name).id == i
     assert model.nq == model.nv == model.nu == model.na == robot.nq
-    assert model.site(PREFIX + "tcp").bodyid == model.body(PREFIX + robot.tcp_frame).id
+    assert model.site(TCP_SITE).bodyid == model.body(PREFIX + robot.tcp_frame).id
     assert model.body("target").mocapid == 0
     assert model.site("target").bodyid == model.body("target").id
     assert model.body("target").geomnum == 0  # the marker is a site: it never collides

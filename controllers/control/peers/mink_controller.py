@@ -4,7 +4,7 @@ One ``solve`` call:
 
 1. Set mink's ``Configuration`` to ``q`` (our joint order mapped to the model's
    qpos addresses) and run its forward kinematics.
-2. A ``FrameTask`` on the TCP site ``robot/tcp`` (``frame_type="site"``) toward the
+2. A ``FrameTask`` on the TCP site ``tcp`` (``frame_type="site"``) toward the
    target, costs matching the task mask; a ``PostureTask`` toward the posture
    reference (home) at a small cost.
 3. ``mink.solve_ik`` with ``ConfigurationLimit`` and ``VelocityLimit`` (our caps),
@@ -76,8 +76,7 @@ from rrc.law.params import ControllerParams
 from rrc.law.solution import Solution
 from rrc.law.task import Target, speed_limit_scale
 from rrc.models import Robot
-from rrc.scenes.arm import TCP_SITE
-from rrc.scenes.scene import PREFIX, compile_scene
+from rrc.scenes.scene import PREFIX, TCP_SITE, compile_scene
 
 #: QP solvers mink may use here (the installed, dependency-declared one).
 SOLVERS = ("daqp",)
@@ -162,7 +161,7 @@ class MinkController:
         self._qpos_index = np.array(model.jnt_qposadr[joints])
         self._dof_index = np.array(model.jnt_dofadr[joints])
         self._qpos = model.qpos0.copy()  # the full model configuration, ours written in
-        self._site_id = model.site(PREFIX + TCP_SITE).id
+        self._site_id = model.site(TCP_SITE).id
 
         mp = self.mink_params
         if mask == "planar_xy":
@@ -171,7 +170,7 @@ class MinkController:
             position_cost, orientation_cost = 1.0, 0.0
         else:
             position_cost, orientation_cost = 1.0, 1.0
-        self.frame_task = mink.FrameTask(PREFIX + TCP_SITE, "site", position_cost=position_cost,
+        self.frame_task = mink.FrameTask(TCP_SITE, "site", position_cost=position_cost,
                                          orientation_cost=orientation_cost, gain=self._alpha)
         self.posture_task = mink.PostureTask(model, cost=mp.posture_cost,
                                              gain=min(1.0, params.null_gain * params.dt))
