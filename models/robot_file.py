@@ -68,6 +68,15 @@ CLOSEST = 5
 #: Fewest controlled joints an arm may have: the law and the singularity search work on a
 #: Jacobian's singular values and null space, which one joint does not have.
 MIN_JOINTS = 2
+#: Joint limits lie within +- this [rad or m]: the law refuses joint positions beyond it
+#: (`rrc.law.params.MAX_JOINT_POSITION`; this layer sits below the law, a test keeps them
+#: equal). At 1e150 the law's products of ranges overflow.
+MAX_LIMIT = 1e6
+#: Velocity and acceleration caps lie in this range, as ``--caps`` and a suite's
+#: ``[params]`` caps (`rrc.law.params.PARAM_RANGE`; a test keeps them equal).
+CAP_RANGE = (1e-12, 1e12)
+#: Sizes in ``dimensions`` (but ``floor_z``) lie in this range [m]; ``floor_z`` within +-100 m.
+SIZE_RANGE = (1e-6, 100.0)
 
 
 def _where(label: str) -> Fields:
@@ -364,6 +373,10 @@ def _limits(where: Fields, value: Any, full: Any, ids: list[int], joints: tuple[
         if not (math.isfinite(low) and math.isfinite(high) and low < high):
             raise where.error(f"limits.{joint}", f"[{low:g}, {high:g}] is not a range "
                                                  f"(lower < upper, both finite)")
+        if max(abs(low), abs(high)) > MAX_LIMIT:
+            raise where.error(f"limits.{joint}", f"must lie within +-{MAX_LIMIT:g} rad (m "
+                                                 f"for a prismatic joint) (got [{low:g}, "
+                                                 f"{high:g}])")
         kinds.append("continuous" if kind == "continuous" else kind)
         lower.append(low)
         upper.append(high)
@@ -484,10 +497,11 @@ def _caps(where: Fields, key: str, value: Any, joints: tuple[str, ...],
             if not _is_number(x):
                 raise where.error(f"{key}.{joint}", f"must be a number (got {x!r})")
             caps.append(float(x))
+    low, high = CAP_RANGE
     for joint, x in zip(joints, caps, strict=True):
-        if not (math.isfinite(x) and x > 0.0):
+        if not (math.isfinite(x) and low <= x <= high):
             raise where.error(f"{key}.{joint}" if n > 1 else key,
-                              f"must be a positive number (got {x:g})")
+                              f"must be a positive number in [{low:g}, {high:g}] (got {x:g})")
     return np.array(caps)
 
 
@@ -570,8 +584,11 @@ def _dimensions(where: Fields, value: Any) -> dict[str, float]:
             if not _is_number(x) or not (math.isfinite(x) and abs(x) <= 100):
                 raise where.error(f"dimensions.{key}", f"must be a height within +-100 m "
                                                        f"(got {x!r})")
-        elif not _is_number(x) or not (math.isfinite(x) and x > 0):
-            raise where.error(f"dimensions.{key}", f"must be a positive number [m] (got {x!r})")
+        elif not _is_number(x) or not (math.isfinite(x)
+                                       and SIZE_RANGE[0] <= x <= SIZE_RANGE[1]):
+            raise where.error(f"dimensions.{key}", f"must be a positive number in "
+                                                   f"[{SIZE_RANGE[0]:g}, {SIZE_RANGE[1]:g}] m "
+                                                   f"(got {x!r})")
         result[key] = float(x)
     return result
 

@@ -350,6 +350,21 @@ def test_load_robot_takes_a_name_a_robot_file_or_a_bare_path(tmp_path):
     (arm_urdf(), 'servo_tip = "tip"', ("servo_tip", "no frame 'tip'", "closest")),
     (arm_urdf(), "dimensions = { floor_z = 1e3 }", ("dimensions.floor_z", "within +-100 m")),
     (arm_urdf(), "dimensions = { reach = 0 }", ("dimensions.reach", "positive")),
+    (arm_urdf(), "limits = { j1 = [-1e150, 1e150] }",
+     ("limits.j1", "must lie within +-1e+06 rad", "1e+150")),
+    (arm_urdf(joints=[joint("j1", "base", "l1", limit='lower="-1e300" upper="1" effort="1" '
+                                                      'velocity="3"'),
+                      joint("j2", "l1", "l2"), joint("j3", "l2", "l3")]),
+     None, ("limits.j1", "must lie within +-1e+06 rad")),
+    (arm_urdf(), "velocity_caps = 1e300", ("velocity_caps.j1", "in [1e-12, 1e+12]")),
+    (arm_urdf(), "acceleration_caps = [1e-300, 1, 1]",
+     ("acceleration_caps.j1", "in [1e-12, 1e+12]")),
+    (arm_urdf(joints=[joint("j1", "base", "l1"), joint("j2", "l1", "l2"),
+                      joint("j3", "l2", "l3", limit='lower="-1" upper="1" effort="1" '
+                                                    'velocity="1e300"')]),
+     None, ("velocity_caps.j3", "in [1e-12, 1e+12]")),
+    (arm_urdf(), "dimensions = { reach = 1e300 }", ("dimensions.reach", "in [1e-06, 100] m")),
+    (arm_urdf(), "dimensions = { tool_radius = 1e-300 }", ("dimensions.tool_radius", "1e-06")),
     (arm_urdf(), 'joints = ["j2"]', ("joints", "needs at least 2 controlled joints", "(j2)")),
     (arm_urdf(joints=[joint("j1", "base", "l1", axis="0 0 1"), joint("j2", "l1", "l2", "fixed"),
                       joint("j3", "l2", "l3", "fixed")]),
@@ -361,6 +376,14 @@ def test_bad_robot_files_are_one_line(tmp_path, urdf, toml, keys):
         toml if toml and toml.startswith("tcp") else 'tcp = "tool"\n' + (toml or "")))
     message = one_line_error(lambda: load_robot_file(path), *keys)
     assert message.startswith(str(path))
+
+
+def test_the_reader_s_bounds_are_the_law_s():
+    from rrc.law.params import MAX_JOINT_POSITION, PARAM_RANGE
+    from rrc.models import robot_file
+
+    assert robot_file.MAX_LIMIT == MAX_JOINT_POSITION  # limits as --start, --q
+    assert robot_file.CAP_RANGE == PARAM_RANGE  # caps as --caps, [params] velocity_caps
 
 
 def test_a_urdf_pinocchio_refuses_gives_urdfdom_s_reason_and_prints_nothing(tmp_path, capfd):
