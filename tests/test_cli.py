@@ -87,6 +87,13 @@ def test_unreachable_exits_1(tmp_path):
     (["reach", "--robot", "planar2", "--plan", "vcd", "--json", "."], "--json: cannot write"),
     (["suite", "scenes/suites/planar2.toml", "--report", "."], "--report: cannot write"),
     (["suite", "scenes/suites/planar2.toml", "--junit", "/proc/j.xml"], "--junit: cannot write"),
+    (["inspect", "--robot", "planar2", "--singularities", "--starts", "2", "--seed", "-1"],
+     "rrc inspect: error: --seed: must be an integer >= 0 (got -1)"),
+    (["gauntlet", "--robot", "planar2", "--count", "2", "--starts", "2", "--seed", "-1",
+      "--out", "/tmp/rrc-never-written.toml"],
+     "rrc gauntlet: error: --seed: must be an integer >= 0 (got -1)"),
+    (["bench", "--random-reaches", "--seed", "-1"],
+     "rrc bench: error: --seed: must be an integer >= 0 (got -1)"),
     (["bench", "--json", "."], "--json: cannot write . (it is a folder)"),
     (["bench", "--markdown", "/proc/b.md"], "--markdown: cannot write"),
 ])

@@ -43,6 +43,17 @@ def floats(field: str, values: Sequence[str] | None) -> np.ndarray | None:
     return array
 
 
+def seed(value: int, field: str = "--seed") -> int:
+    """``value``, checked to be a seed numpy's generators take (an integer >= 0).
+
+    Raises:
+        InvalidInput: It is negative.
+    """
+    if value < 0:
+        raise InvalidInput(field, f"must be an integer >= 0 (got {value})")
+    return value
+
+
 def add_robot_arguments(parser: argparse.ArgumentParser, required: bool = True) -> None:
     """``--robot`` (a built-in name, a robot file or a URDF/MJCF file) and ``--tcp``."""
     from rrc.models.names import ROBOT_HELP

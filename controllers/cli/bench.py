@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from rrc.cli.arguments import seed
 from rrc.common.errors import InvalidInput
 from rrc.common.files import output_file, write_json_atomic, write_text_atomic
 
@@ -46,8 +47,7 @@ def run(args: Any) -> int:
     if args.seed is not None:
         if not args.random_reaches:
             raise InvalidInput("--seed", "seeds the random reaches: give --random-reaches too")
-        if args.seed < 0:
-            raise InvalidInput("--seed", f"must be an integer >= 0 (got {args.seed})")
+        seed(args.seed)
     for option, file in (("--json", args.json), ("--markdown", args.markdown)):
         if file:  # before the minutes of timing, not after
             output_file(option, file)

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rrc.cli.arguments import add_robot_arguments, robot_from
+from rrc.cli.arguments import add_robot_arguments, robot_from, seed
 from rrc.common.files import output_file, write_text_atomic
 
 #: ``rrc.suite.gauntlet``'s defaults, here so that parsing imports nothing heavy (a test
@@ -45,6 +45,7 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.out.endswith(".toml"):
         raise InvalidInput("--out", f"must name a .toml file (got {args.out})")
+    seed(args.seed)
     out = output_file("--out", args.out)  # before the work: an unwritable path is bad input
     robot = robot_from(args)
     mask = args.mask

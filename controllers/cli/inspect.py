@@ -6,7 +6,7 @@ import argparse
 import time
 from typing import Any
 
-from rrc.cli.arguments import add_robot_arguments, floats, robot_from
+from rrc.cli.arguments import add_robot_arguments, floats, robot_from, seed
 from rrc.common.errors import InvalidInput
 
 #: Most starts ``--singularities`` takes (each is one bounded minimisation).
@@ -40,6 +40,7 @@ def add_parser(commands: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``rrc inspect``; returns the exit code."""
+    seed(args.seed)
     robot = robot_from(args)
     mask = args.task or ("planar_xy" if robot.planar else "pose")
     if args.singularities:
