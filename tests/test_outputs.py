@@ -187,3 +187,50 @@ def test_junit_is_well_formed_whatever_the_file_name(tmp_path):
     assert main(["suite", str(suite), "--junit", str(xml)]) == 0
     root = ET.fromstring(xml.read_bytes())
     assert root.find("testsuite").get("name") == "s\\x1bx\\x07"
+
+
+CLASHES = [
+    ("the suite as --report", ["suite", "{suite}", "--report", "{suite}"],
+     "--report: {suite} is an input of this command (the suite file)"),
+    ("--report onto --baseline", ["suite", "{suite}", "--baseline", "{baseline}", "--report",
+                                  "{baseline}"],
+     "--report: {baseline} is an input of this command (the --baseline file)"),
+    ("--junit onto the updated baseline", ["suite", "{suite}", "--baseline", "{baseline}",
+                                           "--update-baseline", "--junit", "{baseline}"],
+     "--baseline: {baseline} is also --junit's path"),
+    ("--report and --junit on one path", ["suite", "{suite}", "--report", "{out}", "--junit",
+                                          "{tmp}/./out.json"],
+     "--junit: {tmp}/./out.json is also --report's path"),
+    ("gauntlet --out onto its robot file", ["gauntlet", "--robot", "{robot}", "--count", "1",
+                                            "--starts", "2", "--out", "{robot}"],
+     "--out: {robot} is an input of this command (the robot file --robot names)"),
+    ("reach --json onto the robot's MJCF, by a link", ["reach", "--robot", "{robot}", "--json",
+                                                       "{link}"],
+     "--json: {link} is an input of this command (the robot source --robot names)"),
+    ("reach --json and --rerun on one path", ["reach", "--robot", "planar2", "--json", "{out}",
+                                              "--rerun", "{out}"],
+     "--rerun: {out} is also --json's path"),
+    ("bench --json and --markdown on one path", ["bench", "--json", "{out}", "--markdown",
+                                                 "{out}"],
+     "--markdown: {out} is also --json's path"),
+]
+
+
+@pytest.mark.parametrize("what,argv,fragment", CLASHES, ids=[c[0] for c in CLASHES])
+def test_an_output_onto_an_input_or_another_output_is_refused(tmp_path, capsys, what, argv,
+                                                              fragment):
+    suite, baseline = tmp_path / "s.toml", tmp_path / "b.json"
+    suite.write_text(SHORT)
+    baseline.write_text("{}\n")  # refused before it is read
+    robot = tmp_path / "arm.toml"
+    robot.write_text((ROOT / "models" / "robots" / "planar2.toml").read_text())
+    (tmp_path / "planar2.xml").write_text((ROOT / "models" / "robots" / "planar2.xml")
+                                          .read_text())
+    (tmp_path / "link.xml").symlink_to(tmp_path / "planar2.xml")
+    names = {"suite": suite, "baseline": baseline, "robot": robot, "out": tmp_path / "out.json",
+             "link": tmp_path / "link.xml", "tmp": tmp_path}
+    before = {path: path.read_text() for path in tmp_path.iterdir() if path.is_file()}
+    assert main([a.format(**names) for a in argv]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and fragment.format(**names) in err, err
+    assert {path: path.read_text() for path in tmp_path.iterdir() if path.is_file()} == before

@@ -73,3 +73,12 @@ def robot_from(args: argparse.Namespace) -> Any:
     from rrc.models import load_robot
 
     return load_robot(args.robot, args.tcp, tcp_key="--tcp")
+
+
+def robot_inputs(robot: Any, named_by: str = "--robot") -> list[tuple[str, Any]]:
+    """The files `robot` was read from (its robot file, its URDF/MJCF), named by `named_by`.
+
+    As `rrc.common.files.distinct_outputs` takes inputs.
+    """
+    return [(f"robot file {named_by} names", robot.robot_file),
+            (f"robot source {named_by} names", robot.source)]

@@ -7,7 +7,7 @@ from typing import Any
 
 from rrc.cli.arguments import seed
 from rrc.common.errors import InvalidInput
-from rrc.common.files import output_file, write_json_atomic, write_text_atomic
+from rrc.common.files import distinct_outputs, output_file, write_json_atomic, write_text_atomic
 
 
 def add_parser(commands: Any) -> None:
@@ -51,11 +51,14 @@ def run(args: Any) -> int:
     for option, file in (("--json", args.json), ("--markdown", args.markdown)):
         if file:  # before the minutes of timing, not after
             output_file(option, file)
+    distinct_outputs([("--json", args.json), ("--markdown", args.markdown)])
     robot = None
     if args.robot is not None:
-        from rrc.cli.arguments import robot_from
+        from rrc.cli.arguments import robot_from, robot_inputs
 
         robot = robot_from(args)
+        distinct_outputs([("--json", args.json), ("--markdown", args.markdown)],
+                         robot_inputs(robot))
     elif args.tcp is not None:
         raise InvalidInput("--tcp", "goes with --robot (a URDF or MJCF file)")
     if args.random_reaches and robot is not None:

@@ -9,8 +9,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rrc.cli.arguments import add_robot_arguments, robot_from, seed
-from rrc.common.files import output_file, write_text_atomic
+from rrc.cli.arguments import add_robot_arguments, robot_from, robot_inputs, seed
+from rrc.common.files import distinct_outputs, output_file, write_text_atomic
 
 #: ``rrc.suite.gauntlet``'s defaults, here so that parsing imports nothing heavy (a test
 #: keeps them equal).
@@ -48,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
     seed(args.seed)
     out = output_file("--out", args.out)  # before the work: an unwritable path is bad input
     robot = robot_from(args)
+    distinct_outputs([("--out", out)], robot_inputs(robot))
     mask = args.mask
     if robot.planar and mask is not None:
         raise InvalidInput("--mask", f"{robot.name} moves in a plane: its task is planar_xy; "

@@ -13,9 +13,10 @@ from rrc.cli.arguments import (
     add_robot_arguments,
     floats,
     robot_from,
+    robot_inputs,
 )
 from rrc.common.errors import InvalidInput
-from rrc.common.files import output_file, write_json_atomic
+from rrc.common.files import distinct_outputs, output_file, write_json_atomic
 
 if TYPE_CHECKING:
     import numpy as np
@@ -141,6 +142,8 @@ def run(args: argparse.Namespace) -> int:
     settings = ReachSettings(duration=duration)
     if args.json is not None:  # before the run: a path that cannot be written is bad input
         output_file("--json", args.json)
+    distinct_outputs([("--json", args.json), ("--rerun", args.rerun)],
+                     [*robot_inputs(robot), ("--obstacles file", args.obstacles)])
     if args.spawn and args.rerun is None:
         raise InvalidInput("--spawn", "needs --rerun PATH (the recording the viewer opens)")
     if args.plan is not None or args.obstacles is not None:

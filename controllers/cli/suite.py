@@ -18,7 +18,14 @@ from typing import TYPE_CHECKING, Any
 
 from rrc.cli.progress import Progress
 from rrc.common.errors import InvalidInput, RunInterrupted, UnknownName
-from rrc.common.files import Output, json_text, locked, output_file, write_files
+from rrc.common.files import (
+    Output,
+    distinct_outputs,
+    json_text,
+    locked,
+    output_file,
+    write_files,
+)
 
 if TYPE_CHECKING:
     from rrc.suite.report import ReachResult
@@ -75,6 +82,9 @@ def run(args: argparse.Namespace) -> int:
                          ("--baseline", args.update_baseline and args.baseline)):
         if file:
             output_file(option, file)
+    distinct_outputs([("--report", args.report), ("--junit", args.junit),
+                      ("--baseline", args.update_baseline and args.baseline)],
+                     _suite_inputs(suites, None if args.update_baseline else args.baseline))
     baseline_path = None if args.baseline is None else Path(args.baseline)
     if baseline_path is not None:
         read_baseline(baseline_path)  # a bad baseline is bad input before anything runs
@@ -120,6 +130,20 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         raise RunInterrupted(len(results), len(results), written) from None
     return EXIT_FAILED if failed else EXIT_PASSED
+
+
+def _suite_inputs(suites: Sequence[Any], baseline: str | None) -> list[tuple[str, Any]]:
+    """The files a suite run reads: the suites, their robots and obstacles, the baseline."""
+    from rrc.cli.arguments import robot_inputs
+
+    inputs: list[tuple[str, Any]] = [("--baseline file", baseline)]
+    for suite in suites:
+        inputs.append(("suite file", suite.path))
+        inputs += robot_inputs(suite.load_robot(), suite.path)
+        if suite.obstacles_file is not None:
+            inputs.append((f"obstacle file {suite.path} names",
+                           Path(suite.path).parent / suite.obstacles_file))
+    return inputs
 
 
 def _writable_folder(option: str, folder: str | Path | None) -> None:

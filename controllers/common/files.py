@@ -57,6 +57,48 @@ def output_file(option: str, path: str | Path) -> Path:
     return path
 
 
+def same_file(a: str | Path, b: str | Path) -> bool:
+    """True when paths ``a`` and ``b`` name one file.
+
+    `os.path.samefile` when both exist (a link, another spelling), else their resolved
+    absolute paths are compared.
+    """
+    a, b = Path(a), Path(b)
+    try:
+        if a.exists() and b.exists():
+            return os.path.samefile(a, b)
+    except OSError:
+        pass
+    return a.resolve() == b.resolve()
+
+
+def distinct_outputs(outputs: Sequence[tuple[str, str | Path | None]],
+                     inputs: Sequence[tuple[str, str | Path | None]] = ()) -> None:
+    """Refuse an output path that is one of the command's inputs or another of its outputs.
+
+    Checked before any work, so that neither an input nor an output is lost to a rename.
+
+    Args:
+        outputs: ``(option, path)`` of each output file (``--report``...); path None or
+            empty where the option was not given.
+        inputs: ``(what, path)`` of each file the command reads (``"suite file"``,
+            ``"--baseline"``, ``"robot file"``...); path None where there is none.
+
+    Raises:
+        InvalidInput: An output is an input, or an earlier output (field: its option).
+    """
+    given = [(option, path) for option, path in outputs if path]
+    for i, (option, path) in enumerate(given):
+        for what, other in inputs:
+            if other and same_file(path, other):
+                raise InvalidInput(option, f"{path} is an input of this command (the {what}); "
+                                           f"write the output elsewhere")
+        for other_option, other in given[:i]:
+            if same_file(path, other):
+                raise InvalidInput(option, f"{path} is also {other_option}'s path; give each "
+                                           f"output its own file")
+
+
 def json_text(payload: dict[str, Any]) -> str:
     """``payload`` as the project writes JSON (indented); NaN or inf raises ``ValueError``."""
     return json.dumps(payload, indent=2, allow_nan=False) + "\n"
