@@ -180,6 +180,16 @@ def test_update_baseline_merges_sorted_and_is_reproducible(tmp_path):
     assert "wall_time" not in first and "planning_time" not in first  # no wall-clock times
 
 
+def test_a_missing_baseline_is_bad_input_not_a_gate_without_regressions(tmp_path, capsys):
+    report, gone = tmp_path / "r.json", tmp_path / "gone.json"
+    code = main(["suite", str(SUITES / "planar2_slow.toml"), "--baseline", str(gone),
+                 "--report", str(report)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1, err
+    assert f"--baseline: {gone}: no such file" in err and "--update-baseline" in err
+    assert not report.exists() and not gone.exists()  # nothing ran
+
+
 def test_update_baseline_refuses_a_failing_run(tmp_path):
     copy = tmp_path / "baseline.json"
     copy.write_text(BASELINE.read_text())

@@ -87,6 +87,10 @@ def run(args: argparse.Namespace) -> int:
                      _suite_inputs(suites, None if args.update_baseline else args.baseline))
     baseline_path = None if args.baseline is None else Path(args.baseline)
     if baseline_path is not None:
+        if not (args.update_baseline or os.path.lexists(baseline_path)):
+            raise InvalidInput("--baseline", f"{args.baseline}: no such file (a gate compares "
+                                             f"with an existing baseline; create one with "
+                                             f"--update-baseline)")
         read_baseline(baseline_path)  # a bad baseline is bad input before anything runs
 
     progress = Progress("rrc suite", lines=False)  # the bar on a terminal only
