@@ -43,6 +43,18 @@ def floats(field: str, values: Sequence[str] | None) -> np.ndarray | None:
     return array
 
 
+def positive(field: str, value: str | float) -> float:
+    """The number given to option ``field``, checked by `floats` (a finite number) and > 0.
+
+    Raises:
+        InvalidInput: It is not a number, not finite, or not positive.
+    """
+    number = float(floats(field, [str(value)])[0])
+    if not number > 0.0:
+        raise InvalidInput(field, f"must be a finite number > 0 (got {value})")
+    return number
+
+
 def seed(value: int, field: str = "--seed") -> int:
     """``value``, checked to be a seed numpy's generators take (an integer >= 0).
 

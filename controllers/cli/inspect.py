@@ -6,7 +6,7 @@ import argparse
 import time
 from typing import Any
 
-from rrc.cli.arguments import add_robot_arguments, floats, robot_from, seed
+from rrc.cli.arguments import add_robot_arguments, floats, positive, robot_from, seed
 from rrc.common.errors import InvalidInput
 
 #: Most starts ``--singularities`` takes (each is one bounded minimisation).
@@ -33,21 +33,22 @@ def add_parser(commands: Any) -> None:
                          "starting configurations (default 32)")
     inspect.add_argument("--seed", type=int, default=0,
                          help="--singularities: seed of the starts (default 0)")
-    inspect.add_argument("--eps", type=float, default=1e-9,
-                         help="singular values below this span the null space")
+    inspect.add_argument("--eps", default="1e-9", help="--q: singular values below this "
+                         "span the null space (a finite number > 0; default 1e-9)")
     inspect.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``rrc inspect``; returns the exit code."""
     seed(args.seed)
+    eps = positive("--eps", args.eps)
     robot = robot_from(args)
     mask = args.task or ("planar_xy" if robot.planar else "pose")
     if args.singularities:
         return _singularities(robot, mask, args.starts, args.seed)
     if args.q is None:
         return _describe(robot, mask)
-    return _svd(robot, floats("--q", args.q), mask, args.eps)
+    return _svd(robot, floats("--q", args.q), mask, eps)
 
 
 def _svd(robot: Any, q: Any, mask: str, eps: float) -> int:
