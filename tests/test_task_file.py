@@ -118,6 +118,12 @@ MALFORMED = [
                  "must be at most 600 s", id="timeout-too-long"),
     pytest.param(_replace("target = [0.5, 0.2, 0.3]", "target = [0.5, nan, 0.3]"), "stretch-1",
                  "target", "entry 2 must be finite", id="nan-target"),
+    pytest.param(_replace("sigma_guard = 0.04", "sigma_guard = 0.04\ndt = 3.0"), None,
+                 "params.dt", "must be at most the duration of reach 'out', 2 s: one control "
+                 "period within its timeout (got 3)", id="control-period-past-the-timeout"),
+    pytest.param(_replace("duration = 4", "duration = 0.001"), "stretch-1", "duration",
+                 "must be at least one control period, 0.002 s (got 0.001)",
+                 id="timeout-shorter-than-a-control-period"),
     pytest.param(_replace("duration = 4", "duration = -1"), "stretch-1", "duration",
                  "must be a finite number > 0 (got -1.0)", id="out-of-range-duration"),
     pytest.param(_replace("[0.0, -0.5, 0.0, -2.0, 0.0, 1.5, 0.7]",

@@ -119,9 +119,7 @@ def run(args: argparse.Namespace) -> int:
             raise InvalidInput("--pose-path", "applies to a full-pose task only: give --rpy too")
         overrides["pose_path"] = args.pose_path
     if args.rate is not None:
-        if not (0 < args.rate < float("inf")):
-            raise InvalidInput("--rate", f"must be > 0 [Hz] (got {args.rate})")
-        overrides["dt"] = 1.0 / args.rate
+        overrides["dt"] = _control_period(args.rate)
     controller = make_controller(args.controller, robot, mask, **overrides)
     start = floats("--start", args.start)
     start_name = args.start_name
@@ -140,6 +138,13 @@ def run(args: argparse.Namespace) -> int:
 
         duration = default_duration(robot, start, target, controller.params)
     settings = ReachSettings(duration=duration)
+    if controller.params.dt > settings.duration:  # the loop would run one period past it
+        if args.rate is not None:
+            raise InvalidInput("--rate", f"must be at least {1.0 / settings.duration:.4g} Hz: "
+                                         f"one control period within the {settings.duration:g} s "
+                                         f"timeout (got {args.rate:g})")
+        raise InvalidInput("--duration", f"must be at least one control period, "
+                                         f"{controller.params.dt:g} s (got {duration:g})")
     if args.json is not None:  # before the run: a path that cannot be written is bad input
         output_file("--json", args.json)
     distinct_outputs([("--json", args.json), ("--rerun", args.rerun)],
@@ -163,6 +168,29 @@ def run(args: argparse.Namespace) -> int:
         _print_summary(summary)
         _print_too_few_joints(robot, mask, run.reached)
     return EXIT_REACHED if run.reached else EXIT_NOT_REACHED
+
+
+def _control_period(rate: float) -> float:
+    """The control period [s] of ``--rate`` [Hz]: a whole number of simulation timesteps.
+
+    Raises:
+        InvalidInput: ``--rate`` is not 1 / (k timesteps) for a whole k >= 1, or its
+            period is longer than the longest timeout (`MAX_DURATION`).
+    """
+    from rrc.loop.closed_loop import MAX_DURATION
+    from rrc.scenes.scene import TIMESTEP, control_substeps
+
+    top = 1.0 / TIMESTEP
+    allowed = (f"{top:g} Hz divided by a whole number ({top:g}, {top / 2:g}, {top / 3:.6g}... "
+               f"Hz: the simulation steps every {TIMESTEP:g} s), in [{1.0 / MAX_DURATION:.4g}, "
+               f"{top:g}] Hz")
+    if not (1.0 / MAX_DURATION <= rate <= top):  # NaN too
+        raise InvalidInput("--rate", f"must be {allowed} (got {rate:g})")
+    try:
+        control_substeps(1.0 / rate, "--rate")
+    except InvalidInput:
+        raise InvalidInput("--rate", f"must be {allowed} (got {rate:g})") from None
+    return 1.0 / rate
 
 
 def _print_too_few_joints(robot: Any, mask: str, reached: bool) -> None:

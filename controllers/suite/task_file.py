@@ -255,6 +255,8 @@ def _suite(where: Fields, data: dict[str, Any], controller_override: str | None)
         names.add(reach.name)
         reaches.append(reach)
 
+    _check_control_period(where, params, reaches)
+
     # The controller and its parameters must build, for every mask the file uses.
     from rrc.control.factory import make_controller
 
@@ -346,6 +348,28 @@ def _params(where: Fields, robot: Robot, raw: object) -> dict[str, Any]:
         except InvalidInput as error:
             raise where.wrap(error) from None
     return params
+
+
+def _check_control_period(where: Fields, params: dict[str, Any],
+                          reaches: list[ReachSpec]) -> None:
+    """One control period (``params.dt`` [s]) fits in every reach's timeout [s].
+
+    The loop runs whole periods: a longer one would run past the duration (and the
+    600 s cap).
+    """
+    from rrc.law.params import ControllerParams
+
+    dt = params.get("dt", ControllerParams.dt)
+    for reach in reaches:
+        duration = reach.settings.duration
+        if dt <= duration:
+            continue
+        if "dt" in params:
+            raise where.error("params.dt", f"must be at most the duration of reach "
+                                           f"{reach.name!r}, {duration:g} s: one control "
+                                           f"period within its timeout (got {dt:g})")
+        raise TaskFileError(where.path, reach.name, "duration",
+                            f"must be at least one control period, {dt:g} s (got {duration:g})")
 
 
 def _reach(where: Fields, robot: Robot, index: int, raw: dict[str, Any],
