@@ -11,6 +11,9 @@ A URDF is rewritten once, in memory, into the text both libraries parse:
 - a file without any ``<collision>`` element gets its ``<visual>`` elements as
   collision geometry too (MuJoCo collides with collision geometry only).
 
+In either kind, a number that is NaN or inf (a mass, a keyframe...) is bad input naming it,
+before MuJoCo (which would warn on stderr) or Pinocchio (which would misreport it) reads it.
+
 COLLADA meshes (``.dae``), which MuJoCo cannot read, are loaded through coal
 (Pinocchio's collision library, assimp inside) and handed to MuJoCo as vertices
 and faces (`dae_mesh`). An MJCF is read by both libraries from its own file.
@@ -92,11 +95,16 @@ def read_source(path: Path, package_dirs: tuple[Path, ...]) -> Source:
     if not path.is_file():
         raise SourceError("source", f"{path} not found")
     if kind == "mjcf":
+        try:
+            _check_finite(path, ElementTree.parse(path).getroot())
+        except ElementTree.ParseError:
+            pass  # MuJoCo's own message says why (rrc.models.build.raw_mujoco_spec)
         return Source(path=path, kind=kind, text=None)
     try:
         root = ElementTree.parse(path).getroot()
     except ElementTree.ParseError as error:
         raise SourceError("source", f"{path.name} is not valid XML: {error}") from None
+    _check_finite(path, root)
     if root.tag != "robot":
         raise SourceError("source", f"{path.name}: a URDF's root element is <robot>, "
                                     f"not <{root.tag}>")
@@ -133,6 +141,40 @@ def read_source(path: Path, package_dirs: tuple[Path, ...]) -> Source:
                   continuous=tuple(continuous), mimic=tuple(mimic),
                   joint_child=tuple(joint_child), collision_from_visual=from_visual,
                   meshes=tuple(meshes))
+
+
+#: Attributes that hold names or paths, never numbers ("inf" may name a link).
+TEXT_ATTRIBUTES = frozenset({
+    "name", "link", "filename", "file", "type", "joint", "joint1", "joint2", "body", "body1",
+    "body2", "site", "class", "childclass", "mesh", "material", "texture", "target", "tendon",
+    "actuator", "geom", "geom1", "geom2", "hfield", "prefix", "model", "meshdir", "texturedir",
+    "assetdir", "content_type", "reason", "version", "objname", "objtype"})
+
+
+def _check_finite(path: Path, root: ElementTree.Element) -> None:
+    """No number of the file is NaN or inf (MuJoCo would warn on stderr, Pinocchio misread).
+
+    Raises:
+        SourceError: One is, named by its element, attribute and nearest named element.
+    """
+    stack: list[tuple[ElementTree.Element, str | None]] = [(root, None)]
+    while stack:
+        element, owner = stack.pop()
+        owner = element.get("name") or owner
+        for attribute, value in element.attrib.items():
+            if attribute in TEXT_ATTRIBUTES:
+                continue
+            for token in value.split():
+                try:
+                    number = float(token)
+                except ValueError:
+                    continue
+                if not math.isfinite(number):
+                    where = f" (in {owner!r})" if owner else ""
+                    raise SourceError("source", f"{path.name}: <{element.tag} {attribute}="
+                                                f"\"{value.strip()}\">{where} is not a "
+                                                f"finite number")
+        stack.extend((child, owner) for child in reversed(element))
 
 
 def resolve_mesh(uri: str, base: Path, package_dirs: Sequence[Path]) -> Path:

@@ -297,6 +297,14 @@ def test_an_mjcf_site_named_tcp_does_not_clash_with_the_scene_s_tcp_site(tmp_pat
     assert_models_agree(robot, count=5)  # the TCP itself a site "tcp"
 
 
+def test_a_nan_in_an_mjcf_is_one_line_naming_it_and_mujoco_prints_nothing(tmp_path, capfd):
+    text = MJCF.replace('qpos="0 0 0.1 1 0 0 0 0.3 0.2"', 'qpos="0 0 0.1 1 0 0 0 nan 0.2"')
+    one_line_error(lambda: load_bare(write(tmp_path, "m.xml", text), "tip"), "source",
+                   '<key qpos="0 0 0.1 1 0 0 0 nan 0.2"> (in \'home\') is not a finite number')
+    captured = capfd.readouterr()
+    assert captured.out == captured.err == ""  # no MuJoCo warning
+
+
 def test_mjcf_body_with_two_joints_on_the_chain_is_refused(tmp_path):
     text = MJCF.replace('<joint name="j2" axis="0 1 0" range="-1 1"/>',
                         '<joint name="j2" axis="0 1 0" range="-1 1"/>'
@@ -365,6 +373,9 @@ def test_load_robot_takes_a_name_a_robot_file_or_a_bare_path(tmp_path):
      None, ("velocity_caps.j3", "in [1e-12, 1e+12]")),
     (arm_urdf(), "dimensions = { reach = 1e300 }", ("dimensions.reach", "in [1e-06, 100] m")),
     (arm_urdf(), "dimensions = { tool_radius = 1e-300 }", ("dimensions.tool_radius", "1e-06")),
+    (arm_urdf(links=[link("base"), link("l1").replace('value="1"', 'value="nan"'), link("l2"),
+                     link("l3")]),
+     None, ("source", '<mass value="nan"> (in \'l1\') is not a finite number')),
     (arm_urdf(), 'joints = ["j2"]', ("joints", "needs at least 2 controlled joints", "(j2)")),
     (arm_urdf(joints=[joint("j1", "base", "l1", axis="0 0 1"), joint("j2", "l1", "l2", "fixed"),
                       joint("j3", "l2", "l3", "fixed")]),
