@@ -68,8 +68,15 @@ def load_robot(name: str | Path, tcp: str | None = None, *, tcp_key: str = "tcp"
             raise RobotFileError(label, None, tcp_key,
                                  "a robot file names its TCP (key tcp); leave it out")
         if not path.is_file():
-            raise RobotFileError(label, None, "file", f"no such file ({path})")
+            raise RobotFileError(label, None, "file", _not_a_file(path))
         return cached_robot_file(path.resolve())
     if not path.is_file():
-        raise RobotFileError(label, None, "source", f"no such file ({path})")
+        raise RobotFileError(label, None, "source", _not_a_file(path))
     return cached_bare(path.resolve(), tcp or "", tcp_key)
+
+
+def _not_a_file(path: Path) -> str:
+    """Why `path`, which is not a regular file, cannot be read as a robot."""
+    if path.exists():
+        return f"is not a regular file (a folder, a device or a pipe: {path})"
+    return f"no such file ({path})"

@@ -415,7 +415,8 @@ def _locked(where: Fields, value: Any, full: Any, joints: tuple[str, ...]) -> di
     for joint, x in given.items():
         if joint not in names:
             close = difflib.get_close_matches(joint, names, n=CLOSEST, cutoff=0.3)
-            raise where.error(f"locked.{joint}", f"no such joint; closest: {', '.join(close)}")
+            raise where.error(f"locked.{joint}", f"no such joint; "
+                                                 f"{_closest(close, names)}")
         if joint in joints:
             raise where.error(f"locked.{joint}", "is a controlled joint (in joints)")
         if not _is_number(x):
@@ -600,6 +601,13 @@ def _srdf_pairs(where: Fields, path: Path) -> tuple[tuple[str, str], ...]:
         raise where.error("srdf", f"{path.name} is not valid XML: {error}") from None
     return tuple((element.get("link1", ""), element.get("link2", ""))
                  for element in root.iter("disable_collisions"))
+
+
+def _closest(close: Sequence[str], names: Sequence[str]) -> str:
+    """``closest: ...`` the close matches, or ``joints: ...`` some names when none is close."""
+    if close:
+        return f"closest: {', '.join(close)}"
+    return f"joints: {', '.join(names[:CLOSEST])}" if names else "the source has no joints"
 
 
 def _is_number(value: Any) -> bool:

@@ -1,6 +1,7 @@
 """Robot files and bare URDF/MJCF robots: the format, real-file features, one-line errors."""
 
 import math
+import os
 import shutil
 import textwrap
 from pathlib import Path
@@ -324,6 +325,15 @@ def test_load_robot_takes_a_name_a_robot_file_or_a_bare_path(tmp_path):
     one_line_error(lambda: load_robot("panda", "tool0"), "tcp")
 
 
+def test_a_folder_or_a_pipe_as_robot_is_not_called_missing(tmp_path):
+    folder, pipe = tmp_path / "dir.toml", tmp_path / "pipe.urdf"
+    folder.mkdir()
+    os.mkfifo(pipe)
+    one_line_error(lambda: load_robot(str(folder)), "file: is not a regular file (a folder")
+    one_line_error(lambda: load_robot(str(pipe), "tool"), "source: is not a regular file")
+    one_line_error(lambda: load_robot(str(tmp_path / "gone.toml")), "file: no such file")
+
+
 # --- bad robot files: one line naming the file and the key --------------------------
 
 
@@ -376,6 +386,7 @@ def test_load_robot_takes_a_name_a_robot_file_or_a_bare_path(tmp_path):
     (arm_urdf(links=[link("base"), link("l1").replace('value="1"', 'value="nan"'), link("l2"),
                      link("l3")]),
      None, ("source", '<mass value="nan"> (in \'l1\') is not a finite number')),
+    (arm_urdf(), "locked = { nope = 0.0 }", ("locked.nope", "no such joint; joints: j1, j2")),
     (arm_urdf(), 'joints = ["j2"]', ("joints", "needs at least 2 controlled joints", "(j2)")),
     (arm_urdf(joints=[joint("j1", "base", "l1", axis="0 0 1"), joint("j2", "l1", "l2", "fixed"),
                       joint("j3", "l2", "l3", "fixed")]),
