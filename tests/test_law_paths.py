@@ -24,7 +24,12 @@ from rrc.law.inverse_policies import POLICY_CODES, inverse_gains
 from rrc.law.joint_box import POSITION, VELOCITY
 from rrc.law.null_space import secondary_motion
 from rrc.law.params import ControllerParams
-from rrc.law.resolved_rate import Constraints, Limits, resolved_rate_step
+from rrc.law.resolved_rate import (
+    LEVEL_SIGMA_RATE,
+    Constraints,
+    Limits,
+    resolved_rate_step,
+)
 from rrc.law.saturation import solve_in_box
 from rrc.law.svd import decompose
 from rrc.law.task import Target
@@ -90,16 +95,17 @@ def _thin_rates(n, curve):
 
 
 @pytest.mark.parametrize("sign", [1.0, -1.0])
-@pytest.mark.parametrize("case", ["reachable", "partly", "leaving"])
+@pytest.mark.parametrize("case", ["reachable", "partly", "leaving", "level"])
 def test_a_thin_direction_is_inverted_exactly_as_far_as_the_error_can_go_before_it(sign, case):
     """``J = diag(1, s)``, s = 0.02 < sigma_guard, dls damping: along the thin direction
     the gain moves from the damped ``g`` toward ``1 / s`` by ``min(1, s^2 / (2 k e))``
-    (k = |u^T dJ/dt v v|, how fast sigma falls per rad, e the error along u), only while
-    approaching; leaving, the damped gain stays. The caps lie above the demand, so the
+    (k = |u^T dJ/dt v v|, how fast sigma falls per rad, e the error along u) while
+    approaching; leaving, the damped gain stays; level (k = 0: sigma does not change
+    along v, neither approached nor left), exact. The caps lie above the demand, so the
     task speed along each u_i is sigma_i g_i c_i."""
     s, damping, error = 0.02, 0.01, 0.01
-    k = {"reachable": 0.01, "partly": 0.05, "leaving": 0.01}[case]
-    approaching = case != "leaving"
+    k = {"reachable": 0.01, "partly": 0.05, "leaving": 0.01, "level": 0.0}[case]
+    approaching = case in ("reachable", "partly")
     # sigma_rate = sign(c) u^T curve = sign(error_y) * b: negative when approaching.
     b = -sign * k if approaching else sign * k
     arm = HandBuilt([[1.0, 0.0], [0.0, s]], _thin_rates(2, [0.0, b]))
@@ -108,14 +114,35 @@ def test_a_thin_direction_is_inverted_exactly_as_far_as_the_error_can_go_before_
     solution = _step(arm, twist, _limits(2), params)
 
     damped = s / (s * s + damping * damping)
-    before = min(1.0, s * s / (2.0 * k * error)) if approaching else 0.0
-    assert before == pytest.approx({"reachable": 1.0, "partly": 0.4, "leaving": 0.0}[case])
+    before = min(1.0, s * s / (2.0 * k * error)) if approaching else float(case == "level")
+    assert before == pytest.approx({"partly": 0.4, "leaving": 0.0}.get(case, 1.0))
     gain = damped + before * (1.0 / s - damped)
     expected = [twist[0] / (1.0 + damping ** 2), s * gain * twist[1]]
     np.testing.assert_allclose(arm.jacobian[:2] @ solution.qdot, expected, rtol=1e-12)
-    if case == "reachable":  # exact inversion: the thin direction's task speed as asked
+    if before == 1.0:  # exact inversion: the thin direction's task speed as asked
         assert arm.jacobian[1] @ solution.qdot == pytest.approx(twist[1], rel=1e-12)
     assert solution.scales == (1.0,) * len(GUARD_NAMES) and solution.binding == "none"
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_a_level_thin_direction_gets_one_command_whatever_the_rounding_of_its_sigma_rate(sign):
+    """Where sigma is level along the thin direction (an arm's base yaw with the TCP near
+    the base axis), its computed rate is rounding of either sign: the command must not
+    depend on which (it flipped between exact and damped step to step, and the
+    acceleration caps then held the arm to a crawl). Here sigma_rate = +-1e-15 per rad,
+    below ``LEVEL_SIGMA_RATE``."""
+    s, damping = 0.02, 0.01
+    twist = 5.0 * np.array([0.01, sign * 0.01])
+    params = _params(policy="dls", damping=damping, singular_speed=10.0, gain=5.0)
+    commands = []
+    assert 1e-15 < LEVEL_SIGMA_RATE
+    for b in (1e-15, -1e-15):
+        arm = HandBuilt([[1.0, 0.0], [0.0, s]], _thin_rates(2, [0.0, b]))
+        commands.append(_step(arm, twist, _limits(2), params).qdot)
+    np.testing.assert_allclose(commands[0], commands[1], rtol=1e-9, atol=0.0)
+    # ... and it is the exact inversion, below the singular speed: 0.05 / 0.02 = 2.5 rad/s
+    # along the thin joint (damped: s / (s^2 + damping^2) 0.05 = 2).
+    assert abs(commands[0][1]) == pytest.approx(2.5, rel=1e-9)
 
 
 @pytest.mark.parametrize("a,saddle", [(20.0, True), (10.0005, False)])

@@ -273,6 +273,11 @@ def law_kernel_ready() -> bool:
     return is_ready(_law)
 
 
+#: |d sigma / d theta| along a thin direction v [task units / rad^2] at or below which sigma
+#: counts as level there (neither approached nor left: rounding of a zero, e.g. base yaw):
+#: the singularity guard then inverts the direction exactly, whatever the rounding's sign.
+LEVEL_SIGMA_RATE = 1e-9
+
 #: The first call's stand-in for the rates (the kernel reads them only when asked).
 _NO_RATES = np.zeros((1, 6, 1))
 
@@ -392,11 +397,18 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
             change = np.sum(U_k[:, i] * curve)
             sigma_rate[i] = change if coefficients[i] >= 0.0 else -change
             sensitivity[i] = abs(change)
-            # Approaching, where the error along u_i can go before sigma_i reaches 0, invert
-            # exactly (in proportion as it can): the cap below bounds the joint speed instead.
-            if (sigma_rate[i] < 0.0 and sigma[i] >= eps and errors[i] > 0.0
-                    and sensitivity[i] > 0.0):
-                before = min(1.0, sigma[i] * sigma[i] / (2.0 * sensitivity[i] * errors[i]))
+            # Invert the direction exactly where the error along u_i can go before sigma_i
+            # reaches 0 (the cap below bounds the joint speed instead): approaching, in
+            # proportion as it can; level (sigma_i neither falls nor rises along v_i, e.g.
+            # base yaw with the TCP near the base axis), fully: the sign of sigma_rate is
+            # rounding there, and with the damped gain on one side of it the command
+            # flipped step to step, the acceleration caps holding the arm to a crawl.
+            if sigma[i] >= eps and errors[i] > 0.0:
+                before = 0.0  # leaving: the damped gain stays
+                if sensitivity[i] <= LEVEL_SIGMA_RATE:
+                    before = 1.0
+                elif sigma_rate[i] < 0.0:
+                    before = min(1.0, sigma[i] * sigma[i] / (2.0 * sensitivity[i] * errors[i]))
                 gains[i] += before * (1.0 / sigma[i] - gains[i])
         transmission = sigma * gains
         demanded = coefficients * twist_speed_scale(_mul(U_k, transmission * coefficients),
