@@ -11,6 +11,8 @@ from rrc.common.errors import InvalidInput
 
 #: Most starts ``--singularities`` takes (each is one bounded minimisation).
 MAX_STARTS = 10_000
+#: ``--starts`` and ``--eps`` when not given.
+DEFAULT_STARTS, DEFAULT_EPS = 32, 1e-9
 
 
 def add_parser(commands: Any) -> None:
@@ -29,26 +31,44 @@ def add_parser(commands: Any) -> None:
                       "smallest singular value, clustered) and print each")
     inspect.add_argument("--task", "--mask", dest="task", choices=tuple(TASK_ROWS),
                          help="task rows (default: planar_xy for planar arms, pose otherwise)")
-    inspect.add_argument("--starts", type=int, default=32, help="--singularities: seeded "
-                         "starting configurations (default 32)")
-    inspect.add_argument("--seed", type=int, default=0,
+    inspect.add_argument("--starts", type=int, help="--singularities: seeded "
+                         f"starting configurations (default {DEFAULT_STARTS})")
+    inspect.add_argument("--seed", type=int,
                          help="--singularities: seed of the starts (default 0)")
-    inspect.add_argument("--eps", default="1e-9", help="--q: singular values below this "
-                         "span the null space (a finite number > 0; default 1e-9)")
+    inspect.add_argument("--eps", help="--q: singular values below this "
+                         f"span the null space (a finite number > 0; default {DEFAULT_EPS:g})")
     inspect.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``rrc inspect``; returns the exit code."""
-    seed(args.seed)
-    eps = positive("--eps", args.eps)
+    _refuse_unused(args)
+    starts = DEFAULT_STARTS if args.starts is None else args.starts
+    start_seed = 0 if args.seed is None else seed(args.seed)
+    eps = DEFAULT_EPS if args.eps is None else positive("--eps", args.eps)
     robot = robot_from(args)
     mask = args.task or ("planar_xy" if robot.planar else "pose")
     if args.singularities:
-        return _singularities(robot, mask, args.starts, args.seed)
+        return _singularities(robot, mask, starts, start_seed)
     if args.q is None:
         return _describe(robot, mask)
     return _svd(robot, floats("--q", args.q), mask, eps)
+
+
+def _refuse_unused(args: argparse.Namespace) -> None:
+    """Refuse ``--starts``/``--seed`` without ``--singularities`` and ``--eps`` without ``--q``.
+
+    Raises:
+        InvalidInput: One was given where it does nothing, naming it and what it goes with.
+    """
+    if not args.singularities:
+        for option, value in (("--starts", args.starts), ("--seed", args.seed)):
+            if value is not None:
+                raise InvalidInput(option, "applies to --singularities only: "
+                                           "give --singularities too")
+    if args.q is None and args.eps is not None:
+        raise InvalidInput("--eps", "applies to --q only (the null space at a configuration): "
+                                    "give --q too")
 
 
 def _svd(robot: Any, q: Any, mask: str, eps: float) -> int:
