@@ -124,6 +124,13 @@ MALFORMED = [
     pytest.param(_replace("duration = 4", "duration = 0.001"), "stretch-1", "duration",
                  "must be at least one control period, 0.002 s (got 0.001)",
                  id="timeout-shorter-than-a-control-period"),
+    pytest.param(_replace("duration = 4", "duration = 4\nsettle_time = 100"), "stretch-1",
+                 "settle_time", "must be at most the duration, 4 s, or the reach can never "
+                 "pass: lower settle_time or raise duration (got 100)",
+                 id="settle-time-past-the-timeout"),
+    pytest.param(_replace("duration = 2.0", "duration = 2.0\nsettle_time = 3"), "out",
+                 "settle_time", "must be at most the duration, 2 s, or the reach can never",
+                 id="settle-time-of-the-settings-past-a-reachs-timeout"),
     pytest.param(_replace("duration = 4", "duration = -1"), "stretch-1", "duration",
                  "must be a finite number > 0 (got -1.0)", id="out-of-range-duration"),
     pytest.param(_replace("[0.0, -0.5, 0.0, -2.0, 0.0, 1.5, 0.7]",

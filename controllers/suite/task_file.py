@@ -256,6 +256,7 @@ def _suite(where: Fields, data: dict[str, Any], controller_override: str | None)
         reaches.append(reach)
 
     _check_control_period(where, params, reaches)
+    _check_settle_times(where, reaches)
 
     # The controller and its parameters must build, for every mask the file uses.
     from rrc.control.factory import make_controller
@@ -370,6 +371,21 @@ def _check_control_period(where: Fields, params: dict[str, Any],
                                            f"period within its timeout (got {dt:g})")
         raise TaskFileError(where.path, reach.name, "duration",
                             f"must be at least one control period, {dt:g} s (got {duration:g})")
+
+
+def _check_settle_times(where: Fields, reaches: list[ReachSpec]) -> None:
+    """Every reach's ``settle_time`` [s] fits in its ``duration`` [s]: else it can never pass.
+
+    A reach is reached once it has stayed within the tolerances for ``settle_time``;
+    a longer one than the timeout is never met (a hold has the two equal).
+    """
+    for reach in reaches:
+        settle, duration = reach.settings.settle_time, reach.settings.duration
+        if settle > duration:
+            raise TaskFileError(where.path, reach.name, "settle_time",
+                                f"must be at most the duration, {duration:g} s, or the reach "
+                                f"can never pass: lower settle_time or raise duration "
+                                f"(got {settle:g})")
 
 
 def _reach(where: Fields, robot: Robot, index: int, raw: dict[str, Any],
