@@ -487,7 +487,7 @@ def test_a_baseline_is_read_and_written_back_sorted(tmp_path):
     from rrc.suite.baseline import BASELINE_SCHEMA, baseline_payload, read_baseline
 
     assert read_baseline(tmp_path / "absent.json") == {}
-    metrics = {name: 0.5 for name in REGRESSION_TOLERANCES}
+    metrics = {name: 0.5 for name in REGRESSION_TOLERANCES} | {"guard_engaged_steps": 5}
     entries = {"b/x": {"controller": "guarded", **metrics, "time_to_reach_s": 1.0},
                "a/y": {"controller": "pinv", **metrics, "time_to_reach_s": None}}
     payload = baseline_payload(entries)

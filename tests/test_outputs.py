@@ -142,7 +142,7 @@ def test_two_baseline_updates_at_once_keep_both_runs_entries(tmp_path):
 def _entry(**metrics: object) -> str:
     from rrc.suite.baseline import REGRESSION_TOLERANCES
 
-    values = {name: 0.5 for name in REGRESSION_TOLERANCES}
+    values = {name: 0.5 for name in REGRESSION_TOLERANCES} | {"guard_engaged_steps": 5}
     values.update(metrics)
     body = ", ".join(f'"{k}": {v}' for k, v in values.items())
     return '{"schema": 1, "reaches": {"s/a": {"controller": "guarded", ' + body + "}}}"
@@ -159,6 +159,15 @@ BAD_BASELINES = [
     ("a metric that is a table", _entry(peak_accel_ratio='{"a": 1}'), "must be a finite number"),
     ("a 400-digit metric", _entry(peak_accel_ratio="9" * 400), "must be a finite number"),
     ("a metric that is true", _entry(peak_accel_ratio="true"), "must be a finite number"),
+    ("a negative time", _entry(time_to_reach_s=-1),
+     "reaches['s/a'].time_to_reach_s: must be >= 0 or null (got -1)"),
+    ("a negative ratio", _entry(peak_accel_ratio=-0.5),
+     "reaches['s/a'].peak_accel_ratio: must be >= 0 or null (got -0.5)"),
+    ("a fraction of a step", _entry(guard_engaged_steps=1.5),
+     "reaches['s/a'].guard_engaged_steps: must be an integer >= 0 (a count of control steps) "
+     "or null (got 1.5)"),
+    ("a negative step count", _entry(guard_engaged_steps=-3),
+     "reaches['s/a'].guard_engaged_steps: must be >= 0 or null (got -3)"),
     ("nested 5000 deep", "[" * 5000 + "]" * 5000, "nest too deep"),
     ("not JSON", "{", "not readable JSON"),
 ]

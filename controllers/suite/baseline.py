@@ -129,6 +129,8 @@ class _BaselineFileError(DataFileError):
 
 #: Keys of one baseline entry: the controller, then the metrics.
 ENTRY_KEYS = ("controller", *REGRESSION_TOLERANCES)
+#: Baselined metrics that count control steps (integers); every metric is >= 0.
+STEP_COUNTS = ("guard_engaged_steps",)
 
 
 def _error(path: Path, field: str, message: str) -> DataFileError:
@@ -141,7 +143,11 @@ def _no_constant(name: str) -> None:
 
 
 def _check_entry(path: Path, key: str, entry: object) -> None:
-    """One entry: the controller's name and every baselined metric, a finite number or null."""
+    """One entry: the controller's name and every baselined metric, a number >= 0 or null.
+
+    Every metric is a ratio, a time, an error or a count of steps (`STEP_COUNTS`, integers):
+    none is negative.
+    """
     where = f"reaches[{shown(key)}]"
     if not isinstance(entry, dict):
         raise _error(path, where, f"must be an object of metrics (got {kind(entry)})")
@@ -158,6 +164,13 @@ def _check_entry(path: Path, key: str, entry: object) -> None:
         if value is not None and not (is_number(value) and as_finite(value) is not None):
             raise _error(path, f"{where}.{metric}", f"must be a finite number or null "
                                                     f"(got {kind(value)} {shown(value)})")
+        if value is None:
+            continue
+        if metric in STEP_COUNTS and not isinstance(value, int):
+            raise _error(path, f"{where}.{metric}", f"must be an integer >= 0 (a count of "
+                                                    f"control steps) or null (got {shown(value)})")
+        if value < 0:
+            raise _error(path, f"{where}.{metric}", f"must be >= 0 or null (got {shown(value)})")
 
 
 def baseline_payload(entries: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
