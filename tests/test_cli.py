@@ -271,6 +271,29 @@ def test_an_obstacle_files_task_gives_the_target_and_start(tmp_path):
     assert "plan none" not in process.stdout and "no plan: straight" in process.stdout
 
 
+def test_an_obstacle_files_task_for_another_robot_needs_a_target(tmp_path, capsys):
+    # The obstacles suit any arm; the task's target and start are its own robot's: without
+    # --target the reach would go elsewhere than the file says, so it is refused.
+    obstacles = tmp_path / "post.toml"
+    obstacles.write_text((ROOT / "scenes" / "obstacles" / "planar2_post.toml").read_text()
+                         .replace('robot = "planar2"', 'robot = "panda"'))
+    out = tmp_path / "r.json"
+    assert main(["reach", "--robot", "planar2", "--obstacles", str(obstacles), "--json",
+                 str(out)]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"rrc reach: error: {obstacles}: task.robot: is 'panda', not --robot planar2: its "
+        "target and start are for panda; give --target to reach among its obstacles with "
+        "planar2"]
+    assert not out.exists()
+    assert main(["reach", "--robot", "planar2", "--obstacles", str(obstacles), "--target",
+                 "1.2", "0.9", "--json", str(out), "--quiet"]) == 0
+    result = json.loads(out.read_text())
+    assert result["target_position_m"] == [1.2, 0.9, 0.0]
+    from rrc.models import load_robot
+
+    assert result["start_q_rad"] == pytest.approx(load_robot("planar2").home)  # not the task's
+
+
 def test_a_plan_without_obstacles_warns(tmp_path):
     process = _rrc("reach", "--robot", "planar2", "--plan", "vcd", "--quiet")
     assert process.stderr.strip() == ("rrc reach: warning: --plan vcd without --obstacles plans "

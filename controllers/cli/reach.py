@@ -15,7 +15,7 @@ from rrc.cli.arguments import (
     robot_from,
     robot_inputs,
 )
-from rrc.common.errors import InvalidInput
+from rrc.common.errors import DataFileError, InvalidInput
 from rrc.common.files import distinct_outputs, output_file, write_json_atomic
 
 if TYPE_CHECKING:
@@ -56,7 +56,8 @@ def add_parser(commands: Any) -> None:
                        "plane at the target's height), prm (joint-space roadmap)")
     reach.add_argument("--obstacles", metavar="FILE", help="obstacles (TOML [[obstacles]] "
                        "tables, e.g. scenes/obstacles/*.toml) placed in the scene; the file's "
-                       "[task] gives the target and start when they are not given here")
+                       "[task] gives the target and start when they are not given here (a "
+                       "task for another robot: give --target)")
     reach.set_defaults(run=run)
 
 
@@ -69,6 +70,26 @@ def _target_position(robot_planar: bool, values: np.ndarray) -> np.ndarray:
         allowed = "2 or 3 numbers (x y [z]) [m]" if robot_planar else "3 numbers x y z [m]"
         raise InvalidInput("--target", f"needs {allowed} (got {values.size})")
     return values
+
+
+def _obstacle_task(args: argparse.Namespace, robot: Any, task: Any) -> Any:
+    """The obstacle file's ``[task]`` if it is for ``robot``, else None (its obstacles only).
+
+    Obstacles are world geometry any arm may reach among; a task's start is joint positions
+    of its own robot. With ``--target`` a task for another robot is left out; without it
+    the reach would silently go elsewhere than the file's target, so it is refused.
+
+    Raises:
+        InvalidInput: The task is for another robot and ``--target`` is not given.
+    """
+    if task is None or task.robot == robot.name:
+        return task
+    if args.target is None:
+        raise DataFileError(args.obstacles, None, "task.robot",
+                            f"is {task.robot!r}, not --robot {robot.name}: its target and "
+                            f"start are for {task.robot}; give --target to reach among its "
+                            f"obstacles with {robot.name}")
+    return None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -87,9 +108,7 @@ def run(args: argparse.Namespace) -> int:
     if args.obstacles is not None:
         from rrc.scenes.obstacles import load_obstacle_file
 
-        task = load_obstacle_file(args.obstacles).task
-        if task is not None and task.robot != robot.name:
-            task = None  # a task for another robot: only its obstacles apply
+        task = _obstacle_task(args, robot, load_obstacle_file(args.obstacles).task)
     target_values = floats("--target", args.target)
     if target_values is None and task is not None:
         target_values = np.array(task.target)
