@@ -126,7 +126,10 @@ def build_robot(table: Mapping[str, Any], where: Fields, base: Path, *, default_
     unknown = [key for key in table if key not in KEYS]
     if unknown:
         raise where.error(unknown[0], f"unknown key; allowed: {', '.join(KEYS)}")
-    name = _string(where, table, "name", default_name)
+    name = _name(where, _string(where, table, "name", default_name))
+    if not isinstance(table.get("description", ""), str):
+        raise where.error("description", f"must be a string of free text (got "
+                                         f"{table['description']!r})")
     source_path = _data_path(where, "source", _string(where, table, "source", None), base)
     package_dirs = _package_dirs(where, table.get("package_dirs"), base, source_path)
     try:
@@ -214,6 +217,14 @@ def _string(where: Fields, table: Mapping[str, Any], key: str, default: str | No
     if not isinstance(value, str) or not value.strip():
         raise where.error(key, f"must be a non-empty string (got {value!r})")
     return value
+
+
+def _name(where: Fields, name: str) -> str:
+    """The robot's ``name``: one printable line (it heads summaries, reports and reach ids)."""
+    if not name.isprintable():
+        raise where.error("name", f"must be printable, without newlines or control characters "
+                                  f"(got {name!r})")
+    return name
 
 
 def _data_path(where: Fields, key: str, value: str, base: Path) -> Path:

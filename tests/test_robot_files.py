@@ -362,6 +362,10 @@ def test_a_folder_or_a_pipe_as_robot_is_not_called_missing(tmp_path):
     (arm_urdf(), "named = { bad = { j1 = -3.0 } }", ("named.bad", "j1 = -3")),
     (arm_urdf(), "locked = { j1 = 0.0 }", ("locked.j1", "controlled")),
     (arm_urdf(), "colour = 'red'", ("colour", "unknown key")),
+    (arm_urdf(), "description = 5", ("description: must be a string of free text (got 5)",)),
+    (arm_urdf(), 'name = "a\\nb"', ("name: must be printable, without newlines or control "
+                                    "characters (got 'a\\nb')",)),
+    (arm_urdf(), 'name = "arm\\u001b[2J"', ("name: must be printable", r"'arm\x1b[2J'")),
     (arm_urdf(), "planar = true", ("planar", "leaves the plane")),
     (arm_urdf(), "limits = { j1 = [1.0, -1.0] }", ("limits.j1", "not a range")),
     (arm_urdf(), "home = [", ("syntax", "Invalid value")),
