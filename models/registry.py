@@ -78,5 +78,7 @@ def load_robot(name: str | Path, tcp: str | None = None, *, tcp_key: str = "tcp"
 def _not_a_file(path: Path) -> str:
     """Why `path`, which is not a regular file, cannot be read as a robot."""
     if path.exists():
-        return f"is not a regular file (a folder, a device or a pipe: {path})"
+        from rrc.models.robot_file import not_a_regular_file
+
+        return not_a_regular_file(path)
     return f"no such file ({path})"

@@ -227,6 +227,11 @@ def _name(where: Fields, name: str) -> str:
     return name
 
 
+def not_a_regular_file(path: Path) -> str:
+    """Why `path`, which exists but is not a regular file, cannot be read (a robot, a source)."""
+    return f"is not a regular file (a folder, a device or a pipe: {path})"
+
+
 def _data_path(where: Fields, key: str, value: str, base: Path) -> Path:
     """A file named relative to `base`, or ``example-robot-data:<path in its robots/>``."""
     if value.startswith(EXAMPLE_ROBOT_DATA):
@@ -240,7 +245,8 @@ def _data_path(where: Fields, key: str, value: str, base: Path) -> Path:
     path = Path(value)
     path = path if path.is_absolute() else base / path
     if not path.is_file():
-        raise where.error(key, f"{value}: no such file (looked for {path})")
+        raise where.error(key, f"{value}: " + (not_a_regular_file(path) if path.exists()
+                                               else f"no such file (looked for {path})"))
     if key == "source":
         try:
             source_kind(path)

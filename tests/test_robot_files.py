@@ -334,6 +334,18 @@ def test_a_folder_or_a_pipe_as_robot_is_not_called_missing(tmp_path):
     one_line_error(lambda: load_robot(str(tmp_path / "gone.toml")), "file: no such file")
 
 
+def test_a_folder_as_source_or_srdf_is_not_called_missing(tmp_path):
+    (tmp_path / "urdf").mkdir()
+    write(tmp_path, "arm.urdf", arm_urdf())
+    path = write(tmp_path, "a.toml", 'source = "urdf"\ntcp = "tool"\n')
+    one_line_error(lambda: load_robot_file(path), "source: urdf: is not a regular file (a folder, "
+                   f"a device or a pipe: {tmp_path / 'urdf'})")
+    path = write(tmp_path, "b.toml", 'source = "arm.urdf"\ntcp = "tool"\nsrdf = "urdf"\n')
+    one_line_error(lambda: load_robot_file(path), "srdf: urdf: is not a regular file")
+    path = write(tmp_path, "c.toml", 'source = "arm.urdf"\ntcp = "tool"\nsrdf = "gone.srdf"\n')
+    one_line_error(lambda: load_robot_file(path), "srdf: gone.srdf: no such file (looked for")
+
+
 # --- bad robot files: one line naming the file and the key --------------------------
 
 
