@@ -27,6 +27,8 @@ class Parser(argparse.ArgumentParser):
 def floats(field: str, values: Sequence[str] | None) -> np.ndarray | None:
     """The numbers given to option ``field`` (None when it was not given).
 
+    The message speaks of one number when one was given (``--eps``), else of numbers.
+
     Raises:
         InvalidInput: One is not a number, or not finite.
     """
@@ -34,12 +36,14 @@ def floats(field: str, values: Sequence[str] | None) -> np.ndarray | None:
         return None
     import numpy as np
 
+    numbers = "numbers" if len(values) != 1 else "a number"
     try:
         array = np.array([float(v) for v in values])
     except ValueError:
-        raise InvalidInput(field, f"must be numbers (got {' '.join(values)})") from None
+        raise InvalidInput(field, f"must be {numbers} (got {' '.join(values)})") from None
     if not np.all(np.isfinite(array)):
-        raise InvalidInput(field, "must be finite numbers (got NaN or inf)")
+        finite = "finite numbers" if len(values) != 1 else "a finite number"
+        raise InvalidInput(field, f"must be {finite} (got NaN or inf)")
     return array
 
 
