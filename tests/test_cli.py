@@ -105,6 +105,11 @@ def test_unreachable_exits_1(tmp_path):
      "rrc inspect: error: --eps: must be a number (got tiny)"),
     (["inspect", "--robot", "planar2", "--q", "0", "inf"],
      "rrc inspect: error: --q: must be finite numbers (got NaN or inf)"),
+    (["inspect", "--robot", "planar2", "--q", "1_0", "0"],
+     "rrc inspect: error: --q: must be numbers (got 1_0 0)"),
+    (["inspect", "--robot", "planar2", "--q", "\u0661", "0"],  # an Arabic-Indic digit one
+     "rrc inspect: error: --q: must be numbers (got \u0661 0)"),
+    (["reach", "--robot", "planar2", "--target", "1_0", "1"], "--target: must be numbers"),
     (["inspect", "--robot", "planar2", "--q", "0", "0", "--eps=-1"],
      "rrc inspect: error: --eps: must be a finite number > 0 (got -1)"),
     (["inspect", "--robot", "planar2", "--singularities", "--starts", "2", "--eps", "1e-6"],
@@ -133,6 +138,27 @@ def test_bad_input_is_one_line_and_exit_2(argv, fragment):
     assert len(lines) == 1, process.stderr
     assert fragment in lines[0]
     assert "Traceback" not in process.stderr
+
+
+@pytest.mark.parametrize("text", ["1_0", "\u0661", "\uff11", " 1", "1 ", "0x10", "1e", ".",
+                                  "e3", "1..2", "--1", "infinit"])
+def test_a_number_flag_takes_ascii_decimal_literals_only(text):
+    from rrc.cli.arguments import floats
+    from rrc.common.errors import InvalidInput
+
+    with pytest.raises(InvalidInput, match=r"^--q: must be numbers \(got "):
+        floats("--q", [text, "0"])
+
+
+def test_a_number_flag_takes_decimal_and_scientific_literals_and_spelled_nan_inf():
+    from rrc.cli.arguments import floats
+    from rrc.common.errors import InvalidInput
+
+    texts = ["1", "-2", "+3", "0.5", ".5", "5.", "1e3", "1E-3", "-2.5e+2", "007"]
+    assert floats("--q", texts).tolist() == [1, -2, 3, 0.5, 0.5, 5, 1e3, 1e-3, -250, 7]
+    for spelled in ("nan", "-inf", "Infinity", "+NaN"):
+        with pytest.raises(InvalidInput, match=r"^--eps: must be a finite number \(got NaN"):
+            floats("--eps", [spelled])
 
 
 def test_an_unwritable_json_path_is_refused_before_the_run(tmp_path, monkeypatch):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import re
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, NoReturn
 
@@ -14,6 +15,10 @@ if TYPE_CHECKING:
 EXIT_REACHED, EXIT_NOT_REACHED, EXIT_BAD_INPUT = 0, 1, 2
 #: Ctrl-C outside a reach's loop (or during a suite): one line on stderr, 128 + SIGINT.
 EXIT_INTERRUPTED = 130
+#: What a number flag takes: an ASCII decimal or scientific literal, or nan/inf spelled out
+#: (then refused as not finite). ``float`` also takes ``1_0`` and non-ASCII digits (``١``).
+NUMBER = re.compile(r"[+-]?(?:(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
+                    r"|nan|inf|infinity)", re.IGNORECASE)
 
 
 class Parser(argparse.ArgumentParser):
@@ -27,7 +32,9 @@ class Parser(argparse.ArgumentParser):
 def floats(field: str, values: Sequence[str] | None) -> np.ndarray | None:
     """The numbers given to option ``field`` (None when it was not given).
 
-    The message speaks of one number when one was given (``--eps``), else of numbers.
+    Each is a `NUMBER` literal: ``1_0``, ``١`` (an Arabic-Indic one) or `` 1`` are not,
+    though ``float`` takes them. The message speaks of one number when one was given
+    (``--eps``), else of numbers.
 
     Raises:
         InvalidInput: One is not a number, or not finite.
@@ -37,10 +44,9 @@ def floats(field: str, values: Sequence[str] | None) -> np.ndarray | None:
     import numpy as np
 
     numbers = "numbers" if len(values) != 1 else "a number"
-    try:
-        array = np.array([float(v) for v in values])
-    except ValueError:
-        raise InvalidInput(field, f"must be {numbers} (got {' '.join(values)})") from None
+    if not all(NUMBER.fullmatch(v) for v in values):
+        raise InvalidInput(field, f"must be {numbers} (got {' '.join(values)})")
+    array = np.array([float(v) for v in values])
     if not np.all(np.isfinite(array)):
         finite = "finite numbers" if len(values) != 1 else "a finite number"
         raise InvalidInput(field, f"must be {finite} (got NaN or inf)")
