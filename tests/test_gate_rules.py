@@ -486,7 +486,12 @@ def test_a_baseline_is_read_and_written_back_sorted(tmp_path):
     from rrc.common.errors import InvalidInput
     from rrc.suite.baseline import BASELINE_SCHEMA, baseline_payload, read_baseline
 
-    assert read_baseline(tmp_path / "absent.json") == {}
+    absent = tmp_path / "absent.json"
+    assert read_baseline(absent, missing_ok=True) == {}  # being created (--update-baseline)
+    with pytest.raises(InvalidInput) as caught:
+        read_baseline(absent)  # a gate with no baseline would pass unchecked
+    assert str(caught.value) == (f"--baseline: {absent}: no such file (a gate compares with an "
+                                 "existing baseline; create one with --update-baseline)")
     metrics = {name: 0.5 for name in REGRESSION_TOLERANCES} | {"guard_engaged_steps": 5}
     entries = {"b/x": {"controller": "guarded", **metrics, "time_to_reach_s": 1.0},
                "a/y": {"controller": "pinv", **metrics, "time_to_reach_s": None}}

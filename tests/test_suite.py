@@ -190,6 +190,19 @@ def test_a_missing_baseline_is_bad_input_not_a_gate_without_regressions(tmp_path
     assert not report.exists() and not gone.exists()  # nothing ran
 
 
+def test_the_api_refuses_a_missing_baseline_as_the_cli_does(tmp_path, monkeypatch):
+    from rrc.common.errors import InvalidInput
+    from rrc.suite import report
+
+    def no_run(*args, **kwargs):
+        raise AssertionError("the reaches ran before the baseline was read")
+
+    monkeypatch.setattr(report, "run_suites", no_run)
+    gone = tmp_path / "gone.json"
+    with pytest.raises(InvalidInput, match=f"^--baseline: {gone}: no such file"):
+        report.check_suites([SUITES / "planar2_slow.toml"], baseline=gone)
+
+
 def test_update_baseline_refuses_a_failing_run(tmp_path):
     copy = tmp_path / "baseline.json"
     copy.write_text(BASELINE.read_text())

@@ -86,12 +86,8 @@ def run(args: argparse.Namespace) -> int:
                       ("--baseline", args.update_baseline and args.baseline)],
                      _suite_inputs(suites, None if args.update_baseline else args.baseline))
     baseline_path = None if args.baseline is None else Path(args.baseline)
-    if baseline_path is not None:
-        if not (args.update_baseline or os.path.lexists(baseline_path)):
-            raise InvalidInput("--baseline", f"{args.baseline}: no such file (a gate compares "
-                                             f"with an existing baseline; create one with "
-                                             f"--update-baseline)")
-        read_baseline(baseline_path)  # a bad baseline is bad input before anything runs
+    if baseline_path is not None:  # a bad or absent one is bad input before anything runs
+        read_baseline(baseline_path, missing_ok=args.update_baseline)
 
     progress = Progress("rrc suite", lines=False)  # the bar on a terminal only
     try:
@@ -121,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
             outputs.append(Output(Path(args.junit), junit_text(results), "--junit"))
         if update:  # merged into the file as it is now: concurrent updates take turns
             with locked(baseline_path, "--baseline"):
-                current = read_baseline(baseline_path)
+                current = read_baseline(baseline_path, missing_ok=True)
                 payload = baseline_payload(updated_baseline(results, current, suites))
                 outputs.append(Output(baseline_path, json_text(payload), "--baseline"))
                 write_files(outputs, landed)

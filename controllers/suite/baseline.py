@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from rrc.common.errors import DataFileError
+from rrc.common.errors import DataFileError, InvalidInput
 from rrc.common.toml_file import as_finite, is_number, kind, read_text, shown
 
 BASELINE_SCHEMA = 1
@@ -96,14 +96,24 @@ def compare(baseline: Mapping[str, Any], metrics: Mapping[str, Any]) -> list[Reg
     return regressions
 
 
-def read_baseline(path: Path) -> dict[str, dict[str, Any]]:
-    """The per-reach entries of a baseline file; an absent file is an empty baseline.
+def read_baseline(path: Path, *, missing_ok: bool = False) -> dict[str, dict[str, Any]]:
+    """The per-reach entries of a baseline file.
+
+    Args:
+        path: The baseline JSON.
+        missing_ok: An absent file is an empty baseline (it is being created, as by
+            ``--update-baseline``); else it is refused, so that a mistyped path cannot
+            pass a gate unchecked.
 
     Raises:
-        InvalidInput: The file is not a baseline.
+        InvalidInput: The file is absent (without ``missing_ok``) or not a baseline.
     """
     if not os.path.lexists(path):
-        return {}
+        if missing_ok:
+            return {}
+        raise InvalidInput("--baseline", f"{path}: no such file (a gate compares with an "
+                                         f"existing baseline; create one with "
+                                         f"--update-baseline)")
     text = read_text(path, _BaselineFileError)
     try:
         data = json.loads(text, parse_constant=_no_constant)

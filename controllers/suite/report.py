@@ -168,14 +168,15 @@ def check_suites(files: Sequence[str | Path | SuiteFile], *, controller: str | N
             loaded suites carry theirs).
         jobs: Worker processes; 1 runs in this process.
         bounds: Slack on the hard bounds; default ``Bounds()``.
-        baseline: A baseline file to compare with (None: regressions not checked).
+        baseline: A baseline file to compare with, which must exist (None: regressions
+            not checked).
         plots: Folder for one PNG per reach, or None.
         rerun: Folder for one rerun recording per reach, or None.
         progress: Called with (done, total, key) after each reach finishes.
 
     Raises:
         TaskFileError: A file is malformed (nothing runs).
-        InvalidInput: The baseline is not one.
+        InvalidInput: The baseline is absent or not one.
         RunInterrupted: Ctrl-C during the run.
     """
     bounds = bounds or Bounds()
