@@ -297,8 +297,20 @@ def test_a_target_far_beyond_any_arm_is_bad_input(position):
 @pytest.mark.parametrize("rotation", [2.0 * np.eye(3), np.diag([1.0, 1.0, -1.0]),
                                       np.ones((3, 3))])
 def test_a_target_rotation_must_be_a_rotation(rotation):
-    with pytest.raises(InvalidInput, match="orthonormal, det"):
+    with pytest.raises(InvalidInput, match="^rotation: must be a rotation matrix: orthonormal"):
         Target([0.5, 0.0, 0.5], rotation)
+
+
+def test_a_python_target_names_its_own_fields_and_the_cli_its_flag():
+    # The Python API's names (they said --rpy, a flag a Python user never typed).
+    with pytest.raises(InvalidInput, match="^rotation: must be a finite 3x3"):
+        Target([0.5, 0.0, 0.5], np.eye(2))
+    with pytest.raises(InvalidInput, match="^rpy: needs 3 numbers"):
+        Target.from_rpy([0.5, 0.0, 0.5], [0.0, 1.0])
+    with pytest.raises(NonFiniteInput, match="^rpy: "):
+        Target.from_rpy([0.5, 0.0, 0.5], [0.0, np.inf, 0.0])
+    with pytest.raises(InvalidInput, match="^--rpy: needs 3 numbers"):
+        Target.from_rpy([0.5, 0.0, 0.5], [0.0, 1.0], "--rpy")
 
 
 @pytest.mark.parametrize("field,value", [("gain", 0.0), ("gain", -1.0), ("dt", np.nan),

@@ -115,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
     position = (robot.demo_target if target_values is None
                 else _target_position(robot.planar, target_values))
     rpy = floats("--rpy", args.rpy)
-    target = Target.from_rpy(position, rpy)
+    target = Target.from_rpy(position, rpy, "--rpy")
     mask = task_mask(robot.planar, rpy is not None)
     if robot.planar and abs(position[2]) > 1e-12:
         raise InvalidInput("--target", f"{robot.name} moves in the plane z = 0 "

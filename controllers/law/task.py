@@ -56,10 +56,10 @@ class Target:
             rotation = np.array(self.rotation, dtype=float)
             rotation.setflags(write=False)
             if rotation.shape != (3, 3) or not np.all(np.isfinite(rotation)):
-                raise InvalidInput("--rpy", "must give a finite 3x3 rotation")
+                raise InvalidInput("rotation", "must be a finite 3x3 rotation matrix")
             if (not np.allclose(rotation.T @ rotation, np.eye(3), atol=1e-6)
                     or np.linalg.det(rotation) < 0.0):
-                raise InvalidInput("--rpy", "must give a rotation: orthonormal, det +1")
+                raise InvalidInput("rotation", "must be a rotation matrix: orthonormal, det +1")
             object.__setattr__(self, "rotation", rotation)
         vector = np.concatenate((position, (np.eye(3) if self.rotation is None
                                             else self.rotation).reshape(-1)))
@@ -67,15 +67,18 @@ class Target:
         object.__setattr__(self, "vector", vector)
 
     @staticmethod
-    def from_rpy(position: np.ndarray, rpy: np.ndarray | None) -> Target:
-        """Build a target from a position [m] and optional roll, pitch, yaw [rad]."""
+    def from_rpy(position: np.ndarray, rpy: np.ndarray | None, field: str = "rpy") -> Target:
+        """Build a target from a position [m] and optional roll, pitch, yaw [rad].
+
+        ``field`` names the angles in errors (the CLI passes ``--rpy``).
+        """
         if rpy is None:
             return Target(position)
         rpy = np.asarray(rpy, dtype=float).reshape(-1)
         if rpy.shape != (3,):
-            raise InvalidInput("--rpy", f"needs 3 numbers roll pitch yaw [rad] (got {rpy.size})")
+            raise InvalidInput(field, f"needs 3 numbers roll pitch yaw [rad] (got {rpy.size})")
         if not np.all(np.isfinite(rpy)):
-            raise NonFiniteInput("--rpy")
+            raise NonFiniteInput(field)
         return Target(position, pin.rpy.rpyToMatrix(rpy))
 
 
