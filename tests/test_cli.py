@@ -161,6 +161,25 @@ def test_a_number_flag_takes_decimal_and_scientific_literals_and_spelled_nan_inf
             floats("--eps", [spelled])
 
 
+@pytest.mark.parametrize("first", ["-4.9e-1", "-4.9E-1", "-1e0", "-.5e1", "-0.49", "-3"])
+def test_a_negative_scientific_literal_is_a_value_not_an_option(first):
+    # argparse takes -0.49 for a value but read -4.9e-1 as an unknown option
+    # ("--target: expected at least one argument").
+    from rrc.cli import build_parser
+
+    args = build_parser().parse_args(["reach", "--robot", "panda", "--target", first, "0.2",
+                                      "0.3", "--rpy", "-3.1e0", "0", "0"])
+    assert args.target == [first, "0.2", "0.3"] and args.rpy == ["-3.1e0", "0", "0"]
+
+
+def test_an_option_that_looks_like_a_number_is_still_refused_as_unknown():
+    from rrc.cli import build_parser
+
+    with pytest.raises(SystemExit) as caught:
+        build_parser().parse_args(["reach", "--robot", "panda", "-x"])
+    assert caught.value.code == 2
+
+
 def test_an_unwritable_json_path_is_refused_before_the_run(tmp_path, monkeypatch):
     from rrc.loop import closed_loop
 

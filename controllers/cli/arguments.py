@@ -21,8 +21,22 @@ NUMBER = re.compile(r"[+-]?(?:(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+
                     r"|nan|inf|infinity)", re.IGNORECASE)
 
 
+#: A value that starts with '-' and is a number, not an option: argparse's own test
+#: (``-1``, ``-.5``) misses scientific literals, so ``--target -4.9e-1 0 0.3`` read ``-4.9e-1``
+#: as an unknown option ("expected at least one argument").
+NEGATIVE_NUMBER = re.compile(r"^-(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?$")
+
+
 class Parser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line and exit 2."""
+    """An argument parser whose errors are one line and exit 2.
+
+    A value such as ``-4.9e-1`` counts as a negative number (`NEGATIVE_NUMBER`), as
+    ``-0.49`` does for argparse itself.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = NEGATIVE_NUMBER
 
     def error(self, message: str) -> NoReturn:
         """Print one line and exit with the bad-input code."""
