@@ -127,6 +127,12 @@ def test_unreachable_exits_1(tmp_path):
      "rrc gauntlet: error: --seed: must be an integer >= 0 (got -1)"),
     (["bench", "--random-reaches", "--seed", "-1"],
      "rrc bench: error: --seed: must be an integer >= 0 (got -1)"),
+    (["reach", "--robot", "planar2", "--duration", "1_0"],  # float() takes 1_0 as ten
+     "rrc reach: error: argument --duration: must be a number (got '1_0')"),
+    (["suite", "scenes/suites/planar2.toml", "--jobs", "\u0661"],  # int() takes it as one
+     "rrc suite: error: argument --jobs: must be a whole number (got '\u0661')"),
+    (["gauntlet", "--robot", "planar2", "--count", "2.5"],
+     "rrc gauntlet: error: argument --count: must be a whole number (got '2.5')"),
     (["bench", "--json", "."], "--json: cannot write . (it is a folder)"),
     (["bench", "--markdown", "/proc/b.md"], "--markdown: cannot write"),
 ])

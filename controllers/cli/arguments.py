@@ -43,6 +43,32 @@ class Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
 
 
+#: What a whole-number flag takes (``int`` also takes ``1_0`` and non-ASCII digits).
+INTEGER = re.compile(r"[+-]?[0-9]+")
+
+
+def number(text: str) -> float:
+    """The ``type`` of a one-number argparse flag (``--duration``...): a `NUMBER` literal.
+
+    Raises:
+        argparse.ArgumentTypeError: It is not one (argparse names the flag, exit 2).
+    """
+    if not NUMBER.fullmatch(text):
+        raise argparse.ArgumentTypeError(f"must be a number (got {text!r})")
+    return float(text)
+
+
+def integer(text: str) -> int:
+    """The ``type`` of a whole-number argparse flag (``--jobs``, ``--seed``...): ASCII digits.
+
+    Raises:
+        argparse.ArgumentTypeError: It is not one (argparse names the flag, exit 2).
+    """
+    if not INTEGER.fullmatch(text):
+        raise argparse.ArgumentTypeError(f"must be a whole number (got {text!r})")
+    return int(text)
+
+
 def floats(field: str, values: Sequence[str] | None) -> np.ndarray | None:
     """The numbers given to option ``field`` (None when it was not given).
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from rrc.cli.arguments import seed
+from rrc.cli.arguments import integer, seed
 from rrc.common.errors import InvalidInput
 from rrc.common.files import distinct_outputs, output_file, write_json_atomic, write_text_atomic
 
@@ -13,18 +13,18 @@ from rrc.common.files import distinct_outputs, output_file, write_json_atomic, w
 def add_parser(commands: Any) -> None:
     """Register ``rrc bench`` on the ``rrc`` sub-command parser."""
     bench = commands.add_parser("bench", help="controller and closed-loop speed, side by side")
-    bench.add_argument("--repeats", type=int, default=15, help="timed batches per controller")
-    bench.add_argument("--configurations", type=int, default=None,
+    bench.add_argument("--repeats", type=integer, default=15, help="timed batches per controller")
+    bench.add_argument("--configurations", type=integer, default=None,
                        help="reach configurations per batch (default: every step of the "
                             "timed reach, in the loop's order; fewer: evenly spaced)")
-    bench.add_argument("--jobs", type=int, default=2, help="worker processes for the suites")
+    bench.add_argument("--jobs", type=integer, default=2, help="worker processes for the suites")
     bench.add_argument("--no-gauntlet", action="store_true",
                        help="skip the suite wall time and the behaviour table")
     bench.add_argument("--random-reaches", action="store_true",
                        help="also the seeded random-reach benchmark: 460 reaches, every "
                             "controller (about 40 min with --jobs 2 on 2 cores; "
                             "scripts/random_bench.py runs parts of it)")
-    bench.add_argument("--seed", type=int, default=None,
+    bench.add_argument("--seed", type=integer, default=None,
                        help="seed of the random reaches (default: the benchmark's, 20261218)")
     bench.add_argument("--robot", help="time this arm's steps and loop instead of planar2, ur5 "
                        "and panda's (a built-in name, a robot file, or a URDF/MJCF with --tcp); "

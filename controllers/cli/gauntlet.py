@@ -9,7 +9,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rrc.cli.arguments import add_robot_arguments, robot_from, robot_inputs, seed
+from rrc.cli.arguments import (
+    add_robot_arguments,
+    integer,
+    robot_from,
+    robot_inputs,
+    seed,
+)
 from rrc.common.files import distinct_outputs, output_file, write_text_atomic
 
 #: ``rrc.suite.gauntlet``'s defaults, here so that parsing imports nothing heavy (a test
@@ -27,10 +33,10 @@ def add_parser(commands: Any) -> None:
     gauntlet.add_argument("--mask", choices=("position", "pose"), help="task of the reaches "
                           "and the singularities searched (default: pose with 6 joints or "
                           "more, else position; planar arms: planar_xy)")
-    gauntlet.add_argument("--count", type=int, default=DEFAULT_COUNT,
+    gauntlet.add_argument("--count", type=integer, default=DEFAULT_COUNT,
                           help=f"number of reaches (default {DEFAULT_COUNT})")
-    gauntlet.add_argument("--seed", type=int, default=0, help="seed of every draw (default 0)")
-    gauntlet.add_argument("--starts", type=int, default=DEFAULT_STARTS, help="starts of the "
+    gauntlet.add_argument("--seed", type=integer, default=0, help="seed of every draw (default 0)")
+    gauntlet.add_argument("--starts", type=integer, default=DEFAULT_STARTS, help="starts of the "
                           f"singularity search (default {DEFAULT_STARTS})")
     gauntlet.add_argument("--out", required=True, metavar="FILE.toml",
                           help="the suite file to write (atomically)")

@@ -6,7 +6,14 @@ import argparse
 import time
 from typing import Any
 
-from rrc.cli.arguments import add_robot_arguments, floats, positive, robot_from, seed
+from rrc.cli.arguments import (
+    add_robot_arguments,
+    floats,
+    integer,
+    positive,
+    robot_from,
+    seed,
+)
 from rrc.common.errors import InvalidInput
 
 #: Most starts ``--singularities`` takes (each is one bounded minimisation).
@@ -31,9 +38,9 @@ def add_parser(commands: Any) -> None:
                       "smallest singular value, clustered) and print each")
     inspect.add_argument("--task", "--mask", dest="task", choices=tuple(TASK_ROWS),
                          help="task rows (default: planar_xy for planar arms, pose otherwise)")
-    inspect.add_argument("--starts", type=int, help="--singularities: seeded "
+    inspect.add_argument("--starts", type=integer, help="--singularities: seeded "
                          f"starting configurations (default {DEFAULT_STARTS})")
-    inspect.add_argument("--seed", type=int,
+    inspect.add_argument("--seed", type=integer,
                          help="--singularities: seed of the starts (default 0)")
     inspect.add_argument("--eps", help="--q: singular values below this "
                          f"span the null space (a finite number > 0; default {DEFAULT_EPS:g})")

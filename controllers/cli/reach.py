@@ -12,6 +12,7 @@ from rrc.cli.arguments import (
     EXIT_REACHED,
     add_robot_arguments,
     floats,
+    number,
     robot_from,
     robot_inputs,
 )
@@ -42,8 +43,8 @@ def add_parser(commands: Any) -> None:
                        f"{', '.join(POSE_PATHS)} (default straight: the TCP point on a line; "
                        f"screw: the SE(3) geodesic, as mink and pink)")
     reach.add_argument("--caps", nargs="+", metavar="V", help="joint velocity caps [rad/s]")
-    reach.add_argument("--rate", type=float, help="control rate [Hz] (default 500)")
-    reach.add_argument("--duration", type=float, help="timeout [s] (default: fitted to the "
+    reach.add_argument("--rate", type=number, help="control rate [Hz] (default 500)")
+    reach.add_argument("--duration", type=number, help="timeout [s] (default: fitted to the "
                        "task, twice the distance at the speed limits + 3 s, within 5-60 s)")
     reach.add_argument("--json", metavar="PATH", help="write the result here (atomically)")
     reach.add_argument("--quiet", action="store_true", help="print nothing")

@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from rrc.cli.arguments import integer, number
 from rrc.cli.progress import Progress
 from rrc.common.errors import InvalidInput, RunInterrupted, UnknownName
 from rrc.common.files import (
@@ -36,7 +37,7 @@ def add_parser(commands: Any) -> None:
     suite = commands.add_parser("suite", help="run reach suites (TOML) headless: the CI gate",
                                 description=__doc__.splitlines()[0])
     suite.add_argument("files", nargs="+", metavar="FILE", help="suite task files (TOML)")
-    suite.add_argument("--jobs", type=int, default=1,
+    suite.add_argument("--jobs", type=integer, default=1,
                        help="worker processes (default 1: in this process)")
     suite.add_argument("--report", metavar="PATH", help="write the JSON report here")
     suite.add_argument("--junit", metavar="PATH", help="write JUnit XML here (a testcase a reach)")
@@ -49,7 +50,7 @@ def add_parser(commands: Any) -> None:
     suite.add_argument("--rerun", metavar="DIR",
                        help="write a rerun recording (.rrd) a reach, named like the plots")
     suite.add_argument("--controller", help="run every file with this controller instead")
-    suite.add_argument("--measured-tolerance", type=float, default=0.05,
+    suite.add_argument("--measured-tolerance", type=number, default=0.05,
                        help="measured joint speed may exceed its cap by this fraction "
                             "(default 0.05)")
     suite.set_defaults(run=run)
