@@ -26,6 +26,7 @@ from rrc.law.null_space import secondary_motion
 from rrc.law.params import ControllerParams
 from rrc.law.resolved_rate import (
     LEVEL_SIGMA_RATE,
+    PROGRESS_TOLERANCE,
     Constraints,
     Limits,
     resolved_rate_step,
@@ -384,6 +385,23 @@ def test_the_secondary_motion_is_kept_when_it_costs_the_task_nothing():
     np.testing.assert_allclose(solution.qdot, [0.5, 0.0, 0.05], **TIGHT)
     np.testing.assert_allclose(solution.qdot_null, [0.0, 0.0, 0.05], **TIGHT)
     assert solution.task_scale == 0.25 and solution.null_scale == 1.0
+
+
+def test_the_secondary_motion_is_not_dropped_for_a_rounding_level_gain_in_progress():
+    """Joint 3 barely touches the task (1e-12 m/rad along x, against it); the cap scales
+    the task: its progress with the posture pull is lower than without by ~1e-13, far
+    below ``PROGRESS_TOLERANCE`` of the full progress: rounding, not a gain, so the pull
+    stays (it was dropped on such a margin, and where the task was blocked the choice
+    flipped step to step: a wrist at 0.7 of its cap, then 0)."""
+    arm = HandBuilt([[1.0, 0.0, -1e-12], [0.0, 1.0, 0.0]])
+    params = _params(null_gain=1.0)
+    twist = np.array([2.0, 0.0])
+    solution = _step(arm, twist, _limits(3, cap=0.5, posture=[0.0, 0.0, 0.05]), params)
+    plain = _step(arm, twist, _limits(3, cap=0.5), params.with_overrides(null_gain=0.0))
+    lost = twist @ arm.jacobian[:2] @ (plain.qdot - solution.qdot)
+    assert 0.0 < lost < PROGRESS_TOLERANCE * twist @ twist
+    np.testing.assert_allclose(solution.qdot, [0.5, 0.0, 0.05], rtol=1e-12, atol=1e-12)
+    assert solution.null_scale == 1.0
 
 
 # -- what the law reports: the binding kind, the saturated joints, the clip -----------------

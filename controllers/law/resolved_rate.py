@@ -278,6 +278,10 @@ def law_kernel_ready() -> bool:
 #: the singularity guard then inverts the direction exactly, whatever the rounding's sign.
 LEVEL_SIGMA_RATE = 1e-9
 
+#: A gain in task progress (x_dot^T J q_dot) below this fraction of the full progress
+#: |x_dot|^2 is rounding, not a gain: the secondary motion is kept over it.
+PROGRESS_TOLERANCE = 1e-9
+
 #: The first call's stand-in for the rates (the kernel reads them only when asked).
 _NO_RATES = np.zeros((1, 6, 1))
 
@@ -461,8 +465,12 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
                              bounds, np.zeros_like(z), null_low, null_high, U, sigma, Vt,
                              gains, policy, eps, p[P_DAMPING], p[P_DAMPING_MAX],
                              p[P_SIGMA_DAMPING])
+        # The secondary motion yields only for a real gain in progress: where the task is
+        # blocked both are ~0, and a rounding-level "gain" dropped it every other step (a
+        # wrist at 0.7 of its cap then 0, the acceleration caps averaging it into a creep).
         if np.sum(guarded_twist * _mul(jacobian, alone[0])) > \
-                np.sum(guarded_twist * _mul(jacobian, solved[0])):
+                np.sum(guarded_twist * _mul(jacobian, solved[0])) + \
+                PROGRESS_TOLERANCE * np.sum(guarded_twist * guarded_twist):
             solved = alone
     qdot, info[I_ACCELERATION] = accelerate(solved[0], qdot_prev, low, high, velocity,
                                             acceleration, p[P_DT])
