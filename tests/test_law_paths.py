@@ -387,20 +387,24 @@ def test_the_secondary_motion_is_kept_when_it_costs_the_task_nothing():
     assert solution.task_scale == 0.25 and solution.null_scale == 1.0
 
 
-def test_the_secondary_motion_is_not_dropped_for_a_rounding_level_gain_in_progress():
-    """Joint 3 barely touches the task (1e-12 m/rad along x, against it); the cap scales
-    the task: its progress with the posture pull is lower than without by ~1e-13, far
-    below ``PROGRESS_TOLERANCE`` of the full progress: rounding, not a gain, so the pull
-    stays (it was dropped on such a margin, and where the task was blocked the choice
-    flipped step to step: a wrist at 0.7 of its cap, then 0)."""
-    arm = HandBuilt([[1.0, 0.0, -1e-12], [0.0, 1.0, 0.0]])
+@pytest.mark.parametrize("coupling,speed", [(1e-12, 2.0), (1e-9, 20.0)])
+def test_the_secondary_motion_is_not_dropped_for_a_rounding_level_gain_in_progress(coupling,
+                                                                                   speed):
+    """Joint 3 barely touches the task (``coupling`` m/rad along x, against it); the cap
+    scales the task: its progress with the posture pull is lower than without by
+    ``speed * coupling * 0.05``, below ``PROGRESS_TOLERANCE`` of the full progress
+    ``speed^2``: rounding, not a gain, so the pull stays (it was dropped on such a margin,
+    and where the task was blocked the choice flipped step to step: a wrist at 0.7 of its
+    cap, then 0). The second case's margin, 1e-9, lies below 1e-9 speed^2 but above
+    1e-9 / speed^2: the tolerance grows with the task's own progress."""
+    arm = HandBuilt([[1.0, 0.0, -coupling], [0.0, 1.0, 0.0]])
     params = _params(null_gain=1.0)
-    twist = np.array([2.0, 0.0])
+    twist = np.array([speed, 0.0])
     solution = _step(arm, twist, _limits(3, cap=0.5, posture=[0.0, 0.0, 0.05]), params)
     plain = _step(arm, twist, _limits(3, cap=0.5), params.with_overrides(null_gain=0.0))
     lost = twist @ arm.jacobian[:2] @ (plain.qdot - solution.qdot)
     assert 0.0 < lost < PROGRESS_TOLERANCE * twist @ twist
-    np.testing.assert_allclose(solution.qdot, [0.5, 0.0, 0.05], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(solution.qdot, [0.5, 0.0, 0.05], rtol=1e-12, atol=1e-9)
     assert solution.null_scale == 1.0
 
 
