@@ -196,6 +196,25 @@ def test_an_unwritable_json_path_is_refused_before_the_run(tmp_path, monkeypatch
     assert main(["reach", "--robot", "planar2", "--json", str(tmp_path)]) == 2
 
 
+@pytest.mark.parametrize("argv,fragment", [
+    (["reach", "--robot", "planar2", "--start", "0"], "start: needs 2"),
+    (["reach", "--robot", "planar2", "--start", "9", "0"], "start: joint 1 (joint1)"),
+    (["suite", "scenes/suites/planar2.toml", "--baseline", "no-such-baseline.json"],
+     "--baseline: no-such-baseline.json: no such file"),
+])
+def test_bad_input_is_told_before_any_controller_is_built(argv, fragment, monkeypatch, capsys):
+    # Building a controller may compile the law's kernels (15-40 s, announced on stderr):
+    # a bad start or baseline must be the only line, told before that.
+    from rrc.control import factory
+
+    def no_controller(*args, **kwargs):
+        raise AssertionError("a controller was built before the input was checked")
+
+    monkeypatch.setattr(factory, "make_controller", no_controller)
+    assert main(argv) == 2
+    assert fragment in capsys.readouterr().err
+
+
 def test_a_failed_write_is_bad_input_and_leaves_nothing(tmp_path, monkeypatch):
     from rrc.common import files as cli
     from rrc.common.errors import InvalidInput

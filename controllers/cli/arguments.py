@@ -53,9 +53,7 @@ def number(text: str) -> float:
     Raises:
         argparse.ArgumentTypeError: It is not one (argparse names the flag, exit 2).
     """
-    if not NUMBER.fullmatch(text):
-        raise argparse.ArgumentTypeError(f"must be a number (got {text!r})")
-    return float(text)
+    return float(_literal(text, NUMBER, "a number"))
 
 
 def integer(text: str) -> int:
@@ -64,9 +62,14 @@ def integer(text: str) -> int:
     Raises:
         argparse.ArgumentTypeError: It is not one (argparse names the flag, exit 2).
     """
-    if not INTEGER.fullmatch(text):
-        raise argparse.ArgumentTypeError(f"must be a whole number (got {text!r})")
-    return int(text)
+    return int(_literal(text, INTEGER, "a whole number"))
+
+
+def _literal(text: str, pattern: re.Pattern[str], kind: str) -> str:
+    """``text`` when ``pattern`` matches all of it, else argparse's error saying ``kind``."""
+    if not pattern.fullmatch(text):
+        raise argparse.ArgumentTypeError(f"must be {kind} (got {text!r})")
+    return text
 
 
 def floats(field: str, values: Sequence[str] | None) -> np.ndarray | None:

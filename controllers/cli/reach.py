@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
 
     from rrc.control.factory import make_controller
     from rrc.law.task import Target, task_mask
-    from rrc.loop.closed_loop import ReachSettings, run_reach
+    from rrc.loop.closed_loop import ReachSettings, run_reach, start_configuration
     from rrc.loop.metrics import summarize
 
     robot = robot_from(args)
@@ -140,7 +140,6 @@ def run(args: argparse.Namespace) -> int:
         overrides["pose_path"] = args.pose_path
     if args.rate is not None:
         overrides["dt"] = _control_period(args.rate)
-    controller = make_controller(args.controller, robot, mask, **overrides)
     start = floats("--start", args.start)
     start_name = args.start_name
     if start is None and start_name is None and task is not None and task.start is not None:
@@ -152,6 +151,9 @@ def run(args: argparse.Namespace) -> int:
         if start_name not in robot.named_configurations:
             raise UnknownName("--start-name", start_name, robot.named_configurations)
         start = robot.named_configurations[start_name]
+    if start is not None:  # bad input before the controller (whose kernels may compile)
+        start = start_configuration(robot, start)
+    controller = make_controller(args.controller, robot, mask, **overrides)
     duration = args.duration
     if duration is None:  # fitted to the task: the distance at the speed limits
         from rrc.loop.reach_time import default_duration

@@ -76,19 +76,23 @@ def run(args: argparse.Namespace) -> int:
 
         if args.controller not in CONTROLLER_NAMES:
             raise UnknownName("--controller", args.controller, CONTROLLER_NAMES)
-    suites = load_suites(args.files, args.controller)  # all valid before anything runs
+    outputs = [("--report", args.report), ("--junit", args.junit),
+               ("--baseline", args.update_baseline and args.baseline)]
+    baseline_input = None if args.update_baseline else args.baseline
+    distinct_outputs(outputs, [("--baseline file", baseline_input)])
+    baseline_path = None if args.baseline is None else Path(args.baseline)
+    if baseline_path is not None:  # a bad or absent one is bad input before anything runs
+        read_baseline(baseline_path, missing_ok=args.update_baseline)
+    # All valid before anything runs (building their controllers may compile the law's
+    # kernels, announced on stderr: the flags' own errors are told first, alone).
+    suites = load_suites(args.files, args.controller)
     for option, folder in (("--plots", args.plots), ("--rerun", args.rerun)):
         _writable_folder(option, folder)
     for option, file in (("--report", args.report), ("--junit", args.junit),
                          ("--baseline", args.update_baseline and args.baseline)):
         if file:
             output_file(option, file)
-    distinct_outputs([("--report", args.report), ("--junit", args.junit),
-                      ("--baseline", args.update_baseline and args.baseline)],
-                     _suite_inputs(suites, None if args.update_baseline else args.baseline))
-    baseline_path = None if args.baseline is None else Path(args.baseline)
-    if baseline_path is not None:  # a bad or absent one is bad input before anything runs
-        read_baseline(baseline_path, missing_ok=args.update_baseline)
+    distinct_outputs(outputs, _suite_inputs(suites, baseline_input))
 
     progress = Progress("rrc suite", lines=False)  # the bar on a terminal only
     try:

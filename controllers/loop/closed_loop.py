@@ -55,7 +55,7 @@ from rrc.law.solution import (
     row_layout,
 )
 from rrc.law.task import Target, task_error
-from rrc.models import Kinematics
+from rrc.models import Kinematics, Robot
 from rrc.scenes.contacts import NO_CONTACTS, ArmContacts, ContactCounter
 from rrc.scenes.simulation import Simulation
 
@@ -213,6 +213,25 @@ class ReachRun:
         return int(self.trace.t.shape[0])
 
 
+def start_configuration(robot: Robot, start: np.ndarray | None, check_limits: bool = True
+                        ) -> np.ndarray:
+    """The configuration [rad] a reach starts from: ``start``, or the robot's home when None.
+
+    Raises:
+        InvalidInput: Not one finite number per joint, or (``check_limits``) outside the
+            joints' limits (a start the joints cannot hold would snap back at the first step).
+    """
+    start = np.asarray(robot.home if start is None else start, dtype=float).reshape(-1)
+    if start.shape != (robot.nq,):
+        raise InvalidInput("start", f"needs {robot.nq} joint positions [rad] for {robot.name} "
+                                    f"(got {start.size})")
+    if not np.all(np.isfinite(start)):
+        raise NonFiniteInput("start")
+    if check_limits and (outside := robot.limits_violation(start)) is not None:
+        raise InvalidInput("start", outside)
+    return start
+
+
 def run_reach(controller: Controller, target: Target, start: np.ndarray | None = None,
               settings: ReachSettings | None = None, simulation: Simulation | None = None,
               *, reset: bool = True) -> ReachRun:
@@ -255,15 +274,7 @@ def run_reach(controller: Controller, target: Target, start: np.ndarray | None =
             raise InvalidInput("start", "must be None when reset is False (the simulation's "
                                         "state is the start)")
         start = simulation.q
-    start = np.asarray(robot.home if start is None else start, dtype=float).reshape(-1)
-    if start.shape != (robot.nq,):
-        raise InvalidInput("start", f"needs {robot.nq} joint positions [rad] for {robot.name} "
-                                    f"(got {start.size})")
-    if not np.all(np.isfinite(start)):
-        raise NonFiniteInput("start")
-    # A start the joints cannot hold would snap back at the first step.
-    if reset and (outside := robot.limits_violation(start)) is not None:
-        raise InvalidInput("start", outside)
+    start = start_configuration(robot, start, check_limits=reset)
     if simulation is None:
         simulation = Simulation(robot, control_dt=dt)
     if reset:
