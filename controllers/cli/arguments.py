@@ -15,16 +15,17 @@ if TYPE_CHECKING:
 EXIT_REACHED, EXIT_NOT_REACHED, EXIT_BAD_INPUT = 0, 1, 2
 #: Ctrl-C outside a reach's loop (or during a suite): one line on stderr, 128 + SIGINT.
 EXIT_INTERRUPTED = 130
-#: What a number flag takes: an ASCII decimal or scientific literal, or nan/inf spelled out
-#: (then refused as not finite). ``float`` also takes ``1_0`` and non-ASCII digits (``١``).
-NUMBER = re.compile(r"[+-]?(?:(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
-                    r"|nan|inf|infinity)", re.IGNORECASE)
-
-
+#: An unsigned ASCII decimal or scientific literal (``5``, ``.5``, ``5.``, ``2.5e-3``).
+_DECIMAL = r"(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
+#: What a number flag takes: a signed `_DECIMAL`, or nan/inf spelled out (then refused as
+#: not finite). ``float`` also takes ``1_0`` and non-ASCII digits (``١``).
+NUMBER = re.compile(rf"[+-]?(?:{_DECIMAL}|nan|inf|infinity)", re.IGNORECASE)
+#: What a whole-number flag takes (``int`` also takes ``1_0`` and non-ASCII digits).
+INTEGER = re.compile(r"[+-]?[0-9]+")
 #: A value that starts with '-' and is a number, not an option: argparse's own test
 #: (``-1``, ``-.5``) misses scientific literals, so ``--target -4.9e-1 0 0.3`` read ``-4.9e-1``
 #: as an unknown option ("expected at least one argument").
-NEGATIVE_NUMBER = re.compile(r"^-(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?$")
+NEGATIVE_NUMBER = re.compile(rf"^-{_DECIMAL}$")
 
 
 class Parser(argparse.ArgumentParser):
@@ -41,10 +42,6 @@ class Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
         """Print one line and exit with the bad-input code."""
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
-
-
-#: What a whole-number flag takes (``int`` also takes ``1_0`` and non-ASCII digits).
-INTEGER = re.compile(r"[+-]?[0-9]+")
 
 
 def number(text: str) -> float:

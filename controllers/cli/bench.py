@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from rrc.cli.arguments import integer, seed
+from rrc.cli.arguments import integer, robot_from, robot_inputs, seed
 from rrc.common.errors import InvalidInput
 from rrc.common.files import distinct_outputs, output_file, write_json_atomic, write_text_atomic
 
@@ -51,16 +51,13 @@ def run(args: Any) -> int:
     for option, file in (("--json", args.json), ("--markdown", args.markdown)):
         if file:  # before the minutes of timing, not after
             output_file(option, file)
-    distinct_outputs([("--json", args.json), ("--markdown", args.markdown)])
     robot = None
     if args.robot is not None:
-        from rrc.cli.arguments import robot_from, robot_inputs
-
         robot = robot_from(args)
-        distinct_outputs([("--json", args.json), ("--markdown", args.markdown)],
-                         robot_inputs(robot))
     elif args.tcp is not None:
         raise InvalidInput("--tcp", "goes with --robot (a URDF or MJCF file)")
+    distinct_outputs([("--json", args.json), ("--markdown", args.markdown)],
+                     [] if robot is None else robot_inputs(robot))
     if args.random_reaches and robot is not None:
         from rrc.bench.bench import random_reach_robot
 

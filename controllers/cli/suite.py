@@ -92,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
                          ("--baseline", args.update_baseline and args.baseline)):
         if file:
             output_file(option, file)
-    distinct_outputs(outputs, _suite_inputs(suites, baseline_input))
+    distinct_outputs(outputs, _suite_inputs(suites))
 
     progress = Progress("rrc suite", lines=False)  # the bar on a terminal only
     try:
@@ -137,11 +137,11 @@ def run(args: argparse.Namespace) -> int:
     return EXIT_FAILED if failed else EXIT_PASSED
 
 
-def _suite_inputs(suites: Sequence[Any], baseline: str | None) -> list[tuple[str, Any]]:
-    """The files a suite run reads: the suites, their robots and obstacles, the baseline."""
+def _suite_inputs(suites: Sequence[Any]) -> list[tuple[str, Any]]:
+    """The files a suite run reads besides the baseline: the suites, their robots, obstacles."""
     from rrc.cli.arguments import robot_inputs
 
-    inputs: list[tuple[str, Any]] = [("--baseline file", baseline)]
+    inputs: list[tuple[str, Any]] = []
     for suite in suites:
         inputs.append(("suite file", suite.path))
         inputs += robot_inputs(suite.load_robot(), suite.path)
