@@ -407,6 +407,30 @@ def test_pink_moves_the_tcp_along_the_error():
     assert produced @ wanted / (np.linalg.norm(produced) * np.linalg.norm(wanted)) > 0.95
 
 
+def test_pink_acceleration_limit_bounds_each_step_s_change():
+    # pink's own AccelerationLimit at our caps, told the previous command: from rest the
+    # command grows by at most a_max dt per step (the QP's primal tolerance on dq = q_dot dt,
+    # 1e-6 rad, allowed); without it pink starts the reach at full speed.
+    robot = load_robot("panda")
+    target = Target(robot.demo_target)
+    settings = ReachSettings(duration=0.2)
+    peaks = {}
+    for on in (False, True):
+        controller = make_controller("pink", robot, "position", acceleration_limit=on)
+        trace = run_reach(controller, target, np.array(robot.home), settings).trace
+        steps = np.diff(np.vstack([np.zeros(7), trace.qdot]), axis=0)
+        allowed = controller.limits.acceleration * controller.params.dt
+        peaks[on] = np.max(np.abs(steps) / allowed)
+        if on:
+            assert np.all(np.abs(steps) <= allowed + 1e-6 / controller.params.dt)
+    assert peaks[True] <= 1.0 + 1e-3 and peaks[False] > 5.0
+
+
+def test_pink_acceleration_limit_must_be_a_boolean():
+    with pytest.raises(InvalidInput, match="acceleration_limit: must be true or false"):
+        make_controller("pink", load_robot("panda"), "position", acceleration_limit=1)
+
+
 def test_pink_tracks_the_law_s_tcp_where_its_name_is_ambiguous():
     # z1's URDF names a fixed joint and its link gripperStator: Pinocchio's name lookup
     # (pink's) cannot choose, so pink gets a frame of its own at the link the law uses.

@@ -144,6 +144,31 @@ def test_a_robot_file_gets_the_spatial_kinds_named_by_its_arm(tmp_path):
             assert not counter.touching(np.array(q))
 
 
+def test_a_home_in_contact_is_refused_naming_the_field(tmp_path, capsys):
+    # UR3's URDF with no home given: all zeros, the arm stretched flat, the wrist in the
+    # table. Half the kinds start at home: every such reach would start in contact.
+    from rrc.bench.random_bench import make_tasks
+    from rrc.cli import main
+
+    path = tmp_path / "ur3.toml"
+    path.write_text('name = "ur3"\nsource = "example-robot-data:ur_description/urdf/'
+                    'ur3_robot.urdf"\ntcp = "tool0"\n')
+    for call, field in ((lambda: generate(str(path), 3, per_kind=1), "robot"),
+                        (lambda: make_tasks([str(path)], 3, jobs=1, per_kind=1), "--robots")):
+        with pytest.raises(InvalidInput) as error:
+            call()
+        assert error.value.field == field and "ur3's home touches table" in str(error.value)
+        assert "give the robot file a collision-free home" in str(error.value)
+    assert main(["bench", "--robot", str(path), "--random-reaches", "--no-gauntlet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("rrc bench: error: --robot: ur3's home touches table")
+    # With a collision-free home the same arm gets its reaches.
+    homed = tmp_path / "ur3_homed.toml"
+    homed.write_text(path.read_text() + "home = [0.0, -1.5707963, 1.5707963, -1.5707963, "
+                                        "-1.5707963, 0.0]\n")
+    assert len(generate(str(homed), 3, kinds=["random_home"], per_kind=1)) == 1
+
+
 @pytest.mark.parametrize("robot", ["arm.urdf", "nowhere"])
 def test_random_reaches_of_anything_else_are_one_line_naming_the_robot(robot):
     from rrc.common.errors import UnknownName

@@ -317,15 +317,18 @@ def random_reach_robot(robot: Robot) -> str:
 
     Raises:
         InvalidInput: A robot loaded from a bare URDF/MJCF (its TCP lives on the command
-            line only): the reaches' records could not name it again.
+            line only): the reaches' records could not name it again; or a home that
+            touches anything (``random_reaches.check_home``).
     """
-    from rrc.bench.random_reaches import canonical
+    from rrc.bench.random_reaches import canonical, check_home
 
     if robot.robot_file is None:  # (a shipped arm is loaded from its own robot file)
         raise InvalidInput("--robot", "random reaches need a shipped arm or a .toml robot "
                                       "file (a URDF/MJCF gets one in three lines: "
                                       "docs/robots.md)")
-    return canonical(str(robot.robot_file))
+    name = canonical(str(robot.robot_file))
+    check_home(name, "--robot")
+    return name
 
 
 def run_bench(repeats: int = 15, configurations: int = CONFIGURATIONS, jobs: int = 2,

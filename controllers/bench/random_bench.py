@@ -45,6 +45,7 @@ from rrc.bench.random_reaches import (
     SIGMA_GUARD,
     RandomReach,
     canonical,
+    check_home,
     check_seed,
     generate,
     kinds_of,
@@ -59,6 +60,7 @@ CONFIGS: dict[str, tuple[str, dict[str, Any]]] = {
     "mink-1e-3": ("mink", {"posture_cost": 1e-3}),
     "mink-1e-2": ("mink", {"posture_cost": 1e-2}),
     "pink": ("pink", {"posture_cost": 1e-3}),
+    "pink-acc": ("pink", {"posture_cost": 1e-3, "acceleration_limit": True}),
     "servo": ("servo", {}),
 }
 #: The QP peers' configurations (velocity limits judged with the solver's tolerance).
@@ -292,6 +294,8 @@ def make_tasks(robots: Sequence[str] = ROBOTS, seed: int = DEFAULT_SEED, jobs: i
     robots = [canonical(robot) for robot in robots]
     work = [(robot, kind, seed, per_kind) for robot in robots
             for kind, _ in kinds_of(robot, "--robots")]
+    for robot in robots:
+        check_home(robot, "--robots")
     parts = _in_pool(_generate_kind, work, jobs, progress)
     return [RandomReach.from_json(item) for part in parts for item in part]
 

@@ -35,6 +35,8 @@ arm's own file by the arm).
 Every start and every goal configuration is collision-free: no MuJoCo contact of
 an arm geom with anything (table, floor, itself) in the robot's default scene
 (``rrc.scenes.contacts``). Every configuration keeps 1e-3 rad inside the limits.
+Half the kinds start at home, so an arm whose home touches anything is refused
+(``check_home``: give its robot file a collision-free ``home``).
 """
 
 from __future__ import annotations
@@ -249,6 +251,25 @@ def _arm(name: str) -> _Arm:
     return _Arm(load_robot(name), name)
 
 
+def check_home(name: str, field: str = "robot") -> None:
+    """``InvalidInput`` naming ``field`` when ``name``'s home touches anything.
+
+    Half the kinds start at home; from a home in contact every such reach would
+    start in contact, and its measured speeds and contacts would describe the
+    collision, not the controller (UR3's URDF, no home given: all zeros, the arm
+    stretched flat, its wrist in the table).
+    """
+    arm = _arm(canonical(name))
+    if arm.contacts is None:
+        return
+    pairs, _ = arm.contacts.contacts_at(np.array(arm.robot.home))
+    if pairs:
+        touching = ", ".join(f"{a} - {b}" for a, b in list(dict.fromkeys(pairs))[:3])
+        raise InvalidInput(field, f"{arm.robot.name}'s home touches {touching}: the reaches "
+                                  f"that start at home would start in contact (give the "
+                                  f"robot file a collision-free home)")
+
+
 @cache
 def max_reach(name: str) -> float:
     """The arm's largest TCP distance from joint 2's origin [m] (multi-start maximisation)."""
@@ -416,12 +437,14 @@ def generate(robot_name: str, seed: int = DEFAULT_SEED, kinds: Iterable[str] | N
             reaches as in the full set), for tiny settings; default all.
 
     Raises:
-        InvalidInput: An unknown robot or kind, a negative seed or ``per_kind < 1``.
+        InvalidInput: An unknown robot or kind, a negative seed, ``per_kind < 1``, or a
+            home that touches anything (``check_home``).
         RobotFileError: A bad robot file.
     """
     robot_name = canonical(robot_name)
     robot_kinds = kinds_of(robot_name)
     check_seed(seed)
+    check_home(robot_name)
     names = [k for k, _ in robot_kinds]
     wanted = None if kinds is None else list(kinds)
     for kind in wanted or ():

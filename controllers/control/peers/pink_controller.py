@@ -8,7 +8,13 @@ mink, on Pinocchio instead of MuJoCo. One ``solve`` call:
 2. A ``FrameTask`` on the TCP frame toward the target, costs matching the task
    mask; a ``PostureTask`` toward the posture reference (home).
 3. ``pink.solve_ik`` with ``ConfigurationLimit`` (pink's default gain 0.5) and
-   ``VelocityLimit`` at our caps, solver daqp, ``dt = params.dt``.
+   ``VelocityLimit`` at our caps, solver daqp, ``dt = params.dt``; with
+   ``PinkParams.acceleration_limit`` also pink's ``AccelerationLimit`` at our
+   acceleration caps, told the previous command each step
+   (``set_last_integration(qdot_prev, dt)``): the bound a user of pink on an arm
+   with acceleration limits adds (it also brakes toward the configuration
+   limits, Flacco 2015, as pink documents). Without it the QP starts every reach
+   at full speed from rest.
 
 The numbers map onto ours exactly as for the ``mink`` peer
 (``mink_controller.py``): task gain ``params.gain * params.dt * s``
@@ -39,7 +45,7 @@ import numpy as np
 import pink
 import pinocchio as pin
 from pink.exceptions import NoSolutionFound
-from pink.limits import ConfigurationLimit, VelocityLimit
+from pink.limits import AccelerationLimit, ConfigurationLimit, VelocityLimit
 from pink.tasks import FrameTask, PostureTask
 
 from rrc.common.errors import InvalidInput, UnknownName
@@ -66,12 +72,15 @@ class PinkParams:
         configuration_limit_gain: ``ConfigurationLimit`` gain in (0, 1] (pink's
             default 0.5): the fraction of the distance to a limit one step may cover.
         solver: QP solver name, one of ``SOLVERS``.
+        acceleration_limit: Add pink's ``AccelerationLimit`` at the acceleration caps
+            [rad/s^2] (off by default, as in pink's own arm examples).
     """
 
     posture_cost: float = 1e-3
     qp_damping: float = 1e-6
     configuration_limit_gain: float = 0.5
     solver: str = "daqp"
+    acceleration_limit: bool = False
 
     def __post_init__(self) -> None:
         if not (isinstance(self.posture_cost, int | float) and math.isfinite(self.posture_cost)
@@ -87,6 +96,9 @@ class PinkParams:
                                f"must be in (0, 1] (got {self.configuration_limit_gain!r})")
         if self.solver not in SOLVERS:
             raise UnknownName("solver", self.solver, SOLVERS)
+        if not isinstance(self.acceleration_limit, bool):
+            raise InvalidInput("acceleration_limit",
+                               f"must be true or false (got {self.acceleration_limit!r})")
 
 
 class PinkController:
@@ -145,6 +157,11 @@ class PinkController:
             self.tasks.append(self.posture_task)
         self.pink_limits = [ConfigurationLimit(model, pp.configuration_limit_gain),
                             VelocityLimit(model, np.array(self.limits.velocity))]
+        self._acceleration_limit = None
+        if pp.acceleration_limit:
+            self._acceleration_limit = AccelerationLimit(model,
+                                                         np.array(self.limits.acceleration))
+            self.pink_limits.append(self._acceleration_limit)
         self._damping = math.sqrt(pp.qp_damping + pp.posture_cost**2)
         self._frame_id = model.getFrameId(tcp)
         self._ones = (1.0, 1.0, 1.0, 1.0, 1.0)
@@ -155,8 +172,8 @@ class PinkController:
         Args:
             q: (n,) joint positions [rad].
             target: TCP goal, world frame.
-            qdot_prev: (n,) previous command [rad/s] (checked, not used: no
-                acceleration limit is configured, as for mink).
+            qdot_prev: (n,) previous command [rad/s]: the acceleration limit's
+                reference when ``PinkParams.acceleration_limit`` (else checked only).
 
         Returns:
             pink's joint velocity [rad/s] and the step's measurements.
@@ -180,6 +197,8 @@ class PinkController:
         self.frame_task.set_target(pin.SE3(np.array(rotation), np.array(target.position)))
         self.frame_task.gain = self._alpha * scale
 
+        if self._acceleration_limit is not None:
+            self._acceleration_limit.set_last_integration(qdot_prev, params.dt)
         outside = bool(np.any(q < self._lower) or np.any(q > self._upper))
         pp = self.pink_params
         try:
