@@ -32,7 +32,9 @@ class Kinematics:
         self.model = robot.pinocchio_model()
         self.data = self.model.createData()
         self.frame_id = tcp_frame_id(self.model, robot.tcp_frame)
-        self._frame_placements = self.data.oMf  # the vector Pinocchio updates in place
+        # The TCP's placement in ``data.oMf``, which Pinocchio updates in place: a reference
+        # to the element, not a copy (indexing the vector each step cost ~0.3 us).
+        self._tcp_placement = self.data.oMf[self.frame_id]
 
     def tcp_pose(self, q: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """TCP position (3,) [m] and rotation (3, 3) in the world frame at `q` [rad]."""
@@ -60,7 +62,7 @@ class Kinematics:
         """
         jacobian = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id,
                                             WORLD_ALIGNED)
-        return self._frame_placements[self.frame_id].homogeneous, jacobian
+        return self._tcp_placement.homogeneous, jacobian
 
     def jacobian_time_variation(self, q: ArrayLike, qdot: ArrayLike) -> np.ndarray:
         """Time derivative (6, n) of `tcp_jacobian` along `qdot` [rad/s] at `q` [rad].

@@ -45,7 +45,7 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
-from rrc.law.collision import damper_rows, due_pairs, sentinel_witnesses
+from rrc.law.collision import damper_count, due_count, sentinel_witnesses
 from rrc.law.resolved_rate import Constraints, no_constraints
 from rrc.models.robot import Robot
 from rrc.scenes.obstacles import SceneObstacle
@@ -99,6 +99,12 @@ class CollisionModel:
         # the closest unmeasured pair then stayed beyond the influence distance.
         self._state = np.zeros((count + 1, n + 1))
         self._state[:, n] = -np.inf
+        self._due = np.empty(count, dtype=np.int64)  # ``due_count``'s slots
+        # The measured distances and witnesses, a slot per pair (and views of its rows, which
+        # mj_geomDistance fills), and ``damper_count``'s rows, grown for the sentinels' rows.
+        self._distances, self._fromto = np.empty(count), np.empty((count, 6))
+        self._fromto_rows = list(self._fromto)
+        self._rows, self._bounds = np.empty((count, n)), np.empty(count)
         self._constants = np.append(self.reach, [influence, safety, speed])
         self._xaxis, self._xanchor = self.data.xaxis, self.data.xanchor  # fixed buffers
         # (as are these: each property read of MjData builds a new view, ~0.3 us)
@@ -126,22 +132,21 @@ class CollisionModel:
 
     def constraints(self, q: np.ndarray) -> Constraints:
         """The damper rows of the pairs within ``influence`` at ``q`` [rad]."""
-        due = due_pairs(q, self._state, self._masks, self._constants)
-        if due.shape[0] == 0:
+        found = due_count(q, self._state, self._masks, self._constants, self._due)
+        if found == 0:
             return self._no_rows
+        due = self._due[:found]
         model, data, pairs = self.model, self.data, self.pairs
         self._qpos_view[self._qpos] = q
         mujoco.mj_kinematics(model, data)
-        count = due.shape[0]
-        distances = np.empty(count)
-        fromto = np.empty((count, 6))
+        count = found
+        distances, fromto, witnesses = self._distances, self._fromto, self._fromto_rows
         extra = []  # the sentinels' (pair, distances, witnesses)
         influence, sentinels, distance_of = self.influence, self._sentinels, mujoco.mj_geomDistance
         xpos, xmat = self._geom_xpos, self._geom_xmat
-        for i in range(count):
-            k = int(due[i])
+        for i, k in enumerate(due.tolist()):
             g1, g2 = pairs[k]
-            distance = distances[i] = distance_of(model, data, g1, g2, HORIZON, fromto[i])
+            distance = distances[i] = distance_of(model, data, g1, g2, HORIZON, witnesses[i])
             if distance < influence and k in sentinels:
                 points, radius, kind = sentinels[k]
                 found = sentinel_witnesses(points, radius, xpos[g1], xmat[g1], kind, xpos[g2],
@@ -151,13 +156,18 @@ class CollisionModel:
         self.evaluated += count
         if extra:  # the sentinels' rows first: each pair's last record is its own
             due = np.concatenate([e[0] for e in extra] + [due])
-            distances = np.concatenate([e[1] for e in extra] + [distances])
-            fromto = np.concatenate([e[2] for e in extra] + [fromto])
-        rows, bounds = damper_rows(q, due, distances, fromto, self._state, self._masks,
-                                    self._constants, self._joints, self._xaxis, self._xanchor)
-        if rows.shape[0] == 0:
+            distances = np.concatenate([e[1] for e in extra] + [distances[:count]])
+            fromto = np.concatenate([e[2] for e in extra] + [fromto[:count]])
+            if due.shape[0] > self._rows.shape[0]:
+                self._rows, self._bounds = np.empty((due.shape[0], q.shape[0])), \
+                    np.empty(due.shape[0])
+        rows, bounds = self._rows, self._bounds
+        kept = damper_count(q, due, distances, fromto, self._state, self._masks,
+                            self._constants, self._joints, self._xaxis, self._xanchor, rows,
+                            bounds)
+        if kept == 0:
             return self._no_rows
-        return Constraints(rows, bounds)
+        return Constraints(rows[:kept].copy(), bounds[:kept].copy())
 
 
     def arm_clearance(self, q: np.ndarray) -> tuple[float, tuple[str, str] | None]:

@@ -41,6 +41,17 @@ def due_pairs(q, state, masks, constants):
     pair can be due and the pass is skipped; otherwise it runs and updates both
     (``damper_rows`` then lowers the margin for the pairs it measures).
     """
+    due = np.empty(state.shape[0] - 1, dtype=np.int64)
+    return due[:due_count(q, state, masks, constants, due)]
+
+
+@kernel
+def due_count(q, state, masks, constants, due):
+    """``due_pairs`` written into ``due`` (one slot per pair); returns how many are due.
+
+    The controller's path: a count crosses to Python cheaper than a new array, and
+    most steps find none.
+    """
     n = q.shape[0]
     count = state.shape[0] - 1
     reach, influence = constants[:n], constants[n]
@@ -48,8 +59,7 @@ def due_pairs(q, state, masks, constants):
     for j in range(n):
         moved += abs(q[j] - state[count, j]) * reach[j]
     if moved < state[count, n]:
-        return np.empty(0, dtype=np.int64)
-    due = np.empty(count, dtype=np.int64)
+        return 0
     found = 0
     closest = np.inf
     for k in range(count):
@@ -64,7 +74,7 @@ def due_pairs(q, state, masks, constants):
             closest = min(closest, state[k, n] - travel - influence)
     state[count, :n] = q
     state[count, n] = closest
-    return due[:found]
+    return found
 
 
 @kernel
@@ -76,11 +86,24 @@ def damper_rows(q, due, distances, fromto, state, masks, constants, joints, xaxi
     pair whose witness points coincide (touching: no normal) or whose row is zero
     (its distance cannot change) gets none.
     """
+    rows = np.empty((due.shape[0], q.shape[0]))
+    bounds = np.empty(due.shape[0])
+    count = damper_count(q, due, distances, fromto, state, masks, constants, joints, xaxis,
+                         xanchor, rows, bounds)
+    return rows[:count].copy(), bounds[:count].copy()
+
+
+@kernel
+def damper_count(q, due, distances, fromto, state, masks, constants, joints, xaxis, xanchor,
+                 rows, bounds):
+    """``damper_rows`` written into ``rows`` and ``bounds`` (a slot per due pair); returns how many.
+
+    The controller's path: most measured pairs are beyond the influence distance, and
+    a count crosses to Python cheaper than two new arrays.
+    """
     n = q.shape[0]
     last = state.shape[0] - 1
     influence, safety, speed = constants[n], constants[n + 1], constants[n + 2]
-    rows = np.empty((due.shape[0], n))
-    bounds = np.empty(due.shape[0])
     normal, lever = np.empty(3), np.empty(3)  # (filled per pair and joint: no allocation there)
     count = 0
     for i in range(due.shape[0]):
@@ -114,7 +137,7 @@ def damper_rows(q, due, distances, fromto, state, masks, constants, joints, xaxi
         if nonzero:
             bounds[count] = -speed * (distance - safety) / (influence - safety)
             count += 1
-    return rows[:count].copy(), bounds[:count].copy()
+    return count
 
 
 @kernel
