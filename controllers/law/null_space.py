@@ -73,15 +73,21 @@ def project_null(Vt: np.ndarray, rank: int, z: np.ndarray) -> np.ndarray:
     ``Vt`` holds orthonormal rows (at least ``rank``); their components are
     removed one after the other (modified Gram-Schmidt).
     """
-    n = z.shape[0]
     out = z.copy()
+    _project_in_place(Vt, rank, out)
+    return out
+
+
+@kernel
+def _project_in_place(Vt: np.ndarray, rank: int, out: np.ndarray) -> None:
+    """``project_null`` on ``out`` itself (no new array: the law's inner loops call it)."""
+    n = out.shape[0]
     for r in range(rank):
         weight = 0.0
         for j in range(n):
             weight += Vt[r, j] * out[j]
         for j in range(n):
             out[j] -= weight * Vt[r, j]
-    return out
 
 
 @kernel
@@ -136,8 +142,8 @@ def secondary_motion(z: np.ndarray, free: np.ndarray, Vt_A: np.ndarray, rank_A: 
     for j in range(n):
         if free[j]:
             out[j] = z[j]
-    out = project_null(Vt_A, rank_A, out)
-    out = project_null(Vt_M, rank_M, out)
+    _project_in_place(Vt_A, rank_A, out)
+    _project_in_place(Vt_M, rank_M, out)
     scale = 1.0
     for j in range(n):
         if not free[j]:  # rounding in the projections must not move a saturated joint
@@ -146,4 +152,6 @@ def secondary_motion(z: np.ndarray, free: np.ndarray, Vt_A: np.ndarray, rank_A: 
             scale = min(scale, high[j] / out[j])
         elif out[j] < low[j]:
             scale = min(scale, low[j] / out[j])
-    return scale * out, scale
+    for j in range(n):  # scale * out, in place
+        out[j] = scale * out[j]
+    return out, scale

@@ -358,16 +358,16 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
     info[I_DAMPING] = damping
     coefficients = _tmul(U_k, twist)
     transmission = sigma * gains
-    demanded = coefficients * twist_speed_scale(_mul(U_k, transmission * coefficients),
+    demanded = coefficients * twist_speed_scale(_mul_product(U_k, transmission, coefficients),
                                                 n_linear, p[P_MAX_LINEAR], p[P_MAX_ANGULAR])
-    qdot_task = _tmul(Vt, gains * demanded)
+    qdot_task = _tmul_product(Vt, gains, demanded)
     if p[P_GUARDED] == 0.0:  # textbook law: q_dot = J+ x_dot, nothing else.
         return _pack(qdot_task, qdot_task, np.zeros_like(q), info, twist, sigma, position, U,
                      Vt)
 
     # 5. Secondary motion: posture (nearest equivalent angle) and limit avoidance.
     z = posture_velocity(q, table[_POSTURE], p[P_NULL_GAIN], lower, upper, p[P_LIMIT_MARGIN])
-    clearance = min((q - lower).min(), (upper - q).min())  # [rad] to the nearest limit
+    clearance = _clearance(q, lower, upper)  # [rad] to the nearest limit
     if clearance < p[P_LIMIT_MARGIN]:
         z += limit_avoidance_velocity(q, lower, upper, p[P_LIMIT_MARGIN], p[P_LIMIT_GAIN])
     eps = p[P_PINV_EPS]
@@ -415,7 +415,8 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
                     before = min(1.0, sigma[i] * sigma[i] / (2.0 * sensitivity[i] * errors[i]))
                 gains[i] += before * (1.0 / sigma[i] - gains[i])
         transmission = sigma * gains
-        demanded = coefficients * twist_speed_scale(_mul(U_k, transmission * coefficients),
+        demanded = coefficients * twist_speed_scale(_mul_product(U_k, transmission,
+                                                                 coefficients),
                                                     n_linear, p[P_MAX_LINEAR],
                                                     p[P_MAX_ANGULAR])
         speed = p[P_SINGULAR_SPEED] if p[P_SINGULAR_SPEED] > 0.0 else velocity.min()
@@ -426,8 +427,8 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
         # it: the guard bounds it as the box bounds the joints.
         descent_twist = twist + _mul(U_k, capped - coefficients)
         # The speed limits apply again to what the capped command produces.
-        limited = capped * twist_speed_scale(_mul(U_k, transmission * capped), n_linear,
-                                             p[P_MAX_LINEAR], p[P_MAX_ANGULAR])
+        limited = capped * twist_speed_scale(_mul_product(U_k, transmission, capped),
+                                             n_linear, p[P_MAX_LINEAR], p[P_MAX_ANGULAR])
         # A cap below the raw speed but above the speed-limited demand still bends the
         # twist once the speed limits rescale it: the scale is what each capped direction
         # kept of its demand (e.g. a stretched arm, caps far above the demand).
@@ -626,6 +627,36 @@ def _put_rows(row, at, matrix):
             row[at] = matrix[i, j]
             at += 1
     return at
+
+
+@kernel
+def _clearance(q, lower, upper):
+    """``min((q - lower).min(), (upper - q).min())`` without the two arrays."""
+    below, above = np.inf, np.inf
+    for j in range(q.shape[0]):
+        below = min(below, q[j] - lower[j])
+        above = min(above, upper[j] - q[j])
+    return min(below, above)
+
+
+@kernel
+def _mul_product(A, a, b):
+    """``A @ (a * b)`` without the product's array (the same sums, in the same order)."""
+    out = np.zeros(A.shape[0])
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            out[i] += A[i, j] * (a[j] * b[j])
+    return out
+
+
+@kernel
+def _tmul_product(A, a, b):
+    """``A.T @ (a * b)`` without the product's array (the same sums, in the same order)."""
+    out = np.zeros(A.shape[1])
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            out[j] += A[i, j] * (a[i] * b[i])
+    return out
 
 
 @kernel

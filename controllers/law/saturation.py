@@ -132,8 +132,12 @@ def solve_in_box(jacobian, twist, low, high, low_kind, high_kind, rows, bounds, 
         base = _constraint_solution(rows, bounds, free, active, fixed, eps)
         k = sigma.shape[0]
         t = _inverse(U, gains, Vt, twist, k)
-        p = base - _inverse(U, gains, Vt, _mul(jacobian, base), k) + null
-        qdot = p + t
+        # p = base - M^# (J base) + null and qdot = p + t, in place of the correction's array.
+        p = _inverse(U, gains, Vt, _mul(jacobian, base), k)
+        qdot = np.empty(n)
+        for j in range(n):
+            p[j] = base[j] - p[j] + null[j]
+            qdot[j] = p[j] + t[j]
         if iteration == 0:
             first[:] = qdot
         if _feasible(qdot, low, high, free, rows, bounds, active):
