@@ -38,6 +38,8 @@ if TYPE_CHECKING:
     import pinocchio as pin
 
 T = TypeVar("T")
+#: What MuJoCo's URDF parser warns for a joint whose range has lower = upper.
+EQUAL_LIMITS_WARNING = "has equal lower and upper limits"
 
 
 class Description(Protocol):
@@ -228,6 +230,9 @@ def raw_mujoco_spec(source: Source) -> mujoco.MjSpec:
     """
     import mujoco
 
+    warnings: list[str] = []
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(warnings.append)
     try:
         if source.kind == "urdf":
             spec = mujoco.MjSpec.from_string(source.text)
@@ -236,6 +241,14 @@ def raw_mujoco_spec(source: Source) -> mujoco.MjSpec:
     except Exception as error:
         raise SourceError("source", f"MuJoCo cannot read {source.path.name}: "
                                     f"{_first_line(error)}") from None
+    finally:
+        mujoco.set_mju_user_warning(previous)
+    for warning in warnings:
+        # A range with lower = upper is ours to handle (robot_file: such a joint is locked
+        # unless the robot file names it and gives its range); anything else MuJoCo says
+        # about the source still reaches the user, once, on stderr.
+        if EQUAL_LIMITS_WARNING not in warning:
+            print(f"MuJoCo: {source.path.name}: {warning}", file=sys.stderr)
     spec.compiler.fusestatic = False
     if source.kind == "urdf":
         from rrc.models.sources import dae_mesh

@@ -187,13 +187,15 @@ def build_robot(table: Mapping[str, Any], where: Fields, base: Path, *, default_
             servo_tip=servo_tip)
     except InvalidInput as error:  # already checked above; kept as a one-line backstop
         raise where.error(error.field, str(error).split(": ", 1)[-1]) from None
+    fixed_range = "" if "joints" in table else _fixed_range_note(full, chain, mimic)
     if n == 0:
-        raise where.error(tcp_key, f"no actuated joint between the root and {tcp!r}")
+        raise where.error(tcp_key, f"no actuated joint between the root and {tcp!r}"
+                                   + fixed_range)
     if n < MIN_JOINTS:
         field = "joints" if "joints" in table else tcp_key
         raise where.error(field, f"needs at least {MIN_JOINTS} controlled joints; got {n} "
                                  f"({', '.join(joints)}) on the chain from the root to "
-                                 f"{tcp!r}")
+                                 f"{tcp!r}" + fixed_range)
     _check_models(where, robot)
     if planar:
         _check_planar(where, robot)
@@ -312,6 +314,27 @@ def _chain(full: Any, tcp: str) -> list[int]:
         chain.append(joint)
         joint = full.parents[joint]
     return chain[::-1]
+
+
+def _fixed_range_note(full: Any, chain: list[int], mimic: set[str]) -> str:
+    """Why one-axis joints on the chain were left out for a range with lower = upper, or ''.
+
+    The default joint list skips them as locked (a URDF ``<limit lower="0" upper="0">``
+    on a revolute joint: the double pendulum of example-robot-data); a user who means
+    them to move names them and gives their range.
+    """
+    from rrc.models.build import joint_kind
+
+    equal = [full.names[j] for j in chain
+             if joint_kind(full, j) != "other" and full.names[j] not in mimic
+             and full.lowerPositionLimit[full.joints[j].idx_q]
+             == full.upperPositionLimit[full.joints[j].idx_q]]
+    if not equal:
+        return ""
+    value = float(full.lowerPositionLimit[full.joints[full.getJointId(equal[0])].idx_q])
+    return (f" ({', '.join(equal)}: lower = upper = {value:g} in the source, taken as locked; "
+            f"to move them give joints = [{', '.join(repr(j) for j in equal)}] and "
+            f"limits.<joint> = [lower, upper])").replace("'", '"')
 
 
 def _mjcf_mimic(raw: Any) -> set[str]:

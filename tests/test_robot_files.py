@@ -434,6 +434,56 @@ def test_a_urdf_pinocchio_refuses_gives_urdfdom_s_reason_and_prints_nothing(tmp_
     assert captured.out == captured.err == ""
 
 
+def test_joints_with_lower_equal_upper_are_named_and_mujoco_prints_nothing(tmp_path, capfd):
+    # example-robot-data's double pendulum: revolute joints with <limit lower="0" upper="0">.
+    # They are taken as locked; the error says so and how to move them, in one line, and
+    # MuJoCo's parser warning about the same ranges is not printed beside it.
+    fixed = 'lower="0" upper="0" effort="10" velocity="3"'
+    joints = [joint("j1", "base", "l1", limit=fixed), joint("j2", "l1", "l2", limit=fixed),
+              joint("j3", "l2", "l3", limit=fixed)]
+    source = write(tmp_path, "arm.urdf", arm_urdf(joints=joints))
+    message = one_line_error(lambda: load_bare(source, "tool"), "tcp",
+                             "no actuated joint between the root and 'tool'",
+                             "j1, j2, j3: lower = upper = 0 in the source, taken as locked",
+                             'joints = ["j1", "j2", "j3"]', "limits.<joint> = [lower, upper]")
+    assert message.count("(") == 1
+    assert capfd.readouterr().err == ""
+    # Named, with their ranges, they move; still nothing from MuJoCo on stderr.
+    path = write(tmp_path, "arm.toml", f"""\
+        source = "{source}"
+        tcp = "tool"
+        joints = ["j1", "j2", "j3"]
+        limits = {{ j1 = [-2.0, 2.0], j2 = [-1.5, 1.5], j3 = [-1.0, 1.0] }}
+        """)
+    robot = load_robot_file(path)
+    assert robot.joint_names == ("j1", "j2", "j3") and list(robot.upper) == [2.0, 1.5, 1.0]
+    assert_models_agree(robot, count=5)
+    assert capfd.readouterr().err == ""
+
+
+def test_other_mujoco_parser_warnings_still_reach_stderr(tmp_path, capfd):
+    import mujoco
+
+    from rrc.models.build import raw_mujoco_spec
+    from rrc.models.sources import read_source
+
+    source = read_source(write(tmp_path, "arm.urdf", arm_urdf()), ())
+    previous = mujoco.get_mju_user_warning()
+    real = mujoco.MjSpec.from_string
+
+    def warning_parse(text):  # as MuJoCo's parser warns: through the user handler
+        mujoco.get_mju_user_warning()("something else about the file")
+        return real(text)
+
+    mujoco.MjSpec.from_string = warning_parse
+    try:
+        raw_mujoco_spec(source)
+    finally:
+        mujoco.MjSpec.from_string = real
+    assert capfd.readouterr().err == "MuJoCo: arm.urdf: something else about the file\n"
+    assert mujoco.get_mju_user_warning() is previous  # the handler is given back
+
+
 def test_a_missing_source_and_a_wrong_suffix(tmp_path):
     path = write(tmp_path, "a.toml", 'source = "nothing.urdf"\ntcp = "tool"\n')
     one_line_error(lambda: load_robot_file(path), "source", "no such file")
