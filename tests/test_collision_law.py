@@ -253,6 +253,10 @@ def test_every_pair_is_due_before_any_measurement_and_the_pass_is_recorded():
     assert due.dtype == np.int64
     np.testing.assert_array_equal(state[3, :N], q)
     assert state[3, N] == np.inf  # every pair due: no unmeasured margin yet
+    # More pairs than joints (an arm has tens): every one of them, none lost.
+    many = [[j % N] for j in range(3 * N)]
+    due = due_pairs(q, _state(len(many)), _chain_masks(len(many), many), CONSTANTS)
+    np.testing.assert_array_equal(due, np.arange(3 * N))
 
 
 def test_a_pair_is_due_exactly_when_its_travel_bound_could_bring_it_within_influence():

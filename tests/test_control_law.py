@@ -62,6 +62,26 @@ def test_guarded_never_exceeds_caps_planar3_pose(q, x, y, yaw, policy):
     assert np.all(np.isfinite(solution.qdot_demanded))
 
 
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(q=st.tuples(angles, angles, angles), x=coordinate, y=coordinate, yaw=st.floats(-4, 4),
+       guarded=st.booleans())
+def test_the_twist_a_command_produces_keeps_the_task_speed_limits_with_fewer_joints_than_rows(
+        q, x, y, yaw, guarded):
+    # A pose task on a 3-joint arm: 6 task rows, 3 singular directions (U is 6 x 3). The
+    # linear and angular speed limits bound the twist the command produces, J q_dot,
+    # every row of it (the angular part here is the yaw row, the last).
+    params = ControllerParams(policy="pinv", guarded=guarded)
+    rotation = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0],
+                         [0, 0, 1]])
+    lim = limits(3, cap=1e3, accel=1e9)
+    solution = resolved_rate_step(THREE, np.array(q), Target([x, y, 0.0], rotation),
+                                  np.zeros(3), "pose", lim, params)
+    jacobian = THREE.placement_and_jacobian(np.array(q))[1]
+    produced = jacobian @ solution.qdot
+    assert np.linalg.norm(produced[:3]) <= params.max_linear_speed * (1 + 1e-9)
+    assert np.linalg.norm(produced[3:]) <= params.max_angular_speed * (1 + 1e-9)
+
+
 # Any value the parameters accept (``PARAM_RANGE``), spread over its decades, bounds included.
 magnitude = st.one_of(st.floats(-12.0, 12.0).map(lambda e: 10.0 ** e),
                       st.sampled_from(PARAM_RANGE + (1.0,)))
