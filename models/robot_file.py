@@ -333,8 +333,8 @@ def _fixed_range_note(full: Any, chain: list[int], mimic: set[str]) -> str:
         return ""
     value = float(full.lowerPositionLimit[full.joints[full.getJointId(equal[0])].idx_q])
     return (f" ({', '.join(equal)}: lower = upper = {value:g} in the source, taken as locked; "
-            f"to move them give joints = [{', '.join(repr(j) for j in equal)}] and "
-            f"limits.<joint> = [lower, upper])").replace("'", '"')
+            f"to move them, a robot file with joints = [{', '.join(repr(j) for j in equal)}] "
+            f"and limits.<joint> = [lower, upper])").replace("'", '"')
 
 
 def _mjcf_mimic(raw: Any) -> set[str]:

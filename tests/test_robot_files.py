@@ -445,7 +445,8 @@ def test_joints_with_lower_equal_upper_are_named_and_mujoco_prints_nothing(tmp_p
     message = one_line_error(lambda: load_bare(source, "tool"), "tcp",
                              "no actuated joint between the root and 'tool'",
                              "j1, j2, j3: lower = upper = 0 in the source, taken as locked",
-                             'joints = ["j1", "j2", "j3"]', "limits.<joint> = [lower, upper]")
+                             'a robot file with joints = ["j1", "j2", "j3"]',
+                             "limits.<joint> = [lower, upper]")
     assert message.count("(") == 1
     assert capfd.readouterr().err == ""
     # Named, with their ranges, they move; still nothing from MuJoCo on stderr.
