@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import tempfile
 from pathlib import Path
 
@@ -14,6 +13,7 @@ import numpy as np  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 from rerun.chunk import RrdReader  # noqa: E402
 
+from rrc.cli.arguments import Parser, positive_integer
 from rrc.control.factory import make_controller  # noqa: E402
 from rrc.law.task import Target, task_mask  # noqa: E402
 from rrc.models import load_robot  # noqa: E402
@@ -24,10 +24,11 @@ from rrc.recording.recording import record_reach  # noqa: E402
 
 def main(argv: list[str] | None = None) -> int:
     """Record a reach, read the .rrd back and draw its 3D content at a few frames."""
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = Parser(description=__doc__)
     parser.add_argument("--robot", default="panda")
     parser.add_argument("--out", default="docs/arm3d.png", help="PNG to write")
-    parser.add_argument("--frames", type=int, default=2, help="arm poses drawn (first, ..., last)")
+    parser.add_argument("--frames", type=positive_integer, default=2,
+                        help="arm poses drawn (first, ..., last)")
     args = parser.parse_args(argv)
 
     robot = load_robot(args.robot)

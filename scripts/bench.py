@@ -6,16 +6,16 @@ also builds the ``Solution`` record.
 
 from __future__ import annotations
 
-import argparse
-
 from rrc.bench.bench import step_times
+from rrc.cli.arguments import Parser, positive_integer
 
 
 def main(argv: list[str] | None = None) -> int:
     """Print the median step times and the ratio to mink (see ``rrc bench`` for all of it)."""
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--repeats", type=int, default=15, help="timed batches per controller")
-    parser.add_argument("--configurations", type=int, default=200,
+    parser = Parser(description=__doc__)
+    parser.add_argument("--repeats", type=positive_integer, default=15,
+                        help="timed batches per controller")
+    parser.add_argument("--configurations", type=positive_integer, default=200,
                         help="reach configurations per batch")
     args = parser.parse_args(argv)
     # Time every controller on the same configurations, batches interleaved.

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from rrc.cli.arguments import Parser, positive_integer
 from rrc.law.task import Target
 from rrc.loop.closed_loop import ReachSettings
 from rrc.loop.metrics import summarize
@@ -22,12 +22,12 @@ OBSTACLES = ROOT / "scenes" / "obstacles"
 
 def main(argv: list[str] | None = None) -> int:
     """Print one markdown row per (scene, planner): plan, then run it in MuJoCo."""
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = Parser(description=__doc__)
     parser.add_argument("files", nargs="*", type=Path, help="obstacle files with a [task] "
                         "table (default: scenes/obstacles/*.toml)")
-    parser.add_argument("--repeats", type=int, default=5,
+    parser.add_argument("--repeats", type=positive_integer, default=5,
                         help="plannings per case; the median time is printed")
-    parser.add_argument("--samples", type=int, default=None,
+    parser.add_argument("--samples", type=positive_integer, default=None,
                         help="PRM samples per batch (default: PrmSettings)")
     parser.add_argument("--planners", nargs="+", choices=PLANNER_NAMES, default=PLANNER_NAMES)
     parser.add_argument("--no-run", action="store_true", help="plan only, do not execute")

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rrc.cli.arguments import Parser, positive_integer
 from rrc.control.factory import make_controller
 from rrc.law.task import Target, task_mask
 from rrc.loop.closed_loop import ReachSettings, run_reach
@@ -29,7 +30,7 @@ PHASES = ("open", "setup", "columns+events+3D", "close")
 
 def main(argv: list[str] | None = None) -> int:
     """Time the same reach with and without recording at several lengths; fit the overhead."""
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = Parser(description=__doc__)
     parser.add_argument("--robot", default="planar2")
     parser.add_argument("--controller", default="guarded")
     parser.add_argument("--start-name", default="stretched")
@@ -37,7 +38,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="TCP target [m] (planar2: x y)")
     parser.add_argument("--durations", nargs="+", type=float, default=[0.5, 1.0, 2.0, 4.0, 8.0],
                         help="reach lengths [s]: each reach runs to this timeout")
-    parser.add_argument("--repeats", type=int, default=15,
+    parser.add_argument("--repeats", type=positive_integer, default=15,
                         help="rounds; each times every length with and without recording")
     parser.add_argument("--phases", action=argparse.BooleanOptionalAction, default=True,
                         help="also split the recording of the longest reach into its phases")

@@ -10,7 +10,6 @@ from the cache the first one wrote).
 
 from __future__ import annotations
 
-import argparse
 import os
 import resource
 import statistics
@@ -19,6 +18,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from rrc.cli.arguments import Parser, positive_integer
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMANDS = {
@@ -56,8 +57,9 @@ def machine() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Print the median start-up figures of every command."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, default=7, help="timed runs of each command")
+    parser = Parser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=positive_integer, default=7,
+                        help="timed runs of each command")
     parser.add_argument("--install", action="store_true",
                         help="also time a non-editable install's first and second reach")
     args = parser.parse_args(argv)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import matplotlib
@@ -11,6 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from rrc.cli.arguments import Parser, positive_number
 from rrc.control.factory import make_controller  # noqa: E402
 from rrc.law.task import Target  # noqa: E402
 from rrc.loop.closed_loop import ReachSettings, run_reach  # noqa: E402
@@ -23,9 +23,10 @@ CONTROLLERS = ("pinv", "servo", "mink", "guarded")
 
 def main(argv: list[str] | None = None) -> int:
     """Run the reach with each controller and save the figure."""
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = Parser(description=__doc__)
     parser.add_argument("--out", default="docs/compare_wrist_crossing.png", help="PNG to write")
-    parser.add_argument("--duration", type=float, default=3.0, help="timeout per reach [s]")
+    parser.add_argument("--duration", type=positive_number, default=3.0,
+                        help="timeout per reach [s]")
     args = parser.parse_args(argv)
 
     robot = load_robot("ur5")

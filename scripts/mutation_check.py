@@ -45,6 +45,8 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from rrc.cli.arguments import Parser, positive_integer
+
 ROOT = Path(__file__).resolve().parents[1]
 MUTMUT_VERSION = "3.8.1"
 DEFAULT_MODULES = ("controllers/law/guards.py", "controllers/law/resolved_rate.py",
@@ -313,7 +315,7 @@ def kill_rate(counts: dict[str, collections.Counter]) -> float:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(description=__doc__,
+    parser = Parser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--workspace", type=Path, default=None,
                         help="an empty or new folder for the workspace (default: a new "
@@ -326,9 +328,9 @@ def _parser() -> argparse.ArgumentParser:
                         help="the tests mutmut runs (files or node ids; default: "
                              "tests/" + ", tests/".join(DEFAULT_TEST_GLOBS)
                              + " and the suite's two tolerance tests)")
-    parser.add_argument("--max-children", type=int, default=2,
+    parser.add_argument("--max-children", type=positive_integer, default=2,
                         help="mutants tested at once (default 2)")
-    parser.add_argument("--max-examples", type=int, default=40,
+    parser.add_argument("--max-examples", type=positive_integer, default=40,
                         help="at most this many hypothesis examples per property test in "
                              "the workspace (default 40)")
     parser.add_argument("--min-rate", type=float, default=None, metavar="PERCENT",

@@ -44,11 +44,12 @@ from rrc.bench.random_bench import (
     write_results,
 )
 from rrc.bench.random_reaches import DEFAULT_SEED, check_seed
+from rrc.cli.arguments import Parser, integer, positive_integer
 from rrc.common.errors import InvalidInput, RunInterrupted
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+    parser = Parser(description=__doc__.splitlines()[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
                                      epilog="\n".join(__doc__.splitlines()[2:]))
     parser.add_argument("--robots", nargs="+", default=None, metavar="ROBOT",
@@ -56,9 +57,9 @@ def _parser() -> argparse.ArgumentParser:
                              f"with --from, every robot of the file)")
     parser.add_argument("--controllers", nargs="+", default=list(CONFIGS), metavar="LABEL",
                         help=f"configurations (default: all of {' '.join(CONFIGS)})")
-    parser.add_argument("--jobs", type=int, default=2, help="worker processes")
-    parser.add_argument("--seed", type=int, default=DEFAULT_SEED, help="benchmark seed")
-    parser.add_argument("--per-kind", type=int, default=None,
+    parser.add_argument("--jobs", type=positive_integer, default=2, help="worker processes")
+    parser.add_argument("--seed", type=integer, default=DEFAULT_SEED, help="benchmark seed")
+    parser.add_argument("--per-kind", type=positive_integer, default=None,
                         help="at most this many reaches of each kind (tiny settings)")
     parser.add_argument("--from", dest="source", type=Path, metavar="RESULTS",
                         help="take the reaches from this results file instead of generating")

@@ -10,11 +10,11 @@ controller, position and pose), and searches its singularities.
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
 
+from rrc.cli.arguments import Parser, positive_integer, positive_number
 from rrc.control.factory import make_controller
 from rrc.law.task import Target
 from rrc.loop.closed_loop import ReachSettings, run_reach
@@ -26,11 +26,11 @@ from rrc.scenes import Simulation
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = Parser(description=__doc__)
     parser.add_argument("source")
     parser.add_argument("tcp", nargs="?")
-    parser.add_argument("--starts", type=int, default=24)
-    parser.add_argument("--duration", type=float, default=4.0)
+    parser.add_argument("--starts", type=positive_integer, default=24)
+    parser.add_argument("--duration", type=positive_number, default=4.0)
     args = parser.parse_args()
     source = args.source
     if source.startswith(EXAMPLE_ROBOT_DATA):

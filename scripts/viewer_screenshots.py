@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import ctypes.util
 import glob
 import os
@@ -13,6 +12,8 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from rrc.cli.arguments import Parser, positive_integer, positive_number
 
 ROOT = Path(__file__).resolve().parents[1]
 #: The reference runs: name -> what it shows (``record``).
@@ -29,18 +30,18 @@ ICD_FOLDERS = ("/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d", "/usr/local/share
 
 def main(argv: list[str] | None = None) -> int:
     """Record each run, screenshot it in the viewer under Xvfb, save it downscaled."""
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = Parser(description=__doc__)
     parser.add_argument("--out", type=Path, default=ROOT / "docs",
                         help="folder of the PNGs (viewer_<run>.png; default docs/)")
     parser.add_argument("--runs", nargs="+", choices=sorted(RUNS), default=list(DEFAULT_RUNS),
                         help=f"which runs (default: {' '.join(DEFAULT_RUNS)})")
-    parser.add_argument("--width", type=int, default=1920,
+    parser.add_argument("--width", type=positive_integer, default=1920,
                         help="width of the saved PNGs [px] (the viewer renders at 2x)")
     parser.add_argument("--window", default="1920x1080",
                         help="the viewer's window size in logical points, WxH")
     parser.add_argument("--keep-rrd", type=Path, default=None, metavar="DIR",
                         help="also keep the recordings in this folder")
-    parser.add_argument("--timeout", type=float, default=300.0,
+    parser.add_argument("--timeout", type=positive_number, default=300.0,
                         help="seconds one screenshot may take (software Vulkan is slow)")
     args = parser.parse_args(argv)
     try:

@@ -169,3 +169,32 @@ def test_the_gauntlet_judges_the_peers_fairly():
     assert mink["success_rate"] == 0.5 and mink["cap_violations"] == 0 and mink["refused"] == 0
     servo = _behaviour_row(outcomes, [suite], "servo")
     assert servo["refused"] == 1 and servo["success_rate"] == pytest.approx(2 / 3)
+
+
+@pytest.mark.parametrize("script, argv, flag", [
+    ("compare_figure.py", ["--duration", "nan"], "--duration"),
+    ("compare_figure.py", ["--duration", "-1"], "--duration"),
+    ("try_arm.py", ["panda", "--duration", "inf"], "--duration"),
+    ("try_arm.py", ["panda", "--starts", "0"], "--starts"),
+    ("random_bench.py", ["--jobs", "0"], "--jobs"),
+    ("random_bench.py", ["--per-kind", "0"], "--per-kind"),
+    ("bench.py", ["--repeats", "0"], "--repeats"),
+    ("bench.py", ["--configurations", "-3"], "--configurations"),
+    ("arm_figure.py", ["--frames", "0"], "--frames"),
+    ("bench_planners.py", ["--repeats", "-1"], "--repeats"),
+    ("bench_recording.py", ["--repeats", "0"], "--repeats"),
+    ("bench_startup.py", ["--runs", "1_0"], "--runs"),
+    ("mutation_check.py", ["--max-children", "0"], "--max-children"),
+    ("viewer_screenshots.py", ["--width", "0"], "--width"),
+    ("viewer_screenshots.py", ["--timeout", "nan"], "--timeout"),
+])
+def test_scripts_refuse_a_bad_count_or_duration_in_one_line(script, argv, flag, tmp_path):
+    # argparse's int and float took 0, -1 and nan; the scripts then ran into a traceback
+    # (no median of no samples, a broken worker pool) or silently drew nothing. Run from
+    # elsewhere: a script that writes its figure relative to the working folder must not.
+    done = subprocess.run([sys.executable, str(ROOT / "scripts" / script), *argv],
+                          capture_output=True, text=True, timeout=300, check=False,
+                          cwd=tmp_path)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1 and f"argument {flag}: must be" in done.stderr
+    assert done.stdout == "" and not any(tmp_path.iterdir())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import re
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, NoReturn
@@ -60,6 +61,31 @@ def integer(text: str) -> int:
         argparse.ArgumentTypeError: It is not one (argparse names the flag, exit 2).
     """
     return int(_literal(text, INTEGER, "a whole number"))
+
+
+def positive_number(text: str) -> float:
+    """The ``type`` of a flag that takes a finite number > 0 (a script's ``--duration``...).
+
+    Raises:
+        argparse.ArgumentTypeError: It is not a number, not finite or not > 0 (one line
+            naming the flag).
+    """
+    value = number(text)
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0 (got {text!r})")
+    return value
+
+
+def positive_integer(text: str) -> int:
+    """The ``type`` of a flag that takes a count >= 1 (a script's ``--repeats``, ``--jobs``...).
+
+    Raises:
+        argparse.ArgumentTypeError: It is not a whole number, or is 0 (one line naming the flag).
+    """
+    value = integer(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1 (got {text!r})")
+    return value
 
 
 def _literal(text: str, pattern: re.Pattern[str], kind: str) -> str:
