@@ -132,14 +132,13 @@ class CollisionModel:
 
     def constraints(self, q: np.ndarray) -> Constraints:
         """The damper rows of the pairs within ``influence`` at ``q`` [rad]."""
-        found = due_count(q, self._state, self._masks, self._constants, self._due)
-        if found == 0:
+        count = due_count(q, self._state, self._masks, self._constants, self._due)
+        if count == 0:
             return self._no_rows
-        due = self._due[:found]
+        due = self._due[:count]
         model, data, pairs = self.model, self.data, self.pairs
         self._qpos_view[self._qpos] = q
         mujoco.mj_kinematics(model, data)
-        count = found
         distances, fromto, witnesses = self._distances, self._fromto, self._fromto_rows
         extra = []  # the sentinels' (pair, distances, witnesses)
         influence, sentinels, distance_of = self.influence, self._sentinels, mujoco.mj_geomDistance
