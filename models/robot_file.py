@@ -323,18 +323,27 @@ def _fixed_range_note(full: Any, chain: list[int], mimic: set[str]) -> str:
     on a revolute joint: the double pendulum of example-robot-data); a user who means
     them to move names them and gives their range.
     """
-    from rrc.models.build import joint_kind
-
-    equal = [full.names[j] for j in chain
-             if joint_kind(full, j) != "other" and full.names[j] not in mimic
-             and full.lowerPositionLimit[full.joints[j].idx_q]
-             == full.upperPositionLimit[full.joints[j].idx_q]]
-    if not equal:
+    locked = [j for j in chain if _one_axis(full, j, mimic) and _fixed_range(full, j)]
+    if not locked:
         return ""
-    value = float(full.lowerPositionLimit[full.joints[full.getJointId(equal[0])].idx_q])
+    equal = [full.names[j] for j in locked]
+    value = float(full.lowerPositionLimit[full.joints[locked[0]].idx_q])
     return (f" ({', '.join(equal)}: lower = upper = {value:g} in the source, taken as locked; "
             f"to move them, a robot file with joints = [{', '.join(repr(j) for j in equal)}] "
             f"and limits.<joint> = [lower, upper])").replace("'", '"')
+
+
+def _one_axis(full: Any, j: int, mimic: set[str]) -> bool:
+    """Joint ``j`` moves on one axis of its own (revolute, continuous, prismatic; no mimic)."""
+    from rrc.models.build import joint_kind
+
+    return joint_kind(full, j) != "other" and full.names[j] not in mimic
+
+
+def _fixed_range(full: Any, j: int) -> bool:
+    """Joint ``j``'s range in the source has lower = upper (taken as locked by default)."""
+    q = full.joints[j].idx_q
+    return bool(full.lowerPositionLimit[q] == full.upperPositionLimit[q])
 
 
 def _mjcf_mimic(raw: Any) -> set[str]:
@@ -350,10 +359,7 @@ def _joints(where: Fields, value: Any, full: Any, chain: list[int], mimic: set[s
     from rrc.models.build import joint_kind
 
     def actuated(j: int) -> bool:
-        if joint_kind(full, j) == "other" or full.names[j] in mimic:
-            return False
-        q = full.joints[j].idx_q
-        return not full.lowerPositionLimit[q] == full.upperPositionLimit[q]
+        return _one_axis(full, j, mimic) and not _fixed_range(full, j)
 
     chain_names = [full.names[j] for j in chain]
     for j in chain:
