@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rrc.cli.arguments import Parser, positive_integer
+from rrc.cli.arguments import Parser, positive_integer, positive_number
 from rrc.control.factory import make_controller
 from rrc.law.task import Target, task_mask
 from rrc.loop.closed_loop import ReachSettings, run_reach
@@ -36,7 +36,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--start-name", default="stretched")
     parser.add_argument("--target", nargs="+", type=float, default=[1.0, 1.0],
                         help="TCP target [m] (planar2: x y)")
-    parser.add_argument("--durations", nargs="+", type=float, default=[0.5, 1.0, 2.0, 4.0, 8.0],
+    parser.add_argument("--durations", nargs="+", type=positive_number,
+                        default=[0.5, 1.0, 2.0, 4.0, 8.0],
                         help="reach lengths [s]: each reach runs to this timeout")
     parser.add_argument("--repeats", type=positive_integer, default=15,
                         help="rounds; each times every length with and without recording")
@@ -45,8 +46,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--check", action="store_true",
                         help="exit 1 when the slope or the intercept exceeds its target")
     args = parser.parse_args(argv)
-    if args.repeats < 1 or len(args.durations) < 2 or min(args.durations) <= 0:
-        print("bench_recording: error: --repeats >= 1 and at least two --durations > 0 [s]",
+    if len(args.durations) < 2:  # (each > 0 and --repeats >= 1: their argparse types)
+        print("bench_recording: error: --durations: give at least two [s], for the slope",
               file=sys.stderr)
         return 2
 

@@ -93,9 +93,7 @@ def _run(args: argparse.Namespace) -> int:
     from rrc.bench.bench import machine
     from rrc.common.files import output_file, write_text_atomic
 
-    # Check everything before minutes of work.
-    if args.jobs < 1:
-        raise InvalidInput("--jobs", f"must be >= 1 (got {args.jobs})")
+    # Check everything before minutes of work (--jobs and --per-kind: their argparse types).
     check_seed(args.seed)
     labels = check_labels(args.controllers)
     for label in (args.failed_by, args.classify):
