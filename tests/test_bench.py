@@ -183,6 +183,7 @@ def test_the_gauntlet_judges_the_peers_fairly():
     ("arm_figure.py", ["--frames", "0"], "--frames"),
     ("bench_planners.py", ["--repeats", "-1"], "--repeats"),
     ("bench_recording.py", ["--repeats", "0"], "--repeats"),
+    ("bench_recording.py", ["--durations", "nan", "1"], "--durations"),
     ("bench_startup.py", ["--runs", "1_0"], "--runs"),
     ("mutation_check.py", ["--max-children", "0"], "--max-children"),
     ("viewer_screenshots.py", ["--width", "0"], "--width"),
