@@ -97,8 +97,16 @@ def test_the_other_shipped_arms_get_the_spatial_kinds_and_the_set_is_unchanged()
 
     stored = json.loads((Path(__file__).parents[1] / "docs" / "random_reaches.json").read_text())
     by_id = {reach["id"]: reach for reach in stored["reaches"]}
+    # The same reaches, up to the last bits of the computed figures (sigma, FK: LAPACK and
+    # the CPU's vector units round differently from one machine to the next).
     for reach_id in ("planar2-outside-003", "panda-random_pair-011", "ur5-pose_random-002"):
-        assert reach_by_id(reach_id).as_json() == by_id[reach_id]
+        made, kept = reach_by_id(reach_id).as_json(), by_id[reach_id]
+        assert made.keys() == kept.keys()
+        for key, value in kept.items():
+            if isinstance(value, float | list):
+                assert made[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+            else:
+                assert made[key] == value, key
     for name in ("ur10", "z1", "so100"):
         robot = load_robot(name)
         reaches = generate(name, 3, kinds=["random_home", "pose_singular_goal"], per_kind=1)
