@@ -45,7 +45,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from rrc.cli.arguments import Parser, positive_integer
+from rrc.cli.arguments import Parser, percentage, positive_integer
 
 ROOT = Path(__file__).resolve().parents[1]
 MUTMUT_VERSION = "3.8.1"
@@ -333,7 +333,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--max-examples", type=positive_integer, default=40,
                         help="at most this many hypothesis examples per property test in "
                              "the workspace (default 40)")
-    parser.add_argument("--min-rate", type=float, default=None, metavar="PERCENT",
+    parser.add_argument("--min-rate", type=percentage, default=None, metavar="PERCENT",
                         help="exit 1 when the overall kill rate is below this")
     parser.add_argument("--out", type=Path, default=None, help="also write the markdown here")
     parser.add_argument("--prepare-only", action="store_true",

@@ -186,6 +186,8 @@ def test_the_gauntlet_judges_the_peers_fairly():
     ("bench_recording.py", ["--durations", "nan", "1"], "--durations"),
     ("bench_startup.py", ["--runs", "1_0"], "--runs"),
     ("mutation_check.py", ["--max-children", "0"], "--max-children"),
+    ("mutation_check.py", ["--min-rate", "nan"], "--min-rate"),
+    ("mutation_check.py", ["--min-rate", "101"], "--min-rate"),
     ("viewer_screenshots.py", ["--width", "0"], "--width"),
     ("viewer_screenshots.py", ["--timeout", "nan"], "--timeout"),
 ])

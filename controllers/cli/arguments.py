@@ -88,6 +88,19 @@ def positive_integer(text: str) -> int:
     return value
 
 
+def percentage(text: str) -> float:
+    """The ``type`` of a flag that takes a percentage, a number in [0, 100] (``--min-rate``).
+
+    Raises:
+        argparse.ArgumentTypeError: It is not a number or lies outside [0, 100] (nan
+            included; one line naming the flag).
+    """
+    value = number(text)
+    if not 0.0 <= value <= 100.0:
+        raise argparse.ArgumentTypeError(f"must be a percentage from 0 to 100 (got {text!r})")
+    return value
+
+
 def _literal(text: str, pattern: re.Pattern[str], kind: str) -> str:
     """``text`` when ``pattern`` matches all of it, else argparse's error saying ``kind``."""
     if not pattern.fullmatch(text):
