@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rrc.law.collision import damper_rows, due_pairs, sentinel_witnesses
+from rrc.law.collision import damper_rows, due_count, due_pairs, sentinel_witnesses
 
 N = 4
 #: Each joint's axis and offset from the previous joint in the previous link's frame.
@@ -332,6 +332,72 @@ def test_measuring_lowers_the_margin_so_the_next_step_checks_again():
     assert due_pairs(small, state, masks, CONSTANTS).shape == (0,)
     large = q + np.array([1.01 * (0.6 - INFLUENCE) / REACH[0], 0.0, 0.0, 0.0])
     np.testing.assert_array_equal(due_pairs(large, state, masks, CONSTANTS), [0])
+
+
+def test_a_pair_watched_from_farther_gets_the_damper_line_continued_out_there():
+    # Two pairs at the same distance beyond d_i: the one with a watch distance past it
+    # (the arm against the static world) gets a row whose bound continues the damper's
+    # line (an approach faster than xi allowed), the other none; both are due on that.
+    rng = np.random.default_rng(4)
+    q, pair = _pair(rng, 3, -1, 0.5)  # beyond INFLUENCE = 0.4
+    d, fromto = _spheres(q, pair)
+    _, _, xaxis, xanchor = _frames(q)
+    masks = _masks([pair, pair])
+    constants = np.append(CONSTANTS, [2.0 * INFLUENCE, INFLUENCE])  # per pair
+    state = _state(2)
+    np.testing.assert_array_equal(due_pairs(q, state, masks, constants), [0, 1])
+    rows, bounds = damper_rows(q, np.array([0, 1], dtype=np.int64), np.array([d, d]),
+                               np.stack((fromto, fromto)), state, masks, constants, JOINT_IDS,
+                               xaxis, xanchor)
+    assert rows.shape == (1, N)
+    np.testing.assert_allclose(rows[0], _gradient(q, pair), atol=1e-7)
+    assert bounds[0] == pytest.approx(-SPEED * (0.5 - SAFETY) / (INFLUENCE - SAFETY), rel=1e-12)
+    assert bounds[0] < -SPEED
+    # The margins: pair 0 is 0.3 inside its watch distance, pair 1 0.1 beyond its own.
+    assert state[2, N] == pytest.approx(0.5 - 2.0 * INFLUENCE)
+    # Later, last seen 0.65 and 0.702 away, both moved 0.2 closer at most: 0.45 is due
+    # only within the farther watch distance, 0.502 within neither.
+    state[2, N] = -1.0
+    state[0, N], state[1, N] = 0.65, 0.702
+    moved = q + np.array([0.2 / REACH[0], 0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(due_pairs(moved, state, masks, constants), [0])
+
+
+def test_beyond_the_influence_a_pair_is_due_only_if_it_could_close_faster_than_its_line():
+    # A pair last seen 0.6 away (watched from 0.8, moved by joints 0 and 2), not moved
+    # since: its line allows SLOPE (0.6 - d_s) of closing there. Its points close at
+    # most at sum_j min(cap_j, |qdot_prev_j| + a_j dt) R_j: due only above that.
+    slope = SPEED / (INFLUENCE - SAFETY)
+    allowed = slope * (0.6 - SAFETY)
+    constants = np.append(CONSTANTS, [2.0 * INFLUENCE])
+    masks = _chain_masks(1, [[0, 2]])
+    q = np.array([0.3, -0.2, 0.1, 0.5])
+    caps, step = np.full(N, 10.0), np.full(N, 0.05)
+
+    def due(qdot_prev, caps=caps):
+        state = _measured(q, [0.6])
+        state[1, N] = -1.0
+        found = np.empty(1, dtype=np.int64)
+        count = due_count(q, state, masks, constants, found, qdot_prev, np.stack((caps, step)))
+        return count, state[1, N]
+
+    # Joints 0 and 2 at speeds just below and above: closing = (r0 R0 + r2 R2).
+    r = allowed / (REACH[0] + REACH[2])
+    below, above = np.full(N, 50.0), np.full(N, 50.0)  # joints 1 and 3 move no point
+    below[[0, 2]] = r - 0.05 - 1e-9
+    above[[0, 2]] = r - 0.05 + 1e-9
+    assert due(below) == (0, 0.0)  # not due, and the next step checks again
+    assert due(above)[0] == 1
+    assert due(-above)[0] == 1  # the speed's size counts, not its sign
+    # The cap bounds the speed whatever qdot_prev says (NaN included).
+    capped = np.full(N, r - 1e-9)
+    assert due(above * 100.0, capped)[0] == 0
+    assert due(np.full(N, np.nan), capped)[0] == 0
+    # Within the influence distance a pair is due at any speed.
+    state = _measured(q, [0.3])
+    state[1, N] = -1.0
+    assert due_count(q, state, masks, constants, np.empty(1, dtype=np.int64), np.zeros(N),
+                     np.stack((caps, step))) == 1
 
 
 # -- sentinel witnesses against a plane or a box (tests/test_sentinels.py: on the arms) --

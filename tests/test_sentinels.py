@@ -49,7 +49,10 @@ def test_a_link_swinging_down_parallel_to_the_floor_does_not_touch_it():
     about 3 cm above the floor with the shoulder lifting at 2.4 rad/s. Its closest point
     stayed at the shoulder end (a row with almost no lever) while the elbow end swung
     down: with one witness a pair, 87 steps of arm contact and 2.8 x a cap measured;
-    with the sentinels, no contact and the measured speed within the cap."""
+    with the sentinels, no contact and the measured speed within the cap on one machine,
+    and 84 steps of contact on another (an AMD EPYC: the same reach up to rounding): the
+    elbow end met its damper at 10 cm closing at 1 m/s, more than the acceleration caps
+    could stop. Watched from 25 cm (``WORLD_WATCH``), it keeps twice the safety distance."""
     from rrc.control.factory import make_controller
     from rrc.law.task import Target
     from rrc.loop.closed_loop import ReachSettings, run_reach
@@ -67,6 +70,19 @@ def test_a_link_swinging_down_parallel_to_the_floor_does_not_touch_it():
     assert run.end_reason == "reached"
     assert metrics["arm_contact_steps"] == 0
     assert metrics["peak_measured_speed_ratio"] <= 1.05
+    # Never closer to the floor and table than the safety distance the dampers keep.
+    collision = controller.collision
+    model, data = collision.model, collision.data
+    world = [pair for pair, watch in zip(collision.pairs, collision.watch, strict=True)
+             if watch > collision.influence]
+    assert world  # the floor and the table
+    closest = np.inf
+    for q in run.trace.q:
+        data.qpos[collision._qpos] = q
+        mujoco.mj_kinematics(model, data)
+        closest = min(closest, *(mujoco.mj_geomDistance(model, data, g1, g2, 1.0, None)
+                                 for g1, g2 in world))
+    assert closest >= controller.params.collision_safety
 
 
 def test_a_pair_no_joint_can_move_closer_is_not_watched():

@@ -21,7 +21,11 @@ evaluated at the law's ``q`` in its own ``MjData`` (never the plant's). Against 
 world's planes and boxes an arm geom within ``d_i`` also gives one row per sentinel point
 (``sentinel_points``) within ``d_i``, each at its own distance: one witness a pair misses a
 link end swinging down while the closest point sits at the other end
-(``rrc.law.collision``). Pairs are
+(``rrc.law.collision``). The arm's pairs with the static world (the floor, the table,
+declared obstacles) are watched from ``WORLD_WATCH`` x ``d_i``, the damper's line
+continued above ``xi`` out there: entering ``d_i`` at the arm's full speed (a UR5 link
+swinging toward the floor at 1 m/s) left the acceleration caps too little room to
+stop it. Pairs are
 the ones MuJoCo itself would collide: an arm geom with the floor, the table, an
 obstacle, or an arm geom of a link that is neither the same rigid body, nor its
 parent or child, nor excluded by the robot's collision matrix
@@ -54,6 +58,10 @@ from rrc.scenes.scene import PREFIX, compile_scene
 #: How far distances are measured [m]: beyond it a pair counts as this far (no arm's
 #: link moves that much between two measurements of a pair).
 HORIZON = 1.0
+#: The arm's pairs with the static world get rows from this many times the influence
+#: distance (``rrc.law.collision.watch_distance``): the UR5's upper arm swinging down at
+#: ~1 m/s toward the floor met its damper at 10 cm and touched with the caps braking.
+WORLD_WATCH = 2.5
 #: Sentinel points of an arm mesh against the world's planes and boxes
 #: (``rrc.law.collision``): this many of its vertices, spread by farthest-point sampling.
 MESH_SENTINELS = 12
@@ -105,15 +113,23 @@ class CollisionModel:
         self._distances, self._fromto = np.empty(count), np.empty((count, 6))
         self._fromto_rows = list(self._fromto)
         self._rows, self._bounds = np.empty((count, n)), np.empty(count)
-        self._constants = np.append(self.reach, [influence, safety, speed])
+        arm = np.array([model.body(b).name.startswith(PREFIX) for b in model.geom_bodyid])
+        world = (model.body_weldid[model.geom_bodyid] == 0) & ~arm  # floor, table, obstacles
+        # Each pair's watch distance: farther for the static world (``WORLD_WATCH``).
+        self.watch = np.array([WORLD_WATCH * influence if world[g2] else influence
+                               for _, g2 in self.pairs])
+        self._constants = np.concatenate((self.reach, [influence, safety, speed], self.watch))
         self._xaxis, self._xanchor = self.data.xaxis, self.data.xanchor  # fixed buffers
         # (as are these: each property read of MjData builds a new view, ~0.3 us)
         self._geom_xpos, self._geom_xmat = self.data.geom_xpos, self.data.geom_xmat
         self._geom_size = model.geom_size
         self._qpos_view = self.data.qpos
         self._no_rows = no_constraints(n)
+        self._any_speed = np.full(n, np.inf)
+        #: Rows: each joint's speed cap [rad/s] and its change a step ``a_max dt`` [rad/s]
+        #: (the controller's; ``inf`` until set: any speed).
+        self.speed_limits = np.full((2, n), np.inf)
         self.evaluated = 0  # pairs whose distance was computed, over the model's life
-        arm = np.array([model.body(b).name.startswith(PREFIX) for b in model.geom_bodyid])
         self._arm_pairs = [pair for pair in self.pairs if arm[pair[1]]]
         # Pairs of an arm geom with a static plane or box: its sentinels, their reach
         # beyond them, and the plane's (0) or box's (1) kind.
@@ -130,9 +146,17 @@ class CollisionModel:
             if sampled[g1] is not None:
                 self._sentinels[k] = (*sampled[g1], kind)
 
-    def constraints(self, q: np.ndarray) -> Constraints:
-        """The damper rows of the pairs within ``influence`` at ``q`` [rad]."""
-        count = due_count(q, self._state, self._masks, self._constants, self._due)
+    def constraints(self, q: np.ndarray, qdot_prev: np.ndarray | None = None) -> Constraints:
+        """The damper rows at ``q`` [rad]: the pairs within ``influence``, and beyond it.
+
+        Beyond ``influence``, the pairs within their watch distance that could close
+        faster than their line allows (``rrc.law.collision``), each joint at most at
+        ``min(cap, |qdot_prev| + a_max dt)`` this step (``speed_limits``; None: any speed).
+        """
+        if qdot_prev is None:
+            qdot_prev = self._any_speed
+        count = due_count(q, self._state, self._masks, self._constants, self._due, qdot_prev,
+                          self.speed_limits)
         if count == 0:
             return self._no_rows
         due = self._due[:count]
@@ -146,7 +170,7 @@ class CollisionModel:
         for i, k in enumerate(due.tolist()):
             g1, g2 = pairs[k]
             distance = distances[i] = distance_of(model, data, g1, g2, HORIZON, witnesses[i])
-            if distance < influence and k in sentinels:
+            if distance < influence and k in sentinels:  # beyond d_i the closest point's row
                 points, radius, kind = sentinels[k]
                 found = sentinel_witnesses(points, radius, xpos[g1], xmat[g1], kind, xpos[g2],
                                            xmat[g2], self._geom_size[g2], influence)

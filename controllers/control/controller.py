@@ -99,6 +99,8 @@ class ResolvedRateController:
             self.collision = CollisionModel(robot, params.collision_influence,
                                             params.collision_safety, params.collision_speed,
                                             table=table, obstacles=obstacles)
+            self.collision.speed_limits = np.stack((self.limits.velocity,
+                                                    self.limits.acceleration * params.dt))
         # One step now, so that compiling the law's kernels (first use on a machine,
         # then loaded from numba's cache) is not counted in a reach's loop time.
         # (Arrays of the same kinds as in the loop: q and qdot_prev writable.)
@@ -113,22 +115,26 @@ class ResolvedRateController:
         if type(q) is not np.ndarray or q.dtype != float:
             q = np.asarray(q, dtype=float)
         return resolved_rate_step(self.kinematics, q, target, qdot_prev, self.mask,
-                                  self.limits, self.params, self._constraints(q))
+                                  self.limits, self.params, self._constraints(q, qdot_prev))
 
     def solve_row(self, q: np.ndarray, target: Target, qdot_prev: np.ndarray) -> np.ndarray:
         """``solve`` as a packed row (``controllers/law/solution.py``): the closed loop's path."""
         return resolved_rate_row(self.kinematics, q, target, qdot_prev, self.mask,
-                                 self.limits, self.params, self._constraints(q))
+                                 self.limits, self.params, self._constraints(q, qdot_prev))
 
-    def _constraints(self, q: np.ndarray) -> Constraints | None:
+    def _constraints(self, q: np.ndarray, qdot_prev: np.ndarray) -> Constraints | None:
         """The collision dampers' rows at ``q`` [rad] (None without the guard).
 
-        Bad ``q`` is the law's to report: a wrong shape gets no rows here, and a
-        non-finite one finds no pair close (its travel is NaN).
+        Each joint's speed this step is at most its cap and ``|qdot_prev| + a_max dt``
+        (the acceleration caps): the dampers skip the farther pairs that cannot close
+        fast enough to need a row. Bad input is the law's to report: a wrong shape gets
+        no rows here, and a non-finite ``q`` finds no pair close (its travel is NaN).
         """
         if self.collision is None or type(q) is not np.ndarray or q.shape != self._shape:
             return None
-        return self.collision.constraints(q)
+        if type(qdot_prev) is not np.ndarray or qdot_prev.shape != self._shape:
+            qdot_prev = None  # any speed
+        return self.collision.constraints(q, qdot_prev)
 
 
 #: A controller step that returns a packed row.

@@ -23,6 +23,18 @@ approach). Against the world's planes and boxes each arm geom therefore also has
 sentinel points spread over it (``controllers/control/collision.py``): each one's own
 distance to the plane or box is exact for that point, and its row keeps that point
 above the safety distance, so every row is a true condition of the geom staying clear.
+
+A pair may be watched from farther than ``d_i`` (its watch distance ``d_w``, the
+pair's entry of ``constants`` after the three scalars; ``d_i`` when there is none):
+between ``d_i`` and ``d_w`` its row bounds the approach by the same line continued,
+above ``xi``. The arm against the static world gets ``d_w > d_i``
+(``controllers/control/collision.py``): a link swinging toward the floor at the arm's
+full speed then starts braking while the acceleration caps can still stop it. Out
+there a pair is measured only when it could approach faster than its line allows:
+with ``r_j`` a bound on joint j's speed this step (its cap, and ``|q_dot_prev_j| +
+a_j dt``), no point of the pair closes faster than ``sum_j r_j R_j`` over the joints
+that move it, so a pair whose line at its nearest possible distance allows that much
+would get a row that cannot bind, and is skipped.
 """
 
 from __future__ import annotations
@@ -34,7 +46,7 @@ from rrc.law.kernel_cache import kernel
 
 @kernel
 def due_pairs(q, state, masks, constants):
-    """Indices of the pairs that may be within the influence distance at ``q`` (the module).
+    """Indices of the pairs that may be within their watch distance at ``q`` (the module).
 
     ``state``'s last row holds the last full pass (where, and its margin): while the
     arm has moved less than that margin since (the travel over every joint), no
@@ -42,19 +54,25 @@ def due_pairs(q, state, masks, constants):
     (``damper_rows`` then lowers the margin for the pairs it measures).
     """
     due = np.empty(state.shape[0] - 1, dtype=np.int64)
-    return due[:due_count(q, state, masks, constants, due)]
+    unbounded = np.full((2, q.shape[0]), np.inf)
+    return due[:due_count(q, state, masks, constants, due, unbounded[0], unbounded)]
 
 
 @kernel
-def due_count(q, state, masks, constants, due):
+def due_count(q, state, masks, constants, due, qdot_prev, speed_limits):
     """``due_pairs`` written into ``due`` (one slot per pair); returns how many are due.
 
+    Each joint's speed this step is at most ``min(cap, |qdot_prev| + a dt)``
+    (``speed_limits`` rows: the caps [rad/s] and ``a dt`` [rad/s]; ``inf``: any speed):
+    a pair between the influence distance and its watch distance is due only if it
+    could close faster than its line allows there (the module).
     The controller's path: a count crosses to Python cheaper than a new array, and
     most steps find none.
     """
     n = q.shape[0]
     count = state.shape[0] - 1
     reach, influence = constants[:n], constants[n]
+    slope = constants[n + 2] / (influence - constants[n + 1])  # the line's xi / (d_i - d_s)
     moved = 0.0
     for j in range(n):
         moved += abs(q[j] - state[count, j]) * reach[j]
@@ -67,11 +85,25 @@ def due_count(q, state, masks, constants, due):
         for j in range(n):
             if masks[k, 0, j]:
                 travel += abs(q[j] - state[k, j]) * reach[j]
-        if state[k, n] - travel < influence:
+        nearest = state[k, n] - travel  # the closest the pair can be now [m]
+        watch = watch_distance(constants, n, k)
+        if nearest < influence:
             due[found] = k
             found += 1
+        elif nearest < watch:
+            closing = 0.0  # the fastest any point of the pair can close this step [m/s]
+            for j in range(n):
+                if masks[k, 0, j] and reach[j] > 0.0:
+                    # (a NaN q_dot_prev, which the law refuses, leaves the cap)
+                    rate = min(speed_limits[0, j], abs(qdot_prev[j]) + speed_limits[1, j])
+                    closing += rate * reach[j]
+            if closing > slope * (nearest - constants[n + 1]):
+                due[found] = k
+                found += 1
+            else:  # not due for its speed alone: faster joints could make it due at once
+                closest = min(closest, 0.0)
         else:
-            closest = min(closest, state[k, n] - travel - influence)
+            closest = min(closest, nearest - watch)
     state[count, :n] = q
     state[count, n] = closest
     return found
@@ -108,10 +140,11 @@ def damper_count(q, due, distances, fromto, state, masks, constants, joints, xax
     count = 0
     for i in range(due.shape[0]):
         k, distance = due[i], distances[i]
+        watch = watch_distance(constants, n, k)
         state[k, :n] = q
         state[k, n] = distance
-        state[last, n] = min(state[last, n], distance - influence)
-        if distance >= influence:
+        state[last, n] = min(state[last, n], distance - watch)
+        if distance >= watch:
             continue
         for c in range(3):
             normal[c] = fromto[i, c] - fromto[i, 3 + c]
@@ -138,6 +171,14 @@ def damper_count(q, due, distances, fromto, state, masks, constants, joints, xax
             bounds[count] = -speed * (distance - safety) / (influence - safety)
             count += 1
     return count
+
+
+@kernel
+def watch_distance(constants, n, k):
+    """Pair ``k``'s watch distance [m]: its entry after ``constants``' scalars, else ``d_i``."""
+    if constants.shape[0] > n + 3:
+        return constants[n + 3 + k]
+    return constants[n]
 
 
 @kernel
