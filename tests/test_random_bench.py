@@ -232,7 +232,7 @@ def test_the_script_runs_a_robot_file_s_random_reaches(tmp_path):
                             "guarded", "--per-kind", "1", "--jobs", "2", "--out", str(out)],
                            capture_output=True, text=True, timeout=900, check=False, cwd=tmp_path)
     assert first.returncode == 0, first.stderr
-    assert f"| {arm} | guarded | " in first.stdout
+    assert "| my_z1 | guarded | " in first.stdout and str(arm) not in first.stdout
     stored = read_results(out)
     assert len(stored["reaches"]) == 9 == len(stored["records"])  # the nine spatial kinds
     assert {r.id.split("-")[0] for r in stored["reaches"]} == {"my_z1"}

@@ -521,10 +521,13 @@ def markdown(records: Sequence[dict[str, Any]], labels: Sequence[str] | None = N
         "over the cap | peak \\|q̈\\|/a_max (reaches over 1) | peak measured \\|q̇\\|/cap | "
         "measured > 1.05 cap (of those, with contact) |",
         "|---|---|---:|---:|---:|---:|---:|---:|"]
+    # A robot file by the name its reach ids carry, not by its path.
+    names = {record["robot"]: record["id"].rsplit("-", 2)[0] for record in records}
     for robot, rows in table.items():
+        name = names.get(robot, robot)
         for label in labels:
             if (robot, label) in not_applicable:
-                success.append(f"| {robot} | {label} | n/a: fewer than 6 joints, MoveIt's "
+                success.append(f"| {name} | {label} | n/a: fewer than 6 joints, MoveIt's "
                                f"6-row test is undefined | | | | | | | | | |")
                 continue
             if label not in rows:
@@ -533,7 +536,7 @@ def markdown(records: Sequence[dict[str, Any]], labels: Sequence[str] | None = N
             ends = ", ".join(f"{k} {v}" for k, v in sorted(r["end_reasons"].items()))
             ratio = "1" if label == "guarded" else _num(r["time_ratio_to_guarded"], 3)
             success.append(
-                f"| {robot} | {label} | {_pct(r['success'], r['counted'])} "
+                f"| {name} | {label} | {_pct(r['success'], r['counted'])} "
                 f"({r['success']}/{r['counted']}) | {_pct(r['clean_success'], r['counted'])} | "
                 f"{_pct(r['reach_success'], r['reach_count'])}"
                 f" | {_pct(r['closest_success'], r['closest_count'])} | "
@@ -542,7 +545,7 @@ def markdown(records: Sequence[dict[str, Any]], labels: Sequence[str] | None = N
                 f"{ends} | {_num(r['median_time_s'])} / {_num(r['p90_time_s'])} | "
                 f"{ratio} ({r['both_with_guarded']}) |")
             bounds.append(
-                f"| {robot} | {label} | {r['contact_reaches']} ({r['contact_steps']}) | "
+                f"| {name} | {label} | {r['contact_reaches']} ({r['contact_steps']}) | "
                 f"{_excess(r['peak_cap_excess_rad_s'])} | {r['over_cap']} | "
                 f"{r['peak_accel_ratio']:.3g} ({r['accel_over']}) | "
                 f"{r['peak_measured_speed_ratio']:.3g} | "
