@@ -113,3 +113,31 @@ def test_a_pair_no_joint_can_move_closer_is_not_watched():
              for a, b in ur5.pairs]
     assert ("robot/upper_arm_link", "floor") in names
     assert len(ur5.pairs) == len(candidate_pairs(ur5.model))  # no UR5 pair is invariant
+
+
+@pytest.mark.parametrize("reach_id", ["ur5-random_pair-009", "panda-random_pair-000"])
+def test_skipping_the_far_pairs_too_slow_to_bind_changes_no_command(reach_id):
+    """Beyond the influence distance a world pair is measured only when it could close
+    faster than its line allows (``rrc.law.collision``): the rows skipped could not bind,
+    so every command equals the one with every pair within its watch distance measured."""
+    from rrc.bench.random_reaches import reach_by_id
+    from rrc.control.factory import make_controller
+    from rrc.law.task import Target
+    from rrc.loop.closed_loop import ReachSettings, run_reach
+    from rrc.models import load_robot
+
+    reach = reach_by_id(reach_id)
+    robot = load_robot(reach.robot)
+    runs, measured = [], []
+    for skip in (True, False):
+        controller = make_controller("guarded", robot, reach.mask)
+        if not skip:
+            controller.collision.speed_limits[:] = np.inf  # any speed: never skipped
+        target = Target.from_rpy(np.array(reach.target),
+                                 None if reach.rpy is None else np.array(reach.rpy))
+        runs.append(run_reach(controller, target, np.array(reach.start),
+                              ReachSettings(duration=reach.duration)))
+        measured.append(controller.collision.evaluated)
+    assert runs[0].steps == runs[1].steps
+    np.testing.assert_array_equal(runs[0].trace.qdot, runs[1].trace.qdot)
+    assert measured[0] < measured[1]  # and it did skip some
