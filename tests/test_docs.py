@@ -109,7 +109,8 @@ def _setup(body: str, scratch: Path) -> None:
     ci = (ROOT / ".ci" / "run").read_text()
     assert "python3 -m venv .venv" in body and "python3 -m venv .venv" in ci
     assert "pip install -e '.[dev]'" in body and "pip install --quiet -e '.[dev]'" in ci
-    assert ".venv/bin/python -m pytest -q" in body and ".venv/bin/python -m pytest -q" in ci
+    test = ".venv/bin/python -m pytest -q -n 2"
+    assert test in body and test in ci
     demo = re.search(r"\.venv/bin/(rrc reach [^\n&]+)", body).group(1).strip()
     process = _run(demo, scratch)
     assert process.returncode == 0, process.stderr
