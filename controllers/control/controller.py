@@ -132,7 +132,8 @@ class ResolvedRateController:
         """
         if self.collision is None or type(q) is not np.ndarray or q.shape != self._shape:
             return None
-        if type(qdot_prev) is not np.ndarray or qdot_prev.shape != self._shape:
+        if (type(qdot_prev) is not np.ndarray or qdot_prev.shape != self._shape
+                or qdot_prev.dtype != float):
             qdot_prev = None  # any speed
         return self.collision.constraints(q, qdot_prev)
 
