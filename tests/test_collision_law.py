@@ -335,32 +335,36 @@ def test_measuring_lowers_the_margin_so_the_next_step_checks_again():
 
 
 def test_a_pair_watched_from_farther_gets_the_damper_line_continued_out_there():
-    # Two pairs at the same distance beyond d_i: the one with a watch distance past it
-    # (the arm against the static world) gets a row whose bound continues the damper's
-    # line (an approach faster than xi allowed), the other none; both are due on that.
+    # Three pairs at the same distance beyond d_i: the two with a watch distance past it
+    # (the arm against the static world) get rows whose bound continues the damper's
+    # line (an approach faster than xi allowed), the other none; they are due on that.
+    # (Joint 3 moves no point here, R_3 = 0: an unbounded speed times 0 counts nothing.)
     rng = np.random.default_rng(4)
     q, pair = _pair(rng, 3, -1, 0.5)  # beyond INFLUENCE = 0.4
     d, fromto = _spheres(q, pair)
     _, _, xaxis, xanchor = _frames(q)
-    masks = _masks([pair, pair])
-    constants = np.append(CONSTANTS, [2.0 * INFLUENCE, INFLUENCE])  # per pair
-    state = _state(2)
-    np.testing.assert_array_equal(due_pairs(q, state, masks, constants), [0, 1])
-    rows, bounds = damper_rows(q, np.array([0, 1], dtype=np.int64), np.array([d, d]),
-                               np.stack((fromto, fromto)), state, masks, constants, JOINT_IDS,
-                               xaxis, xanchor)
-    assert rows.shape == (1, N)
-    np.testing.assert_allclose(rows[0], _gradient(q, pair), atol=1e-7)
-    assert bounds[0] == pytest.approx(-SPEED * (0.5 - SAFETY) / (INFLUENCE - SAFETY), rel=1e-12)
-    assert bounds[0] < -SPEED
-    # The margins: pair 0 is 0.3 inside its watch distance, pair 1 0.1 beyond its own.
-    assert state[2, N] == pytest.approx(0.5 - 2.0 * INFLUENCE)
-    # Later, last seen 0.65 and 0.702 away, both moved 0.2 closer at most: 0.45 is due
-    # only within the farther watch distance, 0.502 within neither.
-    state[2, N] = -1.0
-    state[0, N], state[1, N] = 0.65, 0.702
+    masks = _masks([pair, pair, pair])
+    reach = np.append(REACH[:3], 0.0)
+    constants = np.concatenate((reach, [INFLUENCE, SAFETY, SPEED],
+                                [INFLUENCE, 2.0 * INFLUENCE, 2.0 * INFLUENCE]))  # per pair
+    state = _state(3)
+    state[3, N] = np.inf  # as due_pairs leaves it when every pair was due
+    rows, bounds = damper_rows(q, np.array([0, 1, 2], dtype=np.int64), np.full(3, d),
+                               np.stack((fromto, fromto, fromto)), state, masks, constants,
+                               JOINT_IDS, xaxis, xanchor)
+    assert rows.shape == (2, N)
+    for row, bound in zip(rows, bounds, strict=True):
+        np.testing.assert_allclose(row, _gradient(q, pair), atol=1e-7)
+        assert bound == pytest.approx(-SPEED * (0.5 - SAFETY) / (INFLUENCE - SAFETY), rel=1e-12)
+        assert bound < -SPEED
+    # The margin: the far-watched pairs are 0.3 inside their watch distance.
+    assert state[3, N] == pytest.approx(0.5 - 2.0 * INFLUENCE)
+    # Later, last seen 0.702, 0.65 and 0.65 away, all moved 0.2 closer at most: 0.45 is
+    # due only within the farther watch distance (both pairs, at any speed), 0.502 not.
+    state[3, N] = -1.0
+    state[0, N], state[1, N], state[2, N] = 0.702, 0.65, 0.65
     moved = q + np.array([0.2 / REACH[0], 0.0, 0.0, 0.0])
-    np.testing.assert_array_equal(due_pairs(moved, state, masks, constants), [0])
+    np.testing.assert_array_equal(due_pairs(moved, state, masks, constants), [1, 2])
 
 
 def test_beyond_the_influence_a_pair_is_due_only_if_it_could_close_faster_than_its_line():
