@@ -315,8 +315,7 @@ def kill_rate(counts: dict[str, collections.Counter]) -> float:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = Parser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--workspace", type=Path, default=None,
                         help="an empty or new folder for the workspace (default: a new "
                              "temporary folder, kept, its path printed)")

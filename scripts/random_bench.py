@@ -50,8 +50,8 @@ from rrc.common.errors import InvalidInput, RunInterrupted
 
 def _parser() -> argparse.ArgumentParser:
     parser = Parser(description=__doc__.splitlines()[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter,
-                                     epilog="\n".join(__doc__.splitlines()[2:]))
+                    formatter_class=argparse.RawDescriptionHelpFormatter,
+                    epilog="\n".join(__doc__.splitlines()[2:]))
     parser.add_argument("--robots", nargs="+", default=None, metavar="ROBOT",
                         help=f"shipped arms or .toml robot files (default: {' '.join(ROBOTS)}; "
                              f"with --from, every robot of the file)")
