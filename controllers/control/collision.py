@@ -151,7 +151,7 @@ class CollisionModel:
 
         Beyond ``influence``, the pairs within their watch distance that could close
         faster than their line allows (``rrc.law.collision``), each joint at most at
-        ``min(cap, |qdot_prev| + a_max dt)`` this step (``speed_limits``; None: any speed).
+        ``min(cap, |qdot_prev| + a_max dt)`` this step (``speed_limits``; None: the caps alone).
         """
         if qdot_prev is None:
             qdot_prev = self._any_speed

@@ -134,7 +134,7 @@ class ResolvedRateController:
             return None
         if (type(qdot_prev) is not np.ndarray or qdot_prev.shape != self._shape
                 or qdot_prev.dtype != float):
-            qdot_prev = None  # any speed
+            qdot_prev = None  # each joint up to its cap
         return self.collision.constraints(q, qdot_prev)
 
 
