@@ -75,9 +75,18 @@ def _masks(pairs) -> np.ndarray:
 
 
 def _state(count: int) -> np.ndarray:
-    state = np.zeros((count + 1, N + 1))
+    state = np.zeros((count + 1, 2 * N + 1))
     state[:, N] = -np.inf
+    state[:, N + 1:] = np.inf  # no lever measured yet
     return state
+
+
+def _geoms(q, pairs):
+    """``damper_rows``' ``geom_xpos, first, geom_rbound`` for sphere pairs: pair k's first
+    sphere is geom k (its centre and radius)."""
+    centres = np.array([_center(q, link, local) for (link, local, _), _ in pairs])
+    return (centres.reshape(len(pairs), 3), np.arange(len(pairs), dtype=np.int64),
+            np.array([radius for (_, _, radius), _ in pairs]))
 
 
 def _rows(q, pairs, due=None):
@@ -89,7 +98,7 @@ def _rows(q, pairs, due=None):
     state[-1, N] = np.inf  # as due_pairs leaves it when every pair was due
     _, _, xaxis, xanchor = _frames(q)
     rows, bounds = damper_rows(q, due, distances, fromto, state, _masks(pairs), CONSTANTS,
-                               JOINT_IDS, xaxis, xanchor)
+                               JOINT_IDS, xaxis, xanchor, *_geoms(q, pairs))
     return rows, bounds, distances, state
 
 
@@ -176,32 +185,33 @@ def test_rows_follow_the_due_order_and_skip_far_touching_and_fixed_pairs():
     state = _state(1)
     state[1, N] = 1.0
     rows, bounds = damper_rows(q, one, np.array([INFLUENCE]), fromto[None], state,
-                               _masks([exactly]), CONSTANTS, JOINT_IDS, xaxis, xanchor)
+                               _masks([exactly]), CONSTANTS, JOINT_IDS, xaxis, xanchor,
+                               *_geoms(q, [exactly]))
     assert rows.shape == (0, N) and bounds.shape == (0,)
     assert state[1, N] == 0.0 and state[0, N] == INFLUENCE
     # Touching (coincident witness points, no normal): no row.
     point = np.tile(_center(q, 3, np.zeros(3)), 2)
     rows, _ = damper_rows(q, one, np.array([0.0]), point[None], _state(1), _masks([near0]),
-                          CONSTANTS, JOINT_IDS, xaxis, xanchor)
+                          CONSTANTS, JOINT_IDS, xaxis, xanchor, *_geoms(q, [near0]))
     assert rows.shape == (0, N)
     # No joint moves either geom: a zero row, none returned.
     d, fromto = _spheres(q, near0)
     none = np.zeros((1, 3, N), dtype=np.bool_)
     rows, _ = damper_rows(q, one, np.array([d]), fromto[None], _state(1), none, CONSTANTS,
-                          JOINT_IDS, xaxis, xanchor)
+                          JOINT_IDS, xaxis, xanchor, *_geoms(q, [near0]))
     assert rows.shape == (0, N)
     # A touching pair before a close one: the close one still gets its row.
     fromtos = np.stack((point, _spheres(q, near0)[1]))
     rows, _ = damper_rows(q, np.array([0, 1], dtype=np.int64), np.array([0.0, d]), fromtos,
                           _state(2), _masks([near0, near0]), CONSTANTS, JOINT_IDS, xaxis,
-                          xanchor)
+                          xanchor, *_geoms(q, [near0, near0]))
     assert rows.shape == (1, N)
     np.testing.assert_allclose(rows[0], _gradient(q, near0), atol=1e-7)
     # One joint alone moving it: a row.
     some = none.copy()
     some[0, 1, 0] = True
     rows, _ = damper_rows(q, one, np.array([d]), fromto[None], _state(1), some, CONSTANTS,
-                          JOINT_IDS, xaxis, xanchor)
+                          JOINT_IDS, xaxis, xanchor, *_geoms(q, [near0]))
     assert rows.shape == (1, N) and rows[0, 0] != 0.0 and (rows[0, 1:] == 0.0).all()
 
 
@@ -212,10 +222,12 @@ def test_a_joint_outside_a_sides_chain_adds_nothing_to_that_side():
     _, _, xaxis, xanchor = _frames(q)
     masks = _masks([pair])
     full, _ = damper_rows(q, np.zeros(1, dtype=np.int64), np.array([d]), fromto[None],
-                          _state(1), masks, CONSTANTS, JOINT_IDS, xaxis, xanchor)
+                          _state(1), masks, CONSTANTS, JOINT_IDS, xaxis, xanchor,
+                          *_geoms(q, [pair]))
     masks[0, 1, 1] = False  # joint 1 no longer above the first sphere
     cut, _ = damper_rows(q, np.zeros(1, dtype=np.int64), np.array([d]), fromto[None],
-                         _state(1), masks, CONSTANTS, JOINT_IDS, xaxis, xanchor)
+                         _state(1), masks, CONSTANTS, JOINT_IDS, xaxis, xanchor,
+                         *_geoms(q, [pair]))
     assert full[0, 1] != 0.0 and cut[0, 1] == 0.0
     np.testing.assert_array_equal(np.delete(cut[0], 1), np.delete(full[0], 1))
     # The second side's motion counts against the first's: the same joint on both sides
@@ -223,7 +235,8 @@ def test_a_joint_outside_a_sides_chain_adds_nothing_to_that_side():
     masks = _masks([pair])
     masks[0, 1, 1], masks[0, 2, 1] = False, True
     second, _ = damper_rows(q, np.zeros(1, dtype=np.int64), np.array([d]), fromto[None],
-                            _state(1), masks, CONSTANTS, JOINT_IDS, xaxis, xanchor)
+                            _state(1), masks, CONSTANTS, JOINT_IDS, xaxis, xanchor,
+                            *_geoms(q, [pair]))
     assert second[0, 1] != 0.0
     # Only the witness point differs between the sides: the first's lever from fromto[:3],
     # the second's from fromto[3:], so the rates differ by normal . (axis x (p1 - p2)) = 0.
@@ -238,39 +251,42 @@ def _measured(q_at: np.ndarray, distances: list[float]) -> np.ndarray:
     return state
 
 
-def _chain_masks(count: int, moving: list[list[int]]) -> np.ndarray:
-    masks = np.zeros((count, 3, N), dtype=np.bool_)
+def _chain_reach(count: int, moving: list[list[int]]) -> np.ndarray:
+    """``due_pairs``' per-pair reach: ``REACH`` on the joints that move each pair."""
+    reach = np.zeros((count, N))
     for k, joints in enumerate(moving):
-        masks[k, 0, joints] = True
-    return masks
+        reach[k, joints] = REACH[joints]
+    return reach
 
 
 def test_every_pair_is_due_before_any_measurement_and_the_pass_is_recorded():
     q = np.array([0.1, -0.2, 0.3, 0.4])
     state = _state(3)
-    due = due_pairs(q, state, _chain_masks(3, [[0], [1], [2]]), CONSTANTS)
+    due = due_pairs(q, state, _chain_reach(3, [[0], [1], [2]]), CONSTANTS)
     np.testing.assert_array_equal(due, [0, 1, 2])
     assert due.dtype == np.int64
     np.testing.assert_array_equal(state[3, :N], q)
     assert state[3, N] == np.inf  # every pair due: no unmeasured margin yet
     # More pairs than joints (an arm has tens): every one of them, none lost.
     many = [[j % N] for j in range(3 * N)]
-    due = due_pairs(q, _state(len(many)), _chain_masks(len(many), many), CONSTANTS)
+    due = due_pairs(q, _state(len(many)), _chain_reach(len(many), many), CONSTANTS)
     np.testing.assert_array_equal(due, np.arange(3 * N))
 
 
 def test_a_pair_is_due_exactly_when_its_travel_bound_could_bring_it_within_influence():
-    # reach = (1.2, 0.9, 0.5, 0.3); pair 0 moved by joints 0 and 2, pair 1 by joint 1 only.
+    # The arm's reach = (1.2, 0.9, 0.5, 0.3); pair 0 moved by joints 0 and 2, its own
+    # reach from joint 0 only 0.8 (a link nearer the base); pair 1 by joint 1 only.
     start = np.array([0.3, -0.2, 0.1, 0.5])  # where each pair was last measured
-    masks = _chain_masks(3, [[0, 2], [1], [3]])
+    reach = _chain_reach(3, [[0, 2], [1], [3]])
+    reach[0, 0] = 0.8
     q = start + np.array([0.25, 0.5, -0.5, 0.0])
-    travel0 = 0.25 * 1.2 + 0.5 * 0.5  # joint 1's motion does not move pair 0
+    travel0 = 0.25 * 0.8 + 0.5 * 0.5  # joint 1's motion does not move pair 0
     travel1 = 0.5 * 0.9
     # Pair 0 can just not reach d_i; pair 1 can by a hair; pair 2 (joint 3 still) cannot.
     distances = [INFLUENCE + travel0 + 1e-9, INFLUENCE + travel1 - 1e-9, INFLUENCE + 0.02]
     state = _measured(start, distances)
     state[3, N] = -1.0  # the last full pass: any motion runs a new one
-    due = due_pairs(q, state, masks, CONSTANTS)
+    due = due_pairs(q, state, reach, CONSTANTS)
     np.testing.assert_array_equal(due, [1])
     np.testing.assert_array_equal(state[3, :N], q)
     # The margin recorded: the closest unmeasured pair's distance beyond d_i after its travel.
@@ -280,36 +296,36 @@ def test_a_pair_is_due_exactly_when_its_travel_bound_could_bring_it_within_influ
 
 
 def test_a_pair_landing_exactly_on_the_influence_distance_is_not_due():
-    masks = _chain_masks(1, [[0]])
+    reach = np.array([[1.0, 0.0, 0.0, 0.0]])
     state = _measured(np.zeros(N), [0.5])
     state[1, N] = -1.0
     constants = np.append(np.ones(N), [0.25, 0.05, 0.3])
-    due = due_pairs(np.array([0.25, 0.0, 0.0, 0.0]), state, masks, constants)
+    due = due_pairs(np.array([0.25, 0.0, 0.0, 0.0]), state, reach, constants)
     assert due.shape == (0,) and state[1, N] == 0.0
     state = _measured(np.zeros(N), [0.5])
     state[1, N] = -1.0
-    due = due_pairs(np.array([-0.25 - 2**-20, 0.0, 0.0, 0.0]), state, masks, constants)
+    due = due_pairs(np.array([-0.25 - 2**-20, 0.0, 0.0, 0.0]), state, reach, constants)
     np.testing.assert_array_equal(due, [0])
 
 
 def test_the_pass_is_skipped_while_the_arm_moved_less_than_its_margin():
-    masks = _chain_masks(2, [[0], [1]])
+    reach = _chain_reach(2, [[0], [1]])
     state = _measured(np.zeros(N), [0.1, 0.1])  # both would be due
     state[2, :N] = np.array([0.0, 0.0, 0.0, 1.0])
     state[2, N] = 0.5
     before = state.copy()
     # Moved 0.1 * 1.2 + 0.1 * 0.9 + 0.2 * 0.5 + |0.9 - 1.0| * 0.3 = 0.34 over every joint.
     q = np.array([0.1, -0.1, 0.2, 0.9])
-    skipped = due_pairs(q, state, masks, CONSTANTS)
+    skipped = due_pairs(q, state, reach, CONSTANTS)
     assert skipped.shape == (0,) and skipped.dtype == np.int64
     np.testing.assert_array_equal(state, before)
     # At exactly the margin the pass runs (every joint counted, also those of no pair).
     state[2, N] = sum(abs(q[j] - state[2, j]) * REACH[j] for j in range(N))
-    np.testing.assert_array_equal(due_pairs(q, state, masks, CONSTANTS), [0, 1])
+    np.testing.assert_array_equal(due_pairs(q, state, reach, CONSTANTS), [0, 1])
     # Beyond the margin only through the joint no pair uses: still a pass.
     state = _measured(np.zeros(N), [0.1, 0.1])
     state[2, N] = 0.29
-    np.testing.assert_array_equal(due_pairs(np.array([0.0, 0.0, 0.0, 1.0]), state, masks,
+    np.testing.assert_array_equal(due_pairs(np.array([0.0, 0.0, 0.0, 1.0]), state, reach,
                                             CONSTANTS), [0, 1])
 
 
@@ -318,20 +334,21 @@ def test_measuring_lowers_the_margin_so_the_next_step_checks_again():
     rng = np.random.default_rng(2)
     q, pair = _pair(rng, 3, -1, 0.6)  # beyond the influence distance
     masks = _masks([pair])
+    reach = masks[:, 0] * REACH
     state = _state(1)
-    due = due_pairs(q, state, masks, CONSTANTS)
+    due = due_pairs(q, state, reach, CONSTANTS)
     np.testing.assert_array_equal(due, [0])
     d, fromto = _spheres(q, pair)
     _, _, xaxis, xanchor = _frames(q)
     rows, _ = damper_rows(q, due, np.array([d]), fromto[None], state, masks, CONSTANTS,
-                          JOINT_IDS, xaxis, xanchor)
+                          JOINT_IDS, xaxis, xanchor, *_geoms(q, [pair]))
     assert rows.shape == (0, N)
     assert state[1, N] == pytest.approx(0.6 - INFLUENCE)
     # Still within that margin: skipped; a move of more than it: measured again.
     small = q + np.array([0.0, 0.0, 0.0, 0.5 * (0.6 - INFLUENCE) / REACH[3]])
-    assert due_pairs(small, state, masks, CONSTANTS).shape == (0,)
+    assert due_pairs(small, state, reach, CONSTANTS).shape == (0,)
     large = q + np.array([1.01 * (0.6 - INFLUENCE) / REACH[0], 0.0, 0.0, 0.0])
-    np.testing.assert_array_equal(due_pairs(large, state, masks, CONSTANTS), [0])
+    np.testing.assert_array_equal(due_pairs(large, state, reach, CONSTANTS), [0])
 
 
 def test_a_pair_watched_from_farther_gets_the_damper_line_continued_out_there():
@@ -351,7 +368,7 @@ def test_a_pair_watched_from_farther_gets_the_damper_line_continued_out_there():
     state[3, N] = np.inf  # as due_pairs leaves it when every pair was due
     rows, bounds = damper_rows(q, np.array([0, 1, 2], dtype=np.int64), np.full(3, d),
                                np.stack((fromto, fromto, fromto)), state, masks, constants,
-                               JOINT_IDS, xaxis, xanchor)
+                               JOINT_IDS, xaxis, xanchor, *_geoms(q, [pair, pair, pair]))
     assert rows.shape == (2, N)
     for row, bound in zip(rows, bounds, strict=True):
         np.testing.assert_allclose(row, _gradient(q, pair), atol=1e-7)
@@ -364,7 +381,7 @@ def test_a_pair_watched_from_farther_gets_the_damper_line_continued_out_there():
     state[3, N] = -1.0
     state[0, N], state[1, N], state[2, N] = 0.702, 0.65, 0.65
     moved = q + np.array([0.2 / REACH[0], 0.0, 0.0, 0.0])
-    np.testing.assert_array_equal(due_pairs(moved, state, masks, constants), [1, 2])
+    np.testing.assert_array_equal(due_pairs(moved, state, masks[:, 0] * reach, constants), [1, 2])
 
 
 def test_beyond_the_influence_a_pair_is_due_only_if_it_could_close_faster_than_its_line():
@@ -374,7 +391,7 @@ def test_beyond_the_influence_a_pair_is_due_only_if_it_could_close_faster_than_i
     slope = SPEED / (INFLUENCE - SAFETY)
     allowed = slope * (0.6 - SAFETY)
     constants = np.append(CONSTANTS, [2.0 * INFLUENCE])
-    masks = _chain_masks(1, [[0, 2]])
+    reach = _chain_reach(1, [[0, 2]])
     q = np.array([0.3, -0.2, 0.1, 0.5])
     caps, step = np.full(N, 10.0), np.full(N, 0.05)
 
@@ -382,7 +399,7 @@ def test_beyond_the_influence_a_pair_is_due_only_if_it_could_close_faster_than_i
         state = _measured(q, [0.6])
         state[1, N] = -1.0
         found = np.empty(1, dtype=np.int64)
-        count = due_count(q, state, masks, constants, found, qdot_prev, np.stack((caps, step)))
+        count = due_count(q, state, reach, constants, found, qdot_prev, np.stack((caps, step)))
         return count, state[1, N]
 
     # Joints 0 and 2 at speeds just below and above: closing = (r0 R0 + r2 R2).
@@ -400,8 +417,90 @@ def test_beyond_the_influence_a_pair_is_due_only_if_it_could_close_faster_than_i
     # Within the influence distance a pair is due at any speed.
     state = _measured(q, [0.3])
     state[1, N] = -1.0
-    assert due_count(q, state, masks, constants, np.empty(1, dtype=np.int64), np.zeros(N),
+    assert due_count(q, state, reach, constants, np.empty(1, dtype=np.int64), np.zeros(N),
                      np.stack((caps, step))) == 1
+
+
+def _lever_bound(q, pair):
+    """Each joint's ``|(c - o_j) x a_j| + r`` for the pair's first sphere (0 off its chain)."""
+    (link, local, radius), _ = pair
+    _, _, xaxis, xanchor = _frames(q)
+    centre = _center(q, link, local)
+    return np.array([np.linalg.norm(np.cross(centre - xanchor[JOINT_IDS[j]],
+                                             xaxis[JOINT_IDS[j]])) + radius
+                     if j <= link else 0.0 for j in range(N)])
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_a_far_watched_pair_records_levers_that_bound_its_points_speed_now_and_later(seed):
+    # Measured, an arm sphere against a fixed one (watched from 2 d_i) records each
+    # joint's lever about its axis; a pair of two moving spheres, or one watched from
+    # d_i only, records none (inf: the reach bounds it).
+    rng = np.random.default_rng(seed)
+    q, pair = _pair(rng, 3, -1, 0.6)
+    _, arm_pair = _pair(rng, 3, 1, 0.6)
+    pairs = [pair, arm_pair, pair]
+    constants = np.concatenate((CONSTANTS, [2.0 * INFLUENCE, 2.0 * INFLUENCE, INFLUENCE]))
+    state = _state(3)
+    measured = [_spheres(q, p) for p in pairs]
+    _, _, xaxis, xanchor = _frames(q)
+    damper_rows(q, np.arange(3, dtype=np.int64), np.array([d for d, _ in measured]),
+                np.array([f for _, f in measured]), state, _masks(pairs), constants,
+                JOINT_IDS, xaxis, xanchor, *_geoms(q, pairs))
+    np.testing.assert_allclose(state[0, N + 1:], _lever_bound(q, pair), rtol=1e-12)
+    assert np.isinf(state[1:, N + 1:]).all()
+    # Every point of the sphere moves at most at sum_j |qdot_j| lever_j; after a move by
+    # dq, each lever is at most the one recorded plus the pair's travel sum_j |dq_j| R_j.
+    (link, local, radius), _ = pair
+    for _ in range(20):
+        qdot = rng.normal(size=N)
+        offset = rng.normal(size=3)
+        offset *= radius * rng.uniform() / np.linalg.norm(offset)
+        step = 1e-7
+        speed = np.linalg.norm(_center(q + step * qdot, link, local + offset)
+                               - _center(q - step * qdot, link, local + offset)) / (2 * step)
+        assert speed <= np.abs(qdot) @ state[0, N + 1:] + 1e-6
+        dq = rng.uniform(-0.3, 0.3, N)
+        travel = np.abs(dq) @ REACH
+        assert (_lever_bound(q + dq, pair) <= state[0, N + 1:] + travel + 1e-12).all()
+
+
+def test_beyond_the_influence_the_closing_bound_takes_the_measured_levers_plus_the_travel():
+    # A pair last seen at d (watched from 3 d_i = 1.2), moved by joints 0 and 2, its levers
+    # about them 0.3 and 0.1 (shorter than their reach, 1.2 and 0.5): joints at r close
+    # it at most at r (0.3 + 0.1) while it stays put, and at r (0.3 + t + 0.1 + t),
+    # each lever capped at its reach, once it moved by t since.
+    slope = SPEED / (INFLUENCE - SAFETY)
+    constants = np.append(CONSTANTS, [3.0 * INFLUENCE])
+    reach = _chain_reach(1, [[0, 2]])
+    start = np.array([0.3, -0.2, 0.1, 0.5])
+    limits = np.stack((np.full(N, 100.0), np.zeros(N)))
+
+    def due(q, distance, rate):
+        state = _measured(start, [distance])
+        state[0, N + 1:] = [0.3, np.inf, 0.1, np.inf]
+        state[1, N] = -1.0
+        return due_count(q, state, reach, constants, np.empty(1, dtype=np.int64),
+                         np.full(N, rate), limits)
+
+    def threshold(q, distance, closing):
+        allowed = slope * (distance - SAFETY)
+        return due(q, distance, allowed / closing * (1 - 1e-9)), \
+            due(q, distance, allowed / closing * (1 + 1e-9))
+
+    assert threshold(start, 0.6, 0.3 + 0.1) == (0, 1)
+    # Where the reach alone (1.2 + 0.5) would measure it, the levers do not.
+    assert threshold(start, 0.6, 1.2 + 0.5) == (0, 0)
+    moved = start + np.array([0.0, 0.0, 0.01, 0.0])  # t = 0.01 R_2: 5 mm nearer, longer levers
+    t = 0.01 * 0.5
+    assert due(moved, 0.6, slope * (0.6 - t - SAFETY) / (0.4 + 2 * t) * (1 - 1e-9)) == 0
+    assert due(moved, 0.6, slope * (0.6 - t - SAFETY) / (0.4 + 2 * t) * (1 + 1e-9)) == 1
+    # Far from where it was measured joint 2's lever grows past its reach: capped there.
+    far = start + np.array([0.0, 0.0, 0.9, 0.0])
+    t = 0.9 * 0.5
+    closing = (0.3 + t) + 0.5
+    assert due(far, 1.1, slope * (1.1 - t - SAFETY) / closing * (1 - 1e-9)) == 0
+    assert due(far, 1.1, slope * (1.1 - t - SAFETY) / closing * (1 + 1e-9)) == 1
 
 
 # -- sentinel witnesses against a plane or a box (tests/test_sentinels.py: on the arms) --

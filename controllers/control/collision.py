@@ -33,13 +33,13 @@ parent or child, nor excluded by the robot's collision matrix
 
 Cost: a distance is only computed for a pair that could be within ``d_i``.
 Since a pair was last measured at ``q_k``, the two geoms have moved relative to
-each other by at most ``sum_j |q_j - q_k_j| R_j`` over the joints between them
+each other by at most ``sum_j |q_j - q_k_j| R_kj`` over the joints between them
 (``pair_joints``; all the joints up to the arm link for a static geom), with
-``R_j`` a bound on any arm point's distance from joint j's axis
-(``joint_reach``), so a pair whose last distance exceeds ``d_i`` by more than
-that is skipped. Far from everything a step costs one compiled pass over the
-pairs (``rrc.law.collision.due_pairs``); near something, ``mj_kinematics`` plus ``mj_geomDistance``
-(and ``mj_jac`` for a pair within ``d_i``) per pair that may be close.
+``R_kj`` a bound on the distance of the pair's points from joint j's axis
+(``pair_reach``; ``joint_reach`` is the same over the whole arm), so a pair whose
+last distance exceeds ``d_i`` by more than that is skipped. Far from everything a
+step costs one compiled pass over the pairs (``rrc.law.collision.due_pairs``); near
+something, ``mj_kinematics`` plus ``mj_geomDistance`` per pair that may be close.
 """
 
 from __future__ import annotations
@@ -97,16 +97,20 @@ class CollisionModel:
                       if not plane_distance_invariant(model, self.data, joints, pair)]
         self.reach = joint_reach(model, joints)
         self.moving = pair_joints(model, joints, self.pairs)
+        self.pair_reach = pair_reach(model, joints, self.pairs, self.moving)
         self._joints = np.array(joints, dtype=np.int64)
         count, n = len(self.pairs), robot.nq
         # Per pair: the joints that move it, those above its first and its second geom.
         self._masks = np.concatenate((self.moving[:, None], pair_chains(model, joints,
                                                                         self.pairs)), axis=1)
-        # Rows k < count: q at pair k's last measurement and its distance then (none yet:
-        # all due); the last row: where the last pass over every pair ran, and by how much
-        # the closest unmeasured pair then stayed beyond the influence distance.
-        self._state = np.zeros((count + 1, n + 1))
+        # Rows k < count: q at pair k's last measurement, its distance then (none yet: all
+        # due) and, for a pair of an arm geom and a fixed one, the arm geom's lever about
+        # each joint's axis then (``rrc.law.collision``; inf until measured); the last
+        # row: where the last pass over every pair ran, and by how much the closest
+        # unmeasured pair then stayed beyond the influence distance.
+        self._state = np.zeros((count + 1, 2 * n + 1))
         self._state[:, n] = -np.inf
+        self._state[:, n + 1:] = np.inf
         self._due = np.empty(count, dtype=np.int64)  # ``due_count``'s slots
         # The measured distances and witnesses, a slot per pair (and views of its rows, which
         # mj_geomDistance fills), and ``damper_count``'s rows, grown for the sentinels' rows.
@@ -122,7 +126,8 @@ class CollisionModel:
         self._xaxis, self._xanchor = self.data.xaxis, self.data.xanchor  # fixed buffers
         # (as are these: each property read of MjData builds a new view, ~0.3 us)
         self._geom_xpos, self._geom_xmat = self.data.geom_xpos, self.data.geom_xmat
-        self._geom_size = model.geom_size
+        self._geom_size, self._geom_rbound = model.geom_size, model.geom_rbound
+        self._first = np.array([g1 for g1, _ in self.pairs], dtype=np.int64)
         self._qpos_view = self.data.qpos
         self._no_rows = no_constraints(n)
         self._any_speed = np.full(n, np.inf)
@@ -155,8 +160,8 @@ class CollisionModel:
         """
         if qdot_prev is None:
             qdot_prev = self._any_speed
-        count = due_count(q, self._state, self._masks, self._constants, self._due, qdot_prev,
-                          self.speed_limits)
+        count = due_count(q, self._state, self.pair_reach, self._constants, self._due,
+                          qdot_prev, self.speed_limits)
         if count == 0:
             return self._no_rows
         due = self._due[:count]
@@ -186,8 +191,8 @@ class CollisionModel:
                     np.empty(due.shape[0])
         rows, bounds = self._rows, self._bounds
         kept = damper_count(q, due, distances, fromto, self._state, self._masks,
-                            self._constants, self._joints, self._xaxis, self._xanchor, rows,
-                            bounds)
+                            self._constants, self._joints, self._xaxis, self._xanchor,
+                            self._geom_xpos, self._first, self._geom_rbound, rows, bounds)
         if kept == 0:
             return self._no_rows
         return Constraints(rows[:kept].copy(), bounds[:kept].copy())
@@ -318,20 +323,41 @@ def joint_reach(model: mujoco.MjModel, joints: Sequence[int]) -> np.ndarray:
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
     body_of = model.jnt_bodyid[list(joints)]
-    reach = np.zeros(len(joints))
-    for i, body in enumerate(body_of):
-        anchor = data.xanchor[joints[i]]
-        farthest = 0.0
-        for g in range(model.ngeom):
-            b = model.geom_bodyid[g]
-            if not _descends(model, b, body):
-                continue
-            # Chain length from the joint's anchor to the geom's body frame, then the geom.
-            length = _chain_length(model, data, b, body, anchor)
-            offset = np.linalg.norm(data.geom_xpos[g] - data.xpos[b])
-            farthest = max(farthest, length + offset + model.geom_rbound[g])
-        reach[i] = farthest
-    return reach
+    return np.array([max([_geom_reach(model, data, joint, g) for g in range(model.ngeom)
+                          if _descends(model, model.geom_bodyid[g], body)], default=0.0)
+                     for joint, body in zip(joints, body_of, strict=True)])
+
+
+def pair_reach(model: mujoco.MjModel, joints: Sequence[int], pairs: Sequence[tuple[int, int]],
+               moving: np.ndarray) -> np.ndarray:
+    """``R_kj`` [m] (pairs, n): ``joint_reach`` over pair k's geoms alone, any ``q``.
+
+    For each joint that moves the pair (``moving``, as ``pair_joints``), the bound on
+    the distance from its axis of any point of the pair's geom below it; 0 for the
+    other joints. At most ``joint_reach``: a link near the base gets its own, shorter
+    lever, not the whole arm's.
+    """
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    out = np.zeros((len(pairs), len(joints)))
+    for k, pair in enumerate(pairs):
+        for j in np.flatnonzero(moving[k]):
+            body = model.jnt_bodyid[joints[j]]
+            below = [g for g in pair if _descends(model, model.geom_bodyid[g], body)]
+            out[k, j] = max(_geom_reach(model, data, joints[j], g) for g in below)
+    return out
+
+
+def _geom_reach(model: mujoco.MjModel, data: mujoco.MjData, joint: int, geom: int) -> float:
+    """A bound [m] on a point of ``geom`` (below ``joint``) from the joint's anchor, any ``q``.
+
+    The chain length from the anchor to the geom's body frame, then the geom's
+    centre offset and bounding radius.
+    """
+    body = model.geom_bodyid[geom]
+    length = _chain_length(model, data, body, model.jnt_bodyid[joint], data.xanchor[joint])
+    offset = np.linalg.norm(data.geom_xpos[geom] - data.xpos[body])
+    return length + float(offset) + float(model.geom_rbound[geom])
 
 
 def _descends(model: mujoco.MjModel, body: int, ancestor: int) -> bool:

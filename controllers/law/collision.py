@@ -32,8 +32,9 @@ above ``xi``. The arm against the static world gets ``d_w > d_i``
 full speed then starts braking while the acceleration caps can still stop it. Out
 there a pair is measured only when it could approach faster than its line allows:
 with ``r_j`` a bound on joint j's speed this step (its cap, and ``|q_dot_prev_j| +
-a_j dt``), no point of the pair closes faster than ``sum_j r_j R_j`` over the joints
-that move it, so a pair whose line at its nearest possible distance allows that much
+a_j dt``) and ``R_kj`` one on the distance of pair k's points from joint j's axis,
+no point of the pair closes faster than ``sum_j r_j R_kj`` over the joints that move
+it, so a pair whose line at its nearest possible distance allows that much
 would get a row that cannot bind, and is skipped.
 """
 
@@ -45,21 +46,24 @@ from rrc.law.kernel_cache import kernel
 
 
 @kernel
-def due_pairs(q, state, masks, constants):
+def due_pairs(q, state, reach, constants):
     """Indices of the pairs that may be within their watch distance at ``q`` (the module).
 
-    ``state``'s last row holds the last full pass (where, and its margin): while the
-    arm has moved less than that margin since (the travel over every joint), no
-    pair can be due and the pass is skipped; otherwise it runs and updates both
-    (``damper_rows`` then lowers the margin for the pairs it measures).
+    ``reach`` (pairs, n) [m] bounds each pair's points' distance from joint j's axis
+    (0 for a joint that does not move the pair); ``constants[:n]``, the same over
+    the whole arm, bounds every pair's. ``state``'s last row holds the last full
+    pass (where, and its margin): while the arm has moved less than that margin
+    since (the travel over every joint), no pair can be due and the pass is
+    skipped; otherwise it runs and updates both (``damper_rows`` then lowers the
+    margin for the pairs it measures).
     """
     due = np.empty(state.shape[0] - 1, dtype=np.int64)
     unbounded = np.full((2, q.shape[0]), np.inf)
-    return due[:due_count(q, state, masks, constants, due, unbounded[0], unbounded)]
+    return due[:due_count(q, state, reach, constants, due, unbounded[0], unbounded)]
 
 
 @kernel
-def due_count(q, state, masks, constants, due, qdot_prev, speed_limits):
+def due_count(q, state, reach, constants, due, qdot_prev, speed_limits):
     """``due_pairs`` written into ``due`` (one slot per pair); returns how many are due.
 
     Each joint's speed this step is at most ``min(cap, |qdot_prev| + a dt)``
@@ -71,11 +75,11 @@ def due_count(q, state, masks, constants, due, qdot_prev, speed_limits):
     """
     n = q.shape[0]
     count = state.shape[0] - 1
-    reach, influence = constants[:n], constants[n]
+    arm_reach, influence = constants[:n], constants[n]
     slope = constants[n + 2] / (influence - constants[n + 1])  # the line's xi / (d_i - d_s)
     moved = 0.0
     for j in range(n):
-        moved += abs(q[j] - state[count, j]) * reach[j]
+        moved += abs(q[j] - state[count, j]) * arm_reach[j]
     if moved < state[count, n]:
         return 0
     found = 0
@@ -83,8 +87,7 @@ def due_count(q, state, masks, constants, due, qdot_prev, speed_limits):
     for k in range(count):
         travel = 0.0
         for j in range(n):
-            if masks[k, 0, j]:
-                travel += abs(q[j] - state[k, j]) * reach[j]
+            travel += abs(q[j] - state[k, j]) * reach[k, j]
         nearest = state[k, n] - travel  # the closest the pair can be now [m]
         watch = watch_distance(constants, n, k)
         if nearest < influence:
@@ -93,10 +96,11 @@ def due_count(q, state, masks, constants, due, qdot_prev, speed_limits):
         elif nearest < watch:
             closing = 0.0  # the fastest any point of the pair can close this step [m/s]
             for j in range(n):
-                if masks[k, 0, j] and reach[j] > 0.0:
+                if reach[k, j] > 0.0:
                     # (a NaN q_dot_prev, which the law refuses, leaves the cap)
                     rate = min(speed_limits[0, j], abs(qdot_prev[j]) + speed_limits[1, j])
-                    closing += rate * reach[j]
+                    # its lever now: at most the one measured, plus how far the pair moved
+                    closing += rate * min(reach[k, j], state[k, n + 1 + j] + travel)
             if closing > slope * (nearest - constants[n + 1]):
                 due[found] = k
                 found += 1
@@ -110,7 +114,8 @@ def due_count(q, state, masks, constants, due, qdot_prev, speed_limits):
 
 
 @kernel
-def damper_rows(q, due, distances, fromto, state, masks, constants, joints, xaxis, xanchor):
+def damper_rows(q, due, distances, fromto, state, masks, constants, joints, xaxis, xanchor,
+                geom_xpos, first, geom_rbound):
     """The measured pairs' damper rows ``n^T (J_1 - J_2)`` and bounds; records the distances.
 
     A revolute joint j moves a point p of a body below it at ``axis_j x (p - anchor_j)``
@@ -121,13 +126,13 @@ def damper_rows(q, due, distances, fromto, state, masks, constants, joints, xaxi
     rows = np.empty((due.shape[0], q.shape[0]))
     bounds = np.empty(due.shape[0])
     count = damper_count(q, due, distances, fromto, state, masks, constants, joints, xaxis,
-                         xanchor, rows, bounds)
+                         xanchor, geom_xpos, first, geom_rbound, rows, bounds)
     return rows[:count].copy(), bounds[:count].copy()
 
 
 @kernel
 def damper_count(q, due, distances, fromto, state, masks, constants, joints, xaxis, xanchor,
-                 rows, bounds):
+                 geom_xpos, first, geom_rbound, rows, bounds):
     """``damper_rows`` written into ``rows`` and ``bounds`` (a slot per due pair); returns how many.
 
     The controller's path: most measured pairs are beyond the influence distance, and
@@ -144,6 +149,9 @@ def damper_count(q, due, distances, fromto, state, masks, constants, joints, xax
         state[k, :n] = q
         state[k, n] = distance
         state[last, n] = min(state[last, n], distance - watch)
+        if watch > influence:
+            _record_levers(state, k, masks, joints, xaxis, xanchor, geom_xpos[first[k]],
+                           geom_rbound[first[k]])
         if distance >= watch:
             continue
         for c in range(3):
@@ -171,6 +179,29 @@ def damper_count(q, due, distances, fromto, state, masks, constants, joints, xax
             bounds[count] = -speed * (distance - safety) / (influence - safety)
             count += 1
     return count
+
+
+@kernel
+def _record_levers(state, k, masks, joints, xaxis, xanchor, centre, radius):
+    """Pair ``k``'s levers into ``state[k, n + 1:]``: its first geom's reach from each axis [m].
+
+    For each joint j above the first geom, ``|(c - o_j) x a_j| + r`` with ``c`` and
+    ``r`` the geom's bounding sphere: no point of the geom lies farther from the
+    axis. Only for a pair whose second geom is fixed (no joint above it; the others'
+    levers stay ``inf``, and ``reach`` bounds them).
+    """
+    n = state.shape[1] // 2
+    for j in range(n):
+        if masks[k, 2, j]:
+            return
+    for j in range(n):
+        if masks[k, 1, j]:
+            axis, anchor = xaxis[joints[j]], xanchor[joints[j]]
+            x, y, z = centre[0] - anchor[0], centre[1] - anchor[1], centre[2] - anchor[2]
+            cx = y * axis[2] - z * axis[1]
+            cy = z * axis[0] - x * axis[2]
+            cz = x * axis[1] - y * axis[0]
+            state[k, n + 1 + j] = np.sqrt(cx * cx + cy * cy + cz * cz) + radius
 
 
 @kernel
