@@ -389,6 +389,33 @@ def test_controller_solve_accepts_lists_and_rejects_wrong_lengths():
         controller.solve([0.4, 1.2], Target([1.2, 0.9, 0.0]), [0.0])
 
 
+def test_other_float_and_integer_arrays_are_converted_for_the_law_and_the_dampers():
+    """Only float64 reaches the compiled kernels (no other specialisation is compiled, and
+    the collision dampers see the same q as the law)."""
+    from rrc.control.factory import make_controller
+    from rrc.law.collision import damper_count, due_count
+    from rrc.law.resolved_rate import _law
+    from rrc.models import load_robot
+
+    robot = load_robot("panda")
+    controller = make_controller("guarded", robot, "position")
+    target = Target([0.45, -0.3, 0.35])
+    q, previous = np.round(robot.home, 1), np.full(robot.nq, 0.25)
+    expected = controller.solve_row(q, target, previous)
+    for q_as, previous_as in ((q.astype(np.float32), previous),
+                              (q, previous.astype(np.float32)),
+                              (q.astype(np.float32), previous.astype(np.int64))):
+        row = controller.solve_row(q_as, target, previous_as)
+        again = controller.solve_row(q_as.astype(float), target, previous_as.astype(float))
+        np.testing.assert_array_equal(row, again)
+    assert np.isfinite(expected).all()
+    for kernel in (_law, due_count, damper_count):
+        for signature in kernel.signatures:
+            assert all(getattr(a, "dtype", None) is None or a.dtype.name in ("float64", "int64",
+                                                                             "bool")
+                       for a in signature), (kernel, signature)
+
+
 def test_tracking_lag_brakes_each_joint_from_where_its_servo_is_heading():
     # The elbow at 2.9 rad, 0.1 rad short of its limit, commanded up at 1.2 rad/s, the target
     # asking it to fold further. Braking from 2.9 allows 1.31 rad/s: the command need not slow.

@@ -157,6 +157,8 @@ class CollisionModel:
         Beyond ``influence``, the pairs within their watch distance that could close
         faster than their line allows (``rrc.law.collision``), each joint at most at
         ``min(cap, |qdot_prev| + a_max dt)`` this step (``speed_limits``; None: the caps alone).
+        The rows are views of buffers the next call overwrites (the law reads them at
+        once): copy them to keep them.
         """
         if qdot_prev is None:
             qdot_prev = self._any_speed
@@ -195,7 +197,7 @@ class CollisionModel:
                             self._geom_xpos, self._first, self._geom_rbound, rows, bounds)
         if kept == 0:
             return self._no_rows
-        return Constraints(rows[:kept].copy(), bounds[:kept].copy())
+        return Constraints(rows[:kept], bounds[:kept])
 
 
     def arm_clearance(self, q: np.ndarray) -> tuple[float, tuple[str, str] | None]:

@@ -119,6 +119,8 @@ class ResolvedRateController:
 
     def solve_row(self, q: np.ndarray, target: Target, qdot_prev: np.ndarray) -> np.ndarray:
         """``solve`` as a packed row (``controllers/law/solution.py``): the closed loop's path."""
+        if type(q) is not np.ndarray or q.dtype != float:  # (the dampers and the law alike)
+            q = np.asarray(q, dtype=float)
         return resolved_rate_row(self.kinematics, q, target, qdot_prev, self.mask,
                                  self.limits, self.params, self._constraints(q, qdot_prev))
 

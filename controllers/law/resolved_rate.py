@@ -235,7 +235,8 @@ def resolved_rate_row(kinematics: KinematicsLike, q: np.ndarray, target: Target,
     if rows.stop > 3 and target.rotation is None:
         raise InvalidInput("target", f"the {mask!r} task needs an orientation (rpy)")
     n = limits.table.shape[1]
-    if type(q) is not np.ndarray or type(qdot_prev) is not np.ndarray or q.dtype != float:
+    if (type(q) is not np.ndarray or type(qdot_prev) is not np.ndarray or q.dtype != float
+            or qdot_prev.dtype != float):
         q, qdot_prev = np.asarray(q, dtype=float), np.asarray(qdot_prev, dtype=float)
     if q.shape != (n,) or qdot_prev.shape != (n,):
         _raise_bad_input(q, qdot_prev, n)
