@@ -118,8 +118,10 @@ def test_a_pair_no_joint_can_move_closer_is_not_watched():
 @pytest.mark.parametrize("reach_id", ["ur5-random_pair-009", "panda-random_pair-000"])
 def test_skipping_the_far_pairs_too_slow_to_bind_changes_no_command(reach_id):
     """Beyond the influence distance a world pair is measured only when it could close
-    faster than its line allows (``rrc.law.collision``): the rows skipped could not bind,
-    so every command equals the one with every pair within its watch distance measured."""
+    faster than its line allows (``rrc.law.collision``): the rows skipped could not bind
+    within the step's acceleration window. (They may still shape the law's first solve,
+    within the caps alone, on other reaches: docs/control-law.md.) On these two, every
+    command equals the one with every pair within its watch distance measured."""
     from rrc.bench.random_reaches import reach_by_id
     from rrc.control.factory import make_controller
     from rrc.law.task import Target
