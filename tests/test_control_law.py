@@ -409,8 +409,8 @@ def test_other_float_and_integer_arrays_are_converted_for_the_law_and_the_damper
         again = controller.solve_row(q_as.astype(float), target, previous_as.astype(float))
         np.testing.assert_array_equal(row, again)
     assert np.isfinite(expected).all()
-    for kernel in (_law, due_count, damper_count):
-        for signature in kernel.signatures:
+    for kernel in (_law, due_count, damper_count):  # (none under NUMBA_DISABLE_JIT=1, the
+        for signature in getattr(kernel, "signatures", ()):  # mutation check's pure Python)
             assert all(getattr(a, "dtype", None) is None or a.dtype.name in ("float64", "int64",
                                                                              "bool")
                        for a in signature), (kernel, signature)
