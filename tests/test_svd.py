@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -55,6 +55,8 @@ def test_decompose_is_an_svd_with_thin_vt(a):
 
 @settings(max_examples=300, deadline=None, derandomize=True)
 @given(matrices())
+@example(np.array([[1.0, 2.22507386e-309], [2.22507386e-309, 2.22507386e-309],
+                   [2.22507386e-309, 2.22507386e-309]]))  # a denormal sigma_2, found by a full run
 def test_decompose_thin_is_decompose_without_completing_a_tall_matrixs_u(a):
     # The re-solve's constraint rows: more active rows than joints make the matrix tall.
     a = np.ascontiguousarray(a)
@@ -63,12 +65,11 @@ def test_decompose_thin_is_decompose_without_completing_a_tall_matrixs_u(a):
     m, n = a.shape
     k = min(m, n)
     assert thin_U.shape == (m, k)
-    # Bit for bit the same sigma, Vt and columns of U wherever a singular value is nonzero.
+    # Bit for bit the same sigma, Vt and first k columns of U, orthonormal even where a
+    # singular value is zero or denormal (LAPACK's vector there is not of unit length).
     assert np.array_equal(thin_sigma, sigma) and np.array_equal(thin_Vt, Vt)
-    nonzero = sigma > 0.0
-    assert np.array_equal(thin_U[:, nonzero], U[:, :k][:, nonzero])
-    if m <= n:
-        assert np.array_equal(thin_U, U)
+    assert np.array_equal(thin_U, U[:, :k])
+    assert np.allclose(thin_U.T @ thin_U, np.eye(k), atol=1e-12)
     scale = max(1.0, np.abs(a).max())
     assert np.allclose(thin_U @ np.diag(sigma) @ Vt, a, rtol=0, atol=1e-12 * scale)
 

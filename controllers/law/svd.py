@@ -79,12 +79,11 @@ def decompose(jacobian: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 
 @kernel
 def decompose_thin(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``decompose`` without completing ``U``: ``U (m, k)`` (its columns of zero sigma may be 0).
+    """``decompose`` without completing ``U``: ``U (m, k)``, orthonormal columns.
 
-    For callers that read only the columns of nonzero singular values. Equal to
-    ``decompose`` for m <= n. For a tall matrix (m > n: more active constraint rows
-    than joints in the re-solve) completing ``U`` to m x m by Gram-Schmidt costs
-    O(m^3), the SVD itself O(m n^2).
+    Bit for bit ``decompose``'s first k columns of ``U`` (the whole of it for m <= n).
+    For a tall matrix (m > n: more active constraint rows than joints in the re-solve)
+    completing ``U`` to m x m by Gram-Schmidt costs O(m^3), the SVD itself O(m n^2).
     """
     return _factors(matrix, False)
 
@@ -121,9 +120,9 @@ def _factors(jacobian: np.ndarray, complete: bool) -> tuple[np.ndarray, np.ndarr
     # Rows of ``a`` are the left vectors of A, rows of ``v`` (C order) its right vectors.
     if wide:  # A = J^T: A's left vectors are J's right ones (thin), A's right are J's left.
         return np.ascontiguousarray(v.T), sigma, orthonormal_rows(a, cols)
-    if not complete:
-        return np.ascontiguousarray(a.T), sigma, v.copy()
-    return orthonormal_rows(a, rows).T.copy(), sigma, v.copy()
+    # A left vector of a zero or denormal sigma comes back zero or not of unit length
+    # (1 / sigma overflows): completed, as the square ``U``'s columns beyond k are.
+    return orthonormal_rows(a, rows if complete else cols).T.copy(), sigma, v.copy()
 
 
 @kernel
