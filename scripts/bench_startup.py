@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import resource
+import shutil
 import statistics
 import subprocess
 import sys
@@ -85,9 +86,17 @@ def main(argv: list[str] | None = None) -> int:
 def install_figures() -> None:
     """A non-editable install into a scratch folder: its first reach, then its second."""
     with tempfile.TemporaryDirectory() as folder:
-        target = Path(folder) / "site"
-        subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
-                        "--target", str(target), str(ROOT)], check=True)
+        target, source = Path(folder) / "site", Path(folder) / "source"
+        # setuptools builds in the source tree (``build/``): a copy of it keeps the checkout clean
+        shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(
+            ".git", ".venv", "build", "results", "__pycache__", "*.egg-info", ".*_cache",
+            ".hypothesis", "*.rrd"))
+        install = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
+                                  "--target", str(target), str(source)],
+                                 capture_output=True, text=True, check=False)
+        if install.returncode != 0:
+            sys.stderr.write(install.stderr)
+            raise SystemExit("bench_startup: pip install of the package failed (above)")
         environment = {**os.environ, "PYTHONPATH": str(target)}
         reach = [sys.executable, "-m", "rrc", *COMMANDS["rrc reach --robot panda (cached)"]]
         where = subprocess.run([sys.executable, "-c", "import rrc; print(rrc.__file__)"],

@@ -90,19 +90,26 @@ def test_pyproject_installs_every_package_folder_and_its_data():
     config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
     dirs = config["package-dir"]
     listed = set(config["packages"])
-    found = set()
+    data = config["package-data"]
+
+    def package_of(package: str, folder: str, path: Path) -> str | None:
+        name = ".".join((package, *path.relative_to(ROOT / folder).parts))
+        if any(name.startswith(other + ".") or name == other for other in dirs
+               if other != package and other.startswith(package)):
+            return None  # another package-dir entry's
+        return name
+
+    found, data_files = set(), []
     for package, folder in dirs.items():
         for init in (ROOT / folder).rglob("__init__.py"):
-            parts = init.parent.relative_to(ROOT / folder).parts
-            name = ".".join((package, *parts))
-            if not any(name.startswith(other + ".") or name == other for other in dirs
-                       if other != package and other.startswith(package)):
+            if (name := package_of(package, folder, init.parent)) is not None:
                 found.add(name)
-    assert found == listed
-    data = config["package-data"]
-    for package, folder in dirs.items():
         for path in (ROOT / folder).rglob("*"):
-            if path.suffix in (".xml", ".toml", ".json") and "__pycache__" not in path.parts:
-                owner = package
-                relative = path.relative_to(ROOT / folder)
-                assert any(relative.match(pattern) for pattern in data.get(owner, ())), path
+            if path.suffix in (".xml", ".toml", ".json") and "__pycache__" not in path.parts \
+                    and (name := package_of(package, folder, path.parent)) is not None:
+                found.add(name)  # a data folder is a package of its own (setuptools warns else)
+                data_files.append((name, path))
+    assert found == listed
+    assert data_files
+    for owner, path in data_files:
+        assert any(path.match(pattern) for pattern in data.get(owner, ())), path

@@ -25,6 +25,7 @@ def test_scripts_bench_runs():
 
 
 def test_scripts_bench_startup_times_every_command_and_a_non_editable_install():
+    built_before = (ROOT / "build").exists()
     process = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_startup.py"),
                               "--runs", "1", "--install"], capture_output=True, text=True,
                              timeout=600, check=False, cwd=ROOT)
@@ -37,6 +38,8 @@ def test_scripts_bench_startup_times_every_command_and_a_non_editable_install():
     assert "first reach (compiles)" in process.stdout
     assert [line.endswith("compile announced: yes") for line in lines
             if "non-editable" in line] == [True, False]
+    # the install builds from a copy: nothing written into the checkout, no setuptools warning
+    assert (ROOT / "build").exists() == built_before and "Warning" not in process.stderr
 
 
 def test_rrc_bench_writes_json_and_markdown(tmp_path, monkeypatch, capsys):
