@@ -203,7 +203,7 @@ def test_an_unwritable_json_path_is_refused_before_the_run(tmp_path, monkeypatch
      "--baseline: no-such-baseline.json: no such file"),
 ])
 def test_bad_input_is_told_before_any_controller_is_built(argv, fragment, monkeypatch, capsys):
-    # Building a controller may compile the law's kernels (15-40 s, announced on stderr):
+    # Building a controller may compile the law's kernels (about a minute, announced on stderr):
     # a bad start or baseline must be the only line, told before that.
     from rrc.control import factory
 

@@ -147,7 +147,7 @@ def is_ready(dispatcher: Callable) -> bool:
 def announce_compile() -> None:
     """Say in one line (logger ``rrc``: on stderr unless logging is set up) that kernels compile."""
     LOGGER.warning("rrc: compiling the control law's kernels (once after an install or an "
-                   "edit, 15-40 s); later runs load them from the cache")
+                   "edit, about a minute); later runs load them from the cache")
 
 
 def refresh(folder: Path | None = None, modules: tuple[str, ...] = KERNEL_MODULES) -> bool:
