@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from rrc.common.errors import InvalidInput, NonFiniteInput, UnknownName
@@ -65,6 +65,10 @@ def test_guarded_never_exceeds_caps_planar3_pose(q, x, y, yaw, policy):
 @settings(max_examples=200, deadline=None, derandomize=True)
 @given(q=st.tuples(angles, angles, angles), x=coordinate, y=coordinate, yaw=st.floats(-4, 4),
        guarded=st.booleans())
+# Found by a fuzz run: joint 2 held at its limit, the task's least-squares fit in the other
+# two put 0.5246 m/s on the linear rows (limit 0.5), and 1.50035 rad/s on the yaw (1.5).
+@example(q=(0.0, 3.0, 0.0), x=0.0, y=1.0, yaw=0.0, guarded=True)
+@example(q=(0.0, 0.00390625, 0.0), x=0.0, y=0.0, yaw=1.0, guarded=True)
 def test_the_twist_a_command_produces_keeps_the_task_speed_limits_with_fewer_joints_than_rows(
         q, x, y, yaw, guarded):
     # A pose task on a 3-joint arm: 6 task rows, 3 singular directions (U is 6 x 3). The
@@ -95,6 +99,11 @@ zero_or_magnitude = st.one_of(st.just(0.0), magnitude)
        positive=st.tuples(*[magnitude] * 7), non_negative=st.tuples(*[zero_or_magnitude] * 6),
        singular_speed=st.one_of(st.none(), magnitude), cap=magnitude, accel=magnitude,
        mask=st.sampled_from(["planar_xy", "pose"]))
+# Found by a fuzz run: 2 k e underflowed to 0 in the singularity guard (a ZeroDivisionError).
+@example(q=(0.0, 0.0, 1.6960966883159736e-221), x=1.0, y=0.0, yaw=0.0, prev=(0.0, 0.0, 0.0),
+         policy="pinv", positive=(1.0, 1.0, 1.0, 1.0, 0.1, 1.0, 1.0),
+         non_negative=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), singular_speed=None, cap=1.0, accel=1.0,
+         mask="pose")
 def test_guarded_stays_finite_and_within_caps_for_any_accepted_parameters(
         q, x, y, yaw, prev, policy, positive, non_negative, singular_speed, cap, accel, mask):
     """The key guarantee over every parameter set validation accepts, not only the defaults
@@ -117,6 +126,13 @@ def test_guarded_stays_finite_and_within_caps_for_any_accepted_parameters(
                                   np.array(prev), mask, lim, params)
     assert np.all(np.isfinite(solution.qdot))
     assert np.all(np.abs(solution.qdot) <= caps)
+
+
+def test_the_removable_fraction_never_divides_by_zero():
+    assert guards.removable_fraction(1e-10, 1e-200, 1e-200) == 1.0  # 2 k e underflows to 0
+    assert guards.removable_fraction(0.0, 1e-200, 1e-200) == 0.0
+    assert guards.removable_fraction(0.1, 1.0, 1.0) == pytest.approx(0.005, rel=1e-15)
+    assert guards.removable_fraction(1.0, 0.1, 0.1) == 1.0
 
 
 def test_damped_gains_never_divide_by_zero():

@@ -76,13 +76,29 @@ def singularity_caps(sigma: np.ndarray, gains: np.ndarray, sigma_rate: np.ndarra
             if sigma_rate[i] < 0.0:
                 fraction = sigma[i] / sigma_guard
                 if errors[i] > 0.0 and sensitivity[i] < np.inf:
-                    fraction = max(fraction, min(1.0, sigma[i] * sigma[i]
-                                                 / (2.0 * sensitivity[i] * errors[i])))
+                    fraction = max(fraction, removable_fraction(sigma[i], sensitivity[i],
+                                                                errors[i]))
                 if saddle[i]:
                     fraction = max(fraction, SADDLE_FRACTION)
                 allowed = singular_speed * fraction
             caps[i] = allowed / gains[i]
     return caps
+
+
+@kernel
+def removable_fraction(sigma: float, sensitivity: float, error: float) -> float:
+    """``min(1, sigma^2 / (2 k e))``: how much of an error ``e`` can go before sigma reaches 0.
+
+    Falling at ``k`` per radian, sigma lasts ``sigma / k`` rad of the motion along its
+    direction, over which the task moves about ``sigma^2 / (2 k)``. Where ``2 k e``
+    underflows to 0 (both tiny, e.g. a joint angle of 1e-221), the quotient is 1 for any
+    positive sigma (not a ZeroDivisionError), 0 for sigma = 0.
+    """
+    denominator = 2.0 * sensitivity * error
+    square = sigma * sigma
+    if denominator > 0.0:
+        return min(1.0, square / denominator)
+    return 1.0 if square > 0.0 else 0.0
 
 
 @kernel

@@ -27,6 +27,9 @@ command:
    the null space left (``null_space.py``). The command then moves from the
    previous one toward that solution by at most ``a_max dt`` per joint, along
    the segment between the two (``joint_box.accelerate``), so it lies in the box.
+   When that step would produce a twist over the speed limits (the re-solve's
+   least-squares fit can move the motion between linear and angular rows), the
+   solution is scaled toward 0 first, where the box and the dampers allow it.
 
 Every intermediate the user may want to inspect comes back in a ``Solution``
 (``controllers/law/solution.py``; the kernel returns it as one packed row).
@@ -283,6 +286,9 @@ LEVEL_SIGMA_RATE = 1e-9
 #: |x_dot|^2 is rounding, not a gain: the secondary motion is kept over it.
 PROGRESS_TOLERANCE = 1e-9
 
+#: A produced twist this far over a speed limit (relative) is rounding: left as it is.
+SPEED_LIMIT_ROUNDING = 1e-9
+
 #: The first call's stand-in for the rates (the kernel reads them only when asked).
 _NO_RATES = np.zeros((1, 6, 1))
 
@@ -413,7 +419,7 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
                 if sensitivity[i] <= LEVEL_SIGMA_RATE:
                     before = 1.0
                 elif sigma_rate[i] < 0.0:
-                    before = min(1.0, sigma[i] * sigma[i] / (2.0 * sensitivity[i] * errors[i]))
+                    before = guards.removable_fraction(sigma[i], sensitivity[i], errors[i])
                 gains[i] += before * (1.0 / sigma[i] - gains[i])
         transmission = sigma * gains
         demanded = coefficients * twist_speed_scale(_mul_product(U_k, transmission,
@@ -476,6 +482,22 @@ def _law(jacobian_full, task_rows, placement, target, q, qdot_prev, p, table, ja
             solved = alone
     qdot, info[I_ACCELERATION] = accelerate(solved[0], qdot_prev, low, high, velocity,
                                             acceleration, p[P_DT])
+    # Step 4's speed limits bound the twist of the unconstrained command. Re-solved with a
+    # joint held at a limit, the task's least-squares part in the other joints can put
+    # more of the motion on the linear or the angular rows than their limit (a pose task:
+    # up to 5 % over, found by a fuzz run). When the step's command would produce such a
+    # twist, the re-solved one is scaled toward 0 (in the box whenever 0 is, as far as the
+    # rows that push a pair apart allow) and the step taken toward it: along the segment
+    # from a previous command within the limits, the twist stays within them.
+    if twist_speed_scale(_mul(jacobian, qdot), n_linear, p[P_MAX_LINEAR],
+                         p[P_MAX_ANGULAR]) < 1.0 - SPEED_LIMIT_ROUNDING:
+        over = _speed_limit_scale(solved[0], jacobian, n_linear, p[P_MAX_LINEAR],
+                                  p[P_MAX_ANGULAR], low, high, rows, bounds)
+        if over < 1.0:
+            solved = (solved[0] * over, solved[1] * over, solved[2], solved[3], solved[4],
+                      solved[5], solved[6] * over, solved[7] * over)
+            qdot, info[I_ACCELERATION] = accelerate(solved[0], qdot_prev, low, high,
+                                                    velocity, acceleration, p[P_DT])
     box_low, box_high, box_low_kind, box_high_kind = window_box(
         low, high, low_kind, high_kind, qdot_prev, velocity, acceleration, p[P_DT])
     braking = rows.shape[0] > 0 and (_mul(rows, qdot) < bounds - FEASIBILITY_TOLERANCE).any()
@@ -542,6 +564,30 @@ def _clip(qdot, low, high, velocity):
         clipped[j] = np.minimum(np.maximum(qdot[j], low[j]), high[j])
         largest = max(largest, abs(clipped[j] - qdot[j]) / velocity[j])
     return clipped, largest
+
+
+@kernel
+def _speed_limit_scale(qdot, jacobian, n_linear, max_linear, max_angular, low, high, rows,
+                       bounds):
+    """The scale in (0, 1] that brings the twist ``qdot`` produces within the speed limits.
+
+    ``twist_speed_scale`` of ``J qdot``, raised where a row with a positive bound (a
+    pair that must separate) needs more of ``qdot``; 1 when the box does not hold 0
+    (a joint braking hard for a limit: ``s qdot`` would leave it).
+    """
+    scale = twist_speed_scale(_mul(jacobian, qdot), n_linear, max_linear, max_angular)
+    if scale >= 1.0 - SPEED_LIMIT_ROUNDING:
+        return 1.0
+    for j in range(qdot.shape[0]):
+        if low[j] > 0.0 or high[j] < 0.0:
+            return 1.0
+    for k in range(rows.shape[0]):
+        along = _dot(rows[k], qdot)
+        if bounds[k] > 0.0 and along > bounds[k]:
+            scale = max(scale, bounds[k] / along)
+        elif bounds[k] > 0.0 and along > 0.0:
+            return 1.0  # the row already short of its bound: no less of it
+    return scale
 
 
 @kernel
