@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from rrc.common.errors import UnknownName
@@ -26,16 +26,25 @@ def _axis(values):
 
 @settings(max_examples=400, deadline=None, derandomize=True)
 @given(base_axis=unit, base_angle=st.floats(0, 3), axis=unit, turn=angle, p=point, p_t=point)
+@example(base_axis=(0.0, 0.375, 0.3527371198223135), base_angle=2.0, axis=(0.0, 0.0, 0.0),
+         turn=np.pi, p=(0.0, 0.0, 0.0), p_t=(0.0, 1.0, 0.0))  # the other branch at pi
 def test_screw_error_is_the_world_aligned_linear_part_of_log6(base_axis, base_angle, axis, turn,
                                                              p, p_t):
     rotation = pin.exp3(base_angle * _axis(base_axis))
     target_rotation = pin.exp3(turn * _axis(axis)) @ rotation
     current, goal = pin.SE3(rotation, np.array(p)), pin.SE3(target_rotation, np.array(p_t))
     reference = rotation @ pin.log6(current.inverse() * goal).linear
-    ours = screw_position_error(np.array(p_t) - np.array(p),
-                                rotation_error(target_rotation, rotation))
-    # At pi the rotation's axis is only defined to ~1e-7 (both logs), hence the tolerance.
-    assert np.allclose(ours, reference, atol=1e-6 if turn > np.pi - 1e-3 else 1e-9)
+    turning = rotation_error(target_rotation, rotation)  # world-aligned omega
+    ours = screw_position_error(np.array(p_t) - np.array(p), turning)
+    if turn < np.pi - 1e-3:
+        assert np.allclose(ours, reference, atol=1e-9)
+        return
+    # Near pi the rotation's axis is defined to ~1e-7 only, and at pi its sign is not
+    # (omega and -omega are both logs; a survey of 8 x the examples drew turn = pi, where
+    # pinocchio took the other): ours must be a log, its exponential the relative pose.
+    twist = pin.Motion(rotation.T @ ours, rotation.T @ turning)  # the body frame's
+    assert np.allclose(pin.exp6(twist).homogeneous,
+                       (current.inverse() * goal).homogeneous, atol=1e-6)
 
 
 @settings(max_examples=100, deadline=None, derandomize=True)

@@ -316,8 +316,11 @@ def test_task_file_with_one_field_wrong(base, place, value):
 
 
 # A value of the wrong type in a numeric field must be refused naming that very field.
+# (Not the lists, nor pose_path, a name, nor collision, a bool: a survey of 8 x the examples
+# drew collision = false, which is valid.)
 NUMBER_FIELDS = ([("params", k) for k in PARAM_KEYS if k not in ("velocity_caps",
-                                                                 "acceleration_caps", "posture")]
+                                                                 "acceleration_caps", "posture",
+                                                                 "pose_path", "collision")]
                  + [("settings", k) for k in SETTINGS_KEYS]
                  + [("reach", k) for k in ("duration", "position_tolerance", "sigma_below",
                                            "limit_within")])

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from rrc.law.guards import GUARD_NAMES
@@ -15,6 +15,7 @@ from rrc.law.joint_box import (
     POSITION,
     VELOCITY,
     braking_speed,
+    final_approach,
     joint_box,
     limit_speed,
 )
@@ -57,6 +58,9 @@ def _braking(distance: np.ndarray, accel: np.ndarray, dt: float) -> np.ndarray:
        caps=st.tuples(*[st.floats(0.05, 5.0)] * 3), accel=st.tuples(*[st.floats(0.5, 50.0)] * 3),
        mask=st.sampled_from(["planar_xy", "pose"]),
        null_gain=st.sampled_from([0.0, 0.5, 1.0, 5.0]))
+@example(q=(0.0, -2.5, 0.0), x=0.0, y=0.0, yaw=0.0, prev=(0.0, 0.0625, 0.0), policy="pinv",
+         caps=(1.0, 1.0, 0.0625), accel=(19.0, 32.0, 23.0), mask="planar_xy",
+         null_gain=0.0)  # joint 2 on its limit, moving away: commanded back, -0.001 rad/s
 def test_every_bound_holds_before_the_final_clip(q, x, y, yaw, prev, policy, caps, accel, mask,
                                                  null_gain):
     """Velocity caps, braking, acceleration: each holds on the re-solved command itself.
@@ -78,8 +82,17 @@ def test_every_bound_holds_before_the_final_clip(q, x, y, yaw, prev, policy, cap
     # Acceleration: from the previous command taken within the caps.
     held = np.clip(prev, -caps, caps)
     assert np.all(np.abs(qdot - held) <= accel * dt + slack)
-    # Braking toward each limit, unless the joint is braking as hard as a_max allows.
-    up, down = _braking(UPPER - q, accel, dt), _braking(q - LOWER, accel, dt)
+    # Braking toward each limit, unless the joint is braking as hard as a_max allows: the
+    # servo's reference (where it is heading, q + lag qdot_prev, params.tracking_lag) can
+    # still stop before the limit, or the joint is on its final line from q. (From q alone,
+    # a joint on its limit but moving away may be commanded back toward it: its reference
+    # lies lag x speed inside. A survey of 8 x the examples found that: 0.001 rad/s.)
+    lag = params.tracking_lag
+    heading = q + lag * held
+    up = np.maximum(_braking(UPPER - heading, accel, dt),
+                    [final_approach(d, a, lag) for d, a in zip(UPPER - q, accel, strict=True)])
+    down = np.maximum(_braking(heading - LOWER, accel, dt),
+                      [final_approach(d, a, lag) for d, a in zip(q - LOWER, accel, strict=True)])
     assert np.all(qdot <= np.maximum(up, held - accel * dt) + slack)
     assert np.all(qdot >= np.minimum(-down, held + accel * dt) - slack)
     # Secondary motion: in the null space, within its fraction of the caps, never toward
