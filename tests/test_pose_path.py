@@ -39,9 +39,12 @@ def test_screw_error_is_the_world_aligned_linear_part_of_log6(base_axis, base_an
     if turn < np.pi - 1e-3:
         assert np.allclose(ours, reference, atol=1e-9)
         return
-    # Near pi the rotation's axis is defined to ~1e-7 only, and at pi its sign is not
-    # (omega and -omega are both logs; a survey of 8 x the examples drew turn = pi, where
-    # pinocchio took the other): ours must be a log, its exponential the relative pose.
+    # Near pi the rotation's axis is defined to ~1e-7 only (both logs), hence the tolerance;
+    # at pi its sign is not (omega and -omega are both logs; a survey of 8 x the examples
+    # drew turn = pi, where pinocchio took the other): there ours must be a log, its
+    # exponential the relative pose.
+    if turn < np.pi - 1e-7:
+        assert np.allclose(ours, reference, atol=1e-6)
     twist = pin.Motion(rotation.T @ ours, rotation.T @ turning)  # the body frame's
     assert np.allclose(pin.exp6(twist).homogeneous,
                        (current.inverse() * goal).homogeneous, atol=1e-6)
